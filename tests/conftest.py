@@ -29,3 +29,22 @@ def shared_data():
 @pytest.fixture
 def rng():
     return np.random.default_rng(0)
+
+
+@pytest.fixture(scope="session")
+def ray_cluster():
+    """A real local Ray cluster with 2 CPUs for the whole session (skips without the [ray] extra).
+
+    Workers get this folder on PYTHONPATH so that they import the test task functions by name,
+    as they import posekit's own.
+    """
+    ray = pytest.importorskip("ray", reason="the Ray executor needs the [ray] extra")
+    from posekit.batch.executor import THREAD_ENV
+
+    here = str(Path(__file__).resolve().parent)
+    path = os.pathsep.join(p for p in (here, os.environ.get("PYTHONPATH", "")) if p)
+    if not ray.is_initialized():
+        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
+                 runtime_env={"env_vars": {"PYTHONPATH": path, **THREAD_ENV}})
+    yield ray
+    ray.shutdown()

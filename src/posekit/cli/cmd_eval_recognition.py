@@ -5,13 +5,22 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from posekit.cli.common import add_subcommand, console, progress_bar
+from posekit.cli.batch_options import (
+    BatchProgress,
+    add_executor_arguments,
+    executor_from_args,
+    print_failures,
+)
+from posekit.cli.common import add_subcommand, console
 
 EXAMPLES = """\
   posekit eval-recognition obj_000001.ply obj_000005.ply --units mm --db lmo.db.npz
   posekit eval-recognition *.ply --units mm --db lmo.db.npz --config pipeline.yaml --tilts -45 0 15
+  posekit eval-recognition *.ply --units mm --db lmo.db.npz --repeats 4 --executor ray --address auto
 The models are placed on a table, rendered at each camera tilt with structured-light noise,
 recognised, and scored: confusion matrix (rows truth, columns prediction) and ADD / MSE.
+The scenes (tilts x repeats, each repeat with its own noise) are independent tasks on a process
+pool (default) or a Ray cluster; --resume continues an interrupted evaluation.
 """
 
 
@@ -27,40 +36,57 @@ def register(subparsers) -> None:
     parser.add_argument("--units", choices=["m", "cm", "mm"], default=None, help="model units (default from file)")
     parser.add_argument("--config", type=Path, metavar="YAML", help="RecognitionConfig settings")
     parser.add_argument("--tilts", type=float, nargs="+", default=[-45, -30, -15, 0, 15], metavar="DEG")
+    parser.add_argument("--repeats", type=int, default=1, metavar="N", help="scenes per tilt (default 1)")
+    parser.add_argument("--seed", type=int, default=0, help="noise seed of the scenes")
     parser.add_argument("--out", type=Path, default=Path("results"), metavar="DIR", help="results root")
     parser.add_argument("--quiet", action="store_true")
+    add_executor_arguments(parser)
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    import shutil
+
     import numpy as np
     from rich.table import Table
 
-    from posekit.config import load_config
+    from posekit.batch import Task, TaskStore, run_batch
+    from posekit.batch.recognition_tasks import load_eval_meshes
+    from posekit.batch.store import fingerprint
+    from posekit.batch.train_tasks import _file_id
+    from posekit.config import config_to_dict, load_config
     from posekit.errors import DataError
     from posekit.recognition.database import load_database
-    from posekit.recognition.evaluate import evaluate_tilts
-    from posekit.recognition.model_files import read_model
+    from posekit.recognition.evaluate import merge_scene_scores
     from posekit.recognition.pipeline_config import RecognitionConfig
     from posekit.results import ResultsDir
-    from posekit.types.cloud import UNIT_SCALE_TO_M, TriangleMesh
 
     cfg = load_config(RecognitionConfig, args.config)
+    if args.repeats < 1:
+        raise DataError(f"--repeats must be >= 1, got {args.repeats}")
     db = load_database(args.db)
-    meshes = {}
-    for p in args.models:
-        m = read_model(p, units=args.units)
-        if not isinstance(m.geometry, TriangleMesh):
-            raise DataError(f"{p}: eval-recognition needs meshes (the scene generator renders surfaces)")
-        if m.name not in db.object_names:
-            raise DataError(f"{p}: object {m.name!r} is not in the database (has {db.object_names})")
-        scale = UNIT_SCALE_TO_M[next(o["units"] for o in db.objects if o["name"] == m.name)]
-        meshes[m.name] = TriangleMesh(np.asarray(m.geometry.vertices) * scale, m.geometry.faces)
-    with progress_bar(args, "scenes", unit="tilts") as bar:
-        ev = evaluate_tilts(meshes, db, cfg, tuple(args.tilts), progress=bar)
+    models = [str(p.absolute()) for p in args.models]  # absolute: workers may run elsewhere
+    meshes = load_eval_meshes(models, db, args.units)  # fail fast on a bad model before any task runs
+    scenes = [t for t in args.tilts for _ in range(args.repeats)]
+    settings = {"db": _file_id(args.db), "models": [_file_id(p) for p in args.models], "units": args.units,
+                "config": config_to_dict(cfg), "seed": args.seed}
+    fp = fingerprint(settings)
+    work = args.out / "eval-recognition" / f".tasks-{fp}"
+    store = TaskStore(work, command="eval-recognition", fingerprint=fp, resume=args.resume)
+    tasks = [Task(f"scene-{k:04d}-tilt{tilt:+.1f}", "posekit.batch.recognition_tasks:eval_scene_task",
+                  {"db": str(args.db.absolute()), "models": models, "units": args.units, "config": config_to_dict(cfg),
+                   "tilt": float(tilt), "index": k, "seed": args.seed}, label=f"tilt {tilt:g} deg, scene {k}")
+             for k, tilt in enumerate(scenes)]
+    with executor_from_args(args) as executor, BatchProgress(args) as bar:
+        report = run_batch(executor, tasks, store=store, retries=args.retries, on_update=lambda s: bar("scenes", s))
+    out = console()
+    if not report.complete:
+        print_failures(out, report.failure_records(), work)
+        out.print(f"[bold red]{len(report.failures)} of {len(tasks)} scene(s) failed; no evaluation written")
+        return 1
+    ev = merge_scene_scores(list(meshes), [report.values[t.key] for t in tasks])
     names = list(meshes)
     cols = [*names, "missed"]
-    out = console()
     table = Table(title="confusion (rows: truth)")
     table.add_column("truth")
     for c in cols:
@@ -79,10 +105,15 @@ def run(args: argparse.Namespace) -> int:
     out.print(pose)
     res = ResultsDir.create(args.out, "eval-recognition")
     res.write_config(cfg)
-    res.write_json("evaluation.json", {"tilts": args.tilts, "confusion": ev.confusion, "add_m": ev.add,
+    res.write_json("evaluation.json", {"tilts": args.tilts, "repeats": args.repeats, "seed": args.seed,
+                                       "scenes": len(tasks), "correct": ev.n_correct,
+                                       "objects_scored": ev.n_scenes_objects,
+                                       "correct_fraction": ev.n_correct / max(ev.n_scenes_objects, 1),
+                                       "add_ok_fraction": ev.n_add_ok / max(ev.n_scenes_objects, 1), "confusion": ev.confusion, "add_m": ev.add,
                                        "mse_m2": ev.mse, "add_ok": ev.add_ok, "adi_m": ev.adi, "adi_ok": ev.adi_ok,
                                        "times_s": ev.times})
     res.finish()
+    shutil.rmtree(work, ignore_errors=True)
     out.print(f"correct {ev.n_correct}/{ev.n_scenes_objects}, ADD-0.1d {ev.n_add_ok}/{ev.n_scenes_objects}, "
               f"ADI-0.1d {ev.n_adi_ok}/{ev.n_scenes_objects}; "
               f"results in {res.path}")

@@ -115,18 +115,6 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _evaluate(args, inputs, result) -> dict:
-    import numpy as np
+    from posekit.batch.slam_tasks import score_slam
 
-    from posekit.eval.trajectory_metrics import relation_error
-    from posekit.io.carmen import read_carmen
-    from posekit.slam.evaluate import closure_truth, reference_from_corrected
-
-    corrected = read_carmen(args.reference)
-    ref = reference_from_corrected(inputs.scans[: len(result.times)], inputs.times[: len(result.times)],
-                                   corrected, window=args.window)
-    r = relation_error(result.trajectory(), ref.relations, max_difference=1e-6, missing="skip")
-    return {"reference": str(args.reference), "relations": len(r.used), "window_s": args.window,
-            "matched_reference_keyframes": len(ref.raw_index),
-            "trans_mean": r.translation.mean, "trans_std": r.translation.std,
-            "rot_mean_deg": float(np.degrees(r.rotation.mean)), "rot_std_deg": float(np.degrees(r.rotation.std)),
-            "closures": closure_truth(result, ref, scans=inputs.scans)}
+    return score_slam(inputs, result, args.reference, window=args.window)

@@ -20,7 +20,8 @@ from posekit.recognition.scene_gen import SceneObject, render_scene, tilted_came
 from posekit.types.cloud import TriangleMesh
 from posekit.util.progress import Progress, report
 
-__all__ = ["EvaluationResult", "add_error", "adi_error", "evaluate_tilts", "table_layout"]
+__all__ = ["EvaluationResult", "add_error", "adi_error", "evaluate_tilts", "merge_scene_scores", "score_scene",
+           "table_layout"]
 
 
 def add_error(vertices: np.ndarray, T_est: np.ndarray, T_true: np.ndarray) -> float:
@@ -90,37 +91,64 @@ class EvaluationResult:
         return sum(self.adi_ok.values())
 
 
+def score_scene(meshes: dict[str, TriangleMesh], db: ViewDatabase, config: RecognitionConfig | None, tilt: float,
+                index: int, *, distance: float = 0.9, match_distance: float = 0.05, add_fraction: float = 0.1,
+                seed: int = 0) -> dict:
+    """Render scene number ``index`` (noise seeded by ``(seed, index)``) at camera ``tilt`` (deg),
+    recognise it and score every object: ``{"time_s", "objects": {name: {"predicted", "add_m",
+    "adi_m", "mse_m2", "add_ok", "adi_ok"}}}`` (errors only for correct detections)."""
+    import time
+
+    diam = {o["name"]: o["diameter_m"] for o in db.objects}
+    sc = render_scene(table_layout(meshes), tilted_camera(tilt, distance=distance),
+                      rng=np.random.default_rng([seed, index]))
+    t0 = time.perf_counter()
+    r = recognize(sc.points, db, config)
+    out: dict = {"tilt_deg": float(tilt), "index": int(index), "time_s": time.perf_counter() - t0, "objects": {}}
+    for name, Tg in sc.T_camera_object.items():
+        near = sorted((d for d in r.detections
+                       if np.linalg.norm(d.T_camera_object[:3, 3] - Tg[:3, 3]) < match_distance),
+                      key=lambda d: np.linalg.norm(d.T_camera_object[:3, 3] - Tg[:3, 3]))
+        pred = near[0].object_name if near else "missed"
+        entry: dict = {"predicted": pred}
+        if pred == name:
+            v = np.asarray(meshes[name].vertices)
+            e, e_s = add_error(v, near[0].T_camera_object, Tg), adi_error(v, near[0].T_camera_object, Tg)
+            entry.update({"add_m": e, "adi_m": e_s, "mse_m2": float(near[0].mse),
+                          "add_ok": bool(e < add_fraction * diam.get(name, np.inf)),
+                          "adi_ok": bool(e_s < add_fraction * diam.get(name, np.inf))})
+        out["objects"][name] = entry
+    return out
+
+
+def merge_scene_scores(names: list[str], scores: list[dict]) -> EvaluationResult:
+    """Sum per-scene scores (in the given order) into one :class:`EvaluationResult`."""
+    res = EvaluationResult(names, {n: {} for n in names}, {n: [] for n in names}, {n: [] for n in names},
+                           {n: 0 for n in names}, {n: [] for n in names}, {n: 0 for n in names})
+    for sc in scores:
+        res.times.append(sc["time_s"])
+        for name, e in sc["objects"].items():
+            pred = e["predicted"]
+            res.confusion[name][pred] = res.confusion[name].get(pred, 0) + 1
+            if pred == name:
+                res.add[name].append(e["add_m"])
+                res.mse[name].append(e["mse_m2"])
+                res.add_ok[name] += int(e["add_ok"])
+                res.adi[name].append(e["adi_m"])
+                res.adi_ok[name] += int(e["adi_ok"])
+    return res
+
+
 def evaluate_tilts(meshes: dict[str, TriangleMesh], db: ViewDatabase, config: RecognitionConfig | None = None,
                    tilts: tuple[float, ...] = (-45, -30, -15, 0, 15), *, distance: float = 0.9,
                    match_distance: float = 0.05, add_fraction: float = 0.1, seed: int = 0,
                    progress: Progress | None = None) -> EvaluationResult:
-    """Render one table scene per tilt, recognise it and score it (see the module notes).
+    """Render one table scene per tilt, recognise it and score it (see the module notes and
+    :func:`score_scene`; ``posekit eval-recognition`` runs the scenes as batch tasks).
     ``meshes``: name → mesh in metres (names as in the database)."""
-    import time
-
-    names = list(meshes)
-    diam = {o["name"]: o["diameter_m"] for o in db.objects}
-    res = EvaluationResult(names, {n: {} for n in names}, {n: [] for n in names}, {n: [] for n in names},
-                           {n: 0 for n in names}, {n: [] for n in names}, {n: 0 for n in names})
-    layout = table_layout(meshes)
+    scores = []
     for k, tilt in enumerate(tilts):
-        sc = render_scene(layout, tilted_camera(tilt, distance=distance), rng=np.random.default_rng([seed, k]))
-        t0 = time.perf_counter()
-        r = recognize(sc.points, db, config)
-        res.times.append(time.perf_counter() - t0)
-        for name, Tg in sc.T_camera_object.items():
-            near = sorted((d for d in r.detections
-                           if np.linalg.norm(d.T_camera_object[:3, 3] - Tg[:3, 3]) < match_distance),
-                          key=lambda d: np.linalg.norm(d.T_camera_object[:3, 3] - Tg[:3, 3]))
-            pred = near[0].object_name if near else "missed"
-            res.confusion[name][pred] = res.confusion[name].get(pred, 0) + 1
-            if pred == name:
-                e = add_error(np.asarray(meshes[name].vertices), near[0].T_camera_object, Tg)
-                res.add[name].append(e)
-                res.mse[name].append(near[0].mse)
-                res.add_ok[name] += int(e < add_fraction * diam.get(name, np.inf))
-                e_s = adi_error(np.asarray(meshes[name].vertices), near[0].T_camera_object, Tg)
-                res.adi[name].append(e_s)
-                res.adi_ok[name] += int(e_s < add_fraction * diam.get(name, np.inf))
+        scores.append(score_scene(meshes, db, config, tilt, k, distance=distance, match_distance=match_distance,
+                                  add_fraction=add_fraction, seed=seed))
         report(progress, k + 1, len(tilts))
-    return res
+    return merge_scene_scores(list(meshes), scores)

@@ -1,0 +1,109 @@
+"""``posekit eval-slam``: one task per laser log — read it, run SLAM, score it against a
+GMapping-corrected reference log when one is given — and the summary over all logs."""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from posekit.config import load_config
+from posekit.errors import DataError
+from posekit.geometry.se2 import xytheta_from_se2
+from posekit.slam import SlamConfig, run_slam
+from posekit.util.progress import Progress
+
+__all__ = ["eval_slam_task", "load_log_inputs", "parse_log_spec", "score_slam", "summarize"]
+
+
+def parse_log_spec(spec: str) -> tuple[Path, Path | None]:
+    """``LOG`` or ``LOG=REFERENCE`` → paths."""
+    log, sep, ref = spec.partition("=")
+    if sep and not ref:
+        raise DataError(f"{spec!r}: expected LOG or LOG=REFERENCE_LOG")
+    return Path(log), (Path(ref) if ref else None)
+
+
+def load_log_inputs(path: str | os.PathLike[str], *, fmt: str | None = None, odometry: str = "auto",
+                    first: int = 0, limit: int | None = None, progress: Progress | None = None):
+    """Read a laser log of any registered format into odometry inputs cut to ``first``/``limit``;
+    returns ``(format spec, laserlog, inputs)``."""
+    from posekit.io.registry import detect, get_format
+    from posekit.odometry import odometry_inputs
+
+    p = Path(path)
+    if not p.is_file():
+        raise DataError(f"{p}: log file not found")
+    spec = get_format(fmt) if fmt else detect(p, kind="laserlog")
+    if "laserlog" not in spec.readers:
+        raise DataError(f"{p}: format {spec.name} holds no laser scans")
+    laserlog = spec.readers["laserlog"](p, progress=progress)
+    inputs = odometry_inputs(laserlog, odometry=odometry)
+    inputs = inputs.subset(first, None if limit is None else first + limit)
+    if len(inputs) == 0:
+        raise DataError(f"{p}: no scans left after first {first}, limit {limit}")
+    return spec, laserlog, inputs
+
+
+def score_slam(inputs, result, reference: str | os.PathLike[str], *, window: float = 20.0) -> dict[str, Any]:
+    """Kümmerle relation error and loop-closure precision/recall of ``result`` against the
+    GMapping-corrected log ``reference`` (see :mod:`posekit.slam.evaluate`)."""
+    from posekit.eval.trajectory_metrics import relation_error
+    from posekit.io.carmen import read_carmen
+    from posekit.slam.evaluate import closure_truth, reference_from_corrected
+
+    n = len(result.times)
+    ref = reference_from_corrected(inputs.scans[:n], inputs.times[:n], read_carmen(reference), window=window)
+    r = relation_error(result.trajectory(), ref.relations, max_difference=1e-6, missing="skip")
+    return {"reference": str(reference), "relations": len(r.used), "window_s": window,
+            "matched_reference_keyframes": len(ref.raw_index),
+            "trans_mean": r.translation.mean, "trans_std": r.translation.std,
+            "rot_mean_deg": float(np.degrees(r.rotation.mean)), "rot_std_deg": float(np.degrees(r.rotation.std)),
+            "closures": closure_truth(result, ref, scans=inputs.scans)}
+
+
+def eval_slam_task(log: str, reference: str | None, config: dict[str, Any], odometry: str = "auto",
+                   first: int = 0, limit: int | None = None, window: float = 20.0) -> dict[str, Any]:
+    """Task: SLAM over one log and its scores; returns metrics and the trajectory arrays."""
+    cfg = load_config(SlamConfig, config)
+    if reference is not None and not Path(reference).is_file():
+        raise DataError(f"{reference}: reference log not found (given for {log})")
+    t0, c0 = time.perf_counter(), time.process_time()
+    spec, _, inputs = load_log_inputs(log, odometry=odometry, first=first, limit=limit)
+    result = run_slam(inputs, cfg)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    traj = result.trajectory()
+    out: dict[str, Any] = {
+        "log": log, "format": spec.name, "odometry_source": inputs.odometry_source, "scans": len(result.times),
+        "keyframes": len(result.keyframes), "closures_in_graph": len(result.loop_closures),
+        "slam_wall_s": wall, "slam_cpu_s": cpu, "input_bytes": Path(log).stat().st_size,
+        "times": np.asarray(traj.timestamps, dtype=np.float64), "poses_xytheta": xytheta_from_se2(traj.poses),
+    }
+    if reference is not None:
+        out["evaluation"] = score_slam(inputs, result, reference, window=window)
+    return out
+
+
+SUMMARY_KEYS = ("scans", "keyframes", "closures_in_graph", "slam_wall_s", "slam_cpu_s")
+
+
+def summarize(values: list[dict[str, Any]]) -> dict[str, Any]:
+    """Per-log rows and their means (relation error and closures only over scored logs)."""
+    rows = []
+    for v in values:
+        row = {k: v[k] for k in ("log", "format", "odometry_source", *SUMMARY_KEYS)}
+        ev = v.get("evaluation")
+        if ev:
+            row.update({"reference": ev["reference"], "relations": ev["relations"], "trans_mean": ev["trans_mean"],
+                        "trans_std": ev["trans_std"], "rot_mean_deg": ev["rot_mean_deg"],
+                        "closure_precision": ev["closures"]["precision"], "closure_recall": ev["closures"]["recall"]})
+        rows.append(row)
+    mean = {k: float(np.mean([r[k] for r in rows])) for k in SUMMARY_KEYS}
+    for k in ("trans_mean", "rot_mean_deg", "closure_precision", "closure_recall"):
+        vals = [r[k] for r in rows if r.get(k) is not None]
+        if vals:
+            mean[k] = float(np.mean(vals))
+    return {"logs": rows, "mean": mean, "total_slam_cpu_s": float(sum(r["slam_cpu_s"] for r in rows))}

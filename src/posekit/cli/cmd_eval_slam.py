@@ -1,0 +1,127 @@
+"""``posekit eval-slam LOG[=REFERENCE]...``: SLAM over many logs as a batch, one summary."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from posekit.cli.batch_options import (
+    BatchProgress,
+    add_executor_arguments,
+    executor_from_args,
+    print_failures,
+)
+from posekit.cli.common import add_subcommand, console
+
+EXAMPLES = """\
+  posekit eval-slam intel.clf.bz2=radish_corrected/intel-corrected.log.gz fr079.clf.bz2
+  posekit eval-slam ../shared/data/laser/radish_corrected/*.log.gz --limit 1000 --workers 2
+  posekit eval-slam logs/*.clf --executor ray --address auto --set loop.min_score=0.65
+One task per log (read, local-map odometry, loop closure, pose graph; scored with the Kümmerle
+relation metric and loop-closure precision/recall when LOG=REFERENCE names its GMapping-corrected
+log).  Writes summary.json, summary.csv and one trajectory per log (<name>.tum) to
+DIR/eval-slam/<time>/.  Finished logs are kept until the summary is written: after a failure,
+fix the input and rerun the same command with --resume.
+"""
+
+
+def register(subparsers) -> None:
+    parser = add_subcommand(
+        subparsers, "eval-slam", help="SLAM over many laser logs (process pool or Ray), one summary",
+        description="Run posekit slam over each log as an independent task and summarise accuracy, loop "
+                    "closures and time over all of them.",
+        examples=EXAMPLES,
+    )
+    parser.add_argument("logs", nargs="+", metavar="LOG[=REFERENCE]",
+                        help="laser logs; LOG=REF scores LOG against the corrected log REF")
+    parser.add_argument("--odometry", choices=["auto", "odom", "ticks", "scan", "none"], default="auto")
+    parser.add_argument("--config", type=Path, metavar="YAML", help="SLAM settings file")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="override one SLAM setting (repeatable)")
+    parser.add_argument("--first", type=int, default=0, metavar="N", help="skip the first N scans of each log")
+    parser.add_argument("--limit", type=int, default=None, metavar="N", help="at most N scans of each log")
+    parser.add_argument("--window", type=float, default=20.0, help="time window (s) of the reference relations")
+    parser.add_argument("--out", type=Path, default=Path("results"), metavar="DIR", help="results root")
+    add_executor_arguments(parser)
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import shutil
+
+    from posekit.batch import Task, TaskStore, run_batch
+    from posekit.batch.slam_tasks import parse_log_spec, summarize
+    from posekit.batch.store import fingerprint
+    from posekit.batch.train_tasks import _file_id
+    from posekit.cli.cmd_slam import _settings
+    from posekit.config import config_to_dict
+    from posekit.errors import DataError
+    from posekit.io.tum import write_tum
+    from posekit.results import ResultsDir
+    from posekit.types.trajectory import Trajectory
+
+    cfg = config_to_dict(_settings(args))
+    specs = [(log.absolute(), None if ref is None else ref.absolute())  # workers may run elsewhere
+             for log, ref in map(parse_log_spec, args.logs)]
+    names = [p.name for p, _ in specs]
+    if len(set(names)) != len(names):
+        raise DataError(f"log file names must be unique (they name the outputs); repeated: "
+                        f"{sorted({n for n in names if names.count(n) > 1})}")
+    settings = {"config": cfg, "odometry": args.odometry, "first": args.first, "limit": args.limit,
+                "window": args.window}
+    fp = fingerprint(settings)
+    work = args.out / "eval-slam" / f".tasks-{fp}"
+    store = TaskStore(work, command="eval-slam", fingerprint=fp, resume=args.resume)
+    tasks = []
+    for i, (log, ref) in enumerate(specs):
+        key = f"log-{i:04d}-{fingerprint([_file_id(log), _file_id(ref) if ref else None])[:8]}"
+        tasks.append(Task(key, "posekit.batch.slam_tasks:eval_slam_task",
+                          {"log": str(log), "reference": None if ref is None else str(ref), **settings},
+                          label=str(log)))
+    out = console()
+    with executor_from_args(args) as executor, BatchProgress(args) as bar:
+        report = run_batch(executor, tasks, store=store, retries=args.retries,
+                           on_update=lambda s: bar("logs", s))
+        where = f"{executor.name} x{executor.workers}"
+    if not report.complete:
+        print_failures(out, report.failure_records(), work)
+        out.print(f"[bold red]{len(report.failures)} of {len(tasks)} log(s) failed; no summary written")
+        return 1
+    values = [report.values[t.key] for t in tasks]
+    summary = summarize(values)
+    res = ResultsDir.create(args.out, "eval-slam")
+    res.write_config(_settings(args))
+    for (log, _), v in zip(specs, values):
+        write_tum(Trajectory.from_xytheta(v["times"], v["poses_xytheta"]), res.file(f"{log.name}.tum"))
+    res.write_json("summary.json", {"executor": where, "resumed": report.resumed, **summary})
+    cols = list(dict.fromkeys(k for r in summary["logs"] for k in r))
+    res.write_text("summary.csv", ",".join(cols) + "\n" + "".join(
+        ",".join("" if r.get(c) is None else str(r.get(c)) for c in cols) + "\n" for r in summary["logs"]))
+    res.finish("complete")
+    shutil.rmtree(work, ignore_errors=True)
+    _print_table(out, summary)
+    out.print(f"{len(tasks)} logs on {where}{f' ({report.resumed} resumed)' if report.resumed else ''}; "
+              f"results in {res.path}")
+    return 0
+
+
+def _print_table(out, summary: dict) -> None:
+    from rich.table import Table
+
+    table = Table(title="eval-slam")
+    cols = [("log", "log"), ("scans", "scans"), ("keyframes", "keyframes"), ("closures", "closures_in_graph"),
+            ("trans err (m)", "trans_mean"), ("rot err (deg)", "rot_mean_deg"), ("precision", "closure_precision"),
+            ("recall", "closure_recall"), ("cpu (s)", "slam_cpu_s")]
+    for title, _ in cols:
+        table.add_column(title, justify="left" if title == "log" else "right")
+
+    def fmt(v):
+        if v is None:
+            return "-"
+        return f"{v:.3f}" if isinstance(v, float) else str(v)
+
+    for r in summary["logs"]:
+        table.add_row(Path(r["log"]).name, *[fmt(r.get(k)) for _, k in cols[1:]])
+    m = summary["mean"]
+    table.add_row("[bold]mean", *[fmt(m.get(k)) for _, k in cols[1:]])
+    out.print(table)
