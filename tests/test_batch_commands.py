@@ -181,3 +181,24 @@ def test_unreachable_ray_address_from_the_command_line(shared_data, tmp_path):
                           capture_output=True, text=True, timeout=120, check=False)
     assert proc.returncode == 1
     assert f"cannot reach the Ray cluster at 127.0.0.1:{port}" in proc.stderr
+
+
+def test_eval_recognition_on_a_recorded_scene(shared_data, tmp_path):
+    model = shared_data("clouds/pcl_test/milk.pcd")
+    scene = shared_data("clouds/pcl_test/milk_cartoon_all_small_clorox.pcd")
+    cfg = tmp_path / "training.yaml"
+    cfg.write_text("kind: faces\nlevel: 0\n")
+    db = tmp_path / "milk.npz"
+    assert main(["-q", "train", str(model), "--config", str(cfg), "-o", str(db), "--workers", "2"]) == 0
+    truth = tmp_path / "truth.yaml"  # the model was cut out of this very scene: identity
+    truth.write_text("milk: [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]\n")
+    assert main(["-q", "eval-recognition", str(model), "--db", str(db), "--scene", f"{scene}={truth}",
+                 "--out", str(tmp_path / "o"), "--workers", "1"]) == 0
+    ev = json.loads((tmp_path / "o/eval-recognition/latest/evaluation.json").read_text())
+    assert ev["scenes"] == 1 and ev["correct"] == 1 and ev["confusion"] == {"milk": {"milk": 1}}
+    assert ev["add_m"]["milk"][0] < 1e-3  # ADD below a millimetre on the real Kinect scene
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("milk: [[1, 0, 0], [0, 1, 0]]\n")
+    assert main(["eval-recognition", str(model), "--db", str(db), "--scene", f"{scene}={bad}",
+                 "--out", str(tmp_path / "o2")]) == 1
+    assert not (tmp_path / "o2").exists()

@@ -167,8 +167,13 @@ class Executor(ABC):
     def __enter__(self) -> Executor:  # noqa: PYI034
         return self
 
-    def __exit__(self, *exc: object) -> None:
+    def __exit__(self, exc_type: type[BaseException] | None, *exc: object) -> None:
+        if exc_type is not None and issubclass(exc_type, KeyboardInterrupt):
+            self.abort()
         self.close()
+
+    def abort(self) -> None:
+        """Stop the tasks in flight now (Ctrl-C); finished results are already stored."""
 
     # the loop --------------------------------------------------------------------------------
     def run(self, tasks: Sequence[Task], *, retries: int = 2,
@@ -283,6 +288,13 @@ class LocalExecutor(Executor):
         if self._pool is not None:
             self._pool.shutdown(wait=False, cancel_futures=True)
         self._start()
+
+    def abort(self) -> None:
+        if self._pool is not None:
+            for proc in list(getattr(self._pool, "_processes", {}).values()):
+                proc.terminate()
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            self._pool = None
 
     def close(self) -> None:
         if self._pool is not None:

@@ -15,25 +15,83 @@ from posekit.recognition.evaluate import score_scene
 from posekit.recognition.pipeline_config import RecognitionConfig
 from posekit.types.cloud import UNIT_SCALE_TO_M, TriangleMesh
 
-__all__ = ["eval_scene_task", "load_eval_meshes"]
+__all__ = ["eval_recorded_scene_task", "eval_scene_task", "load_eval_meshes", "read_truth"]
 
 
-def load_eval_meshes(models: list[str], db: ViewDatabase, units: str | None = None) -> dict[str, TriangleMesh]:
-    """The meshes a database was trained on, in metres, by the database's object names."""
+def load_eval_meshes(models: list[str], db: ViewDatabase, units: str | None = None, *,
+                     points_ok: bool = False) -> dict[str, TriangleMesh | np.ndarray]:
+    """The models a database was trained on, in metres, by the database's object names: meshes
+    (the scene generator renders surfaces), or with ``points_ok`` also point models as (N, 3)
+    arrays (enough to score recorded scenes)."""
     from posekit.recognition.model_files import read_model
 
-    meshes = {}
+    meshes: dict[str, TriangleMesh | np.ndarray] = {}
     for p in models:
         if not Path(p).is_file():
             raise DataError(f"{p}: model file not found")
         m = read_model(p, units=units)
-        if not isinstance(m.geometry, TriangleMesh):
-            raise DataError(f"{p}: eval-recognition needs meshes (the scene generator renders surfaces)")
         if m.name not in db.object_names:
             raise DataError(f"{p}: object {m.name!r} is not in the database (has {db.object_names})")
         scale = UNIT_SCALE_TO_M[next(o["units"] for o in db.objects if o["name"] == m.name)]
-        meshes[m.name] = TriangleMesh(np.asarray(m.geometry.vertices) * scale, m.geometry.faces)
+        if isinstance(m.geometry, TriangleMesh):
+            meshes[m.name] = TriangleMesh(np.asarray(m.geometry.vertices) * scale, m.geometry.faces)
+        elif points_ok:
+            meshes[m.name] = m.geometry.xyz[m.geometry.finite_mask()] * scale
+        else:
+            raise DataError(f"{p}: generated scenes need meshes (the scene generator renders surfaces)")
     return meshes
+
+
+def read_truth(path: str | Path) -> dict[str, np.ndarray]:
+    """Ground truth of a recorded scene: a YAML mapping object name → 4×4 ``T_camera_object`` (m)."""
+    import yaml
+
+    from posekit.errors import FormatError
+
+    p = Path(path)
+    try:
+        data = yaml.safe_load(p.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise DataError(f"{p}: cannot read the ground-truth file ({exc.strerror})") from exc
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        raise FormatError(p, f"not valid YAML ({exc})", line=mark.line + 1 if mark else None) from exc
+    if not isinstance(data, dict) or not data:
+        raise FormatError(p, "expected a mapping of object name -> 4x4 T_camera_object (metres)")
+    out = {}
+    for name, T in data.items():
+        a = np.asarray(T, dtype=np.float64) if isinstance(T, list) else np.zeros(0)
+        if a.shape != (4, 4) or not np.allclose(a[3], [0, 0, 0, 1]):
+            raise FormatError(p, f"object {name!r}: expected a 4x4 rigid transform (last row 0 0 0 1)")
+        out[str(name)] = a
+    return out
+
+
+def eval_recorded_scene_task(db: str, models: list[str], units: str | None, config: dict[str, Any], scene: str,
+                             truth: str) -> dict[str, Any]:
+    """Task: recognise a recorded scene (any point-cloud file) and score it against ``truth``."""
+    import time
+
+    from posekit.io.registry import detect
+    from posekit.recognition.evaluate import score_detections
+    from posekit.recognition.recognize import recognize
+
+    for f in (db, scene, truth):
+        if not Path(f).is_file():
+            raise DataError(f"{f}: file not found")
+    database = load_database(db)
+    models_m = load_eval_meshes(models, database, units, points_ok=True)
+    gt = read_truth(truth)
+    unknown = sorted(set(gt) - set(models_m))
+    if unknown:
+        raise DataError(f"{truth}: objects {unknown} have no model among the given ones ({sorted(models_m)})")
+    cloud = detect(scene, kind="pointcloud").readers["pointcloud"](scene)
+    t0 = time.perf_counter()
+    r = recognize(cloud.xyz[cloud.finite_mask()], database, load_config(RecognitionConfig, config))
+    seconds = time.perf_counter() - t0
+    verts = {n: (np.asarray(m.vertices) if isinstance(m, TriangleMesh) else m) for n, m in models_m.items()}
+    objects = score_detections(r.detections, gt, verts, {o["name"]: o["diameter_m"] for o in database.objects})
+    return {"scene": scene, "time_s": seconds, "objects": objects}
 
 
 def eval_scene_task(db: str, models: list[str], units: str | None, config: dict[str, Any], tilt: float,
@@ -43,5 +101,5 @@ def eval_scene_task(db: str, models: list[str], units: str | None, config: dict[
         raise DataError(f"{db}: database file not found")
     database = load_database(db)
     cfg = load_config(RecognitionConfig, config)
-    return score_scene(load_eval_meshes(models, database, units), database, cfg, tilt, index,
+    return score_scene(load_eval_meshes(models, database, units), database, cfg, tilt, index,  # type: ignore[arg-type]
                        distance=distance, seed=seed)

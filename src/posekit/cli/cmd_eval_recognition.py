@@ -17,6 +17,7 @@ EXAMPLES = """\
   posekit eval-recognition obj_000001.ply obj_000005.ply --units mm --db lmo.db.npz
   posekit eval-recognition *.ply --units mm --db lmo.db.npz --config pipeline.yaml --tilts -45 0 15
   posekit eval-recognition *.ply --units mm --db lmo.db.npz --repeats 4 --executor ray --address auto
+  posekit eval-recognition milk.pcd --db milk.db.npz --scene milk_cartoon_all_small_clorox.pcd=milk_truth.yaml
 The models are placed on a table, rendered at each camera tilt with structured-light noise,
 recognised, and scored: confusion matrix (rows truth, columns prediction) and ADD / MSE.
 The scenes (tilts x repeats, each repeat with its own noise) are independent tasks on a process
@@ -35,7 +36,11 @@ def register(subparsers) -> None:
     parser.add_argument("--db", type=Path, required=True, metavar="DB")
     parser.add_argument("--units", choices=["m", "cm", "mm"], default=None, help="model units (default from file)")
     parser.add_argument("--config", type=Path, metavar="YAML", help="RecognitionConfig settings")
-    parser.add_argument("--tilts", type=float, nargs="+", default=[-45, -30, -15, 0, 15], metavar="DEG")
+    parser.add_argument("--tilts", type=float, nargs="+", default=None, metavar="DEG",
+                        help="camera tilts of the generated scenes (default -45 -30 -15 0 15; none with --scene)")
+    parser.add_argument("--scene", action="append", default=[], metavar="CLOUD=TRUTH.yaml",
+                        help="a recorded scene (PCD/PLY) and its ground truth: YAML object name -> 4x4 "
+                             "T_camera_object in metres (repeatable)")
     parser.add_argument("--repeats", type=int, default=1, metavar="N", help="scenes per tilt (default 1)")
     parser.add_argument("--seed", type=int, default=0, help="noise seed of the scenes")
     parser.add_argument("--out", type=Path, default=Path("results"), metavar="DIR", help="results root")
@@ -51,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
     from rich.table import Table
 
     from posekit.batch import Task, TaskStore, run_batch
-    from posekit.batch.recognition_tasks import load_eval_meshes
+    from posekit.batch.recognition_tasks import load_eval_meshes, read_truth
     from posekit.batch.store import fingerprint
     from posekit.batch.train_tasks import _file_id
     from posekit.config import config_to_dict, load_config
@@ -66,8 +71,17 @@ def run(args: argparse.Namespace) -> int:
         raise DataError(f"--repeats must be >= 1, got {args.repeats}")
     db = load_database(args.db)
     models = [str(p.absolute()) for p in args.models]  # absolute: workers may run elsewhere
-    meshes = load_eval_meshes(models, db, args.units)  # fail fast on a bad model before any task runs
-    scenes = [t for t in args.tilts for _ in range(args.repeats)]
+    tilts = args.tilts if args.tilts is not None else ([] if args.scene else [-45, -30, -15, 0, 15])
+    # fail fast on a bad model or truth file before any task runs
+    meshes = load_eval_meshes(models, db, args.units, points_ok=not tilts)
+    recorded = []
+    for item in args.scene:
+        cloud, sep, truth = item.partition("=")
+        if not sep or not cloud or not truth:
+            raise DataError(f"--scene {item!r}: expected CLOUD=TRUTH.yaml")
+        read_truth(truth)
+        recorded.append((Path(cloud).absolute(), Path(truth).absolute()))
+    scenes = [t for t in tilts for _ in range(args.repeats)]
     settings = {"db": _file_id(args.db), "models": [_file_id(p) for p in args.models], "units": args.units,
                 "config": config_to_dict(cfg), "seed": args.seed}
     fp = fingerprint(settings)
@@ -77,6 +91,11 @@ def run(args: argparse.Namespace) -> int:
                   {"db": str(args.db.absolute()), "models": models, "units": args.units, "config": config_to_dict(cfg),
                    "tilt": float(tilt), "index": k, "seed": args.seed}, label=f"tilt {tilt:g} deg, scene {k}")
              for k, tilt in enumerate(scenes)]
+    tasks += [Task(f"recorded-{k:04d}-{fingerprint([_file_id(c), _file_id(t)])[:8]}",
+                   "posekit.batch.recognition_tasks:eval_recorded_scene_task",
+                   {"db": str(args.db.absolute()), "models": models, "units": args.units,
+                    "config": config_to_dict(cfg), "scene": str(c), "truth": str(t)}, label=str(c))
+              for k, (c, t) in enumerate(recorded)]
     with executor_from_args(args) as executor, BatchProgress(args) as bar:
         report = run_batch(executor, tasks, store=store, retries=args.retries, on_update=lambda s: bar("scenes", s))
     out = console()
@@ -105,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
     out.print(pose)
     res = ResultsDir.create(args.out, "eval-recognition")
     res.write_config(cfg)
-    res.write_json("evaluation.json", {"tilts": args.tilts, "repeats": args.repeats, "seed": args.seed,
+    res.write_json("evaluation.json", {"tilts": tilts, "recorded_scenes": [str(c) for c, _ in recorded], "repeats": args.repeats, "seed": args.seed,
                                        "scenes": len(tasks), "correct": ev.n_correct,
                                        "objects_scored": ev.n_scenes_objects,
                                        "correct_fraction": ev.n_correct / max(ev.n_scenes_objects, 1),

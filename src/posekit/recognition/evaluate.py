@@ -20,7 +20,7 @@ from posekit.recognition.scene_gen import SceneObject, render_scene, tilted_came
 from posekit.types.cloud import TriangleMesh
 from posekit.util.progress import Progress, report
 
-__all__ = ["EvaluationResult", "add_error", "adi_error", "evaluate_tilts", "merge_scene_scores", "score_scene",
+__all__ = ["EvaluationResult", "add_error", "adi_error", "evaluate_tilts", "merge_scene_scores", "score_detections", "score_scene",
            "table_layout"]
 
 
@@ -91,34 +91,47 @@ class EvaluationResult:
         return sum(self.adi_ok.values())
 
 
-def score_scene(meshes: dict[str, TriangleMesh], db: ViewDatabase, config: RecognitionConfig | None, tilt: float,
-                index: int, *, distance: float = 0.9, match_distance: float = 0.05, add_fraction: float = 0.1,
-                seed: int = 0) -> dict:
-    """Render scene number ``index`` (noise seeded by ``(seed, index)``) at camera ``tilt`` (deg),
-    recognise it and score every object: ``{"time_s", "objects": {name: {"predicted", "add_m",
-    "adi_m", "mse_m2", "add_ok", "adi_ok"}}}`` (errors only for correct detections)."""
-    import time
-
-    diam = {o["name"]: o["diameter_m"] for o in db.objects}
-    sc = render_scene(table_layout(meshes), tilted_camera(tilt, distance=distance),
-                      rng=np.random.default_rng([seed, index]))
-    t0 = time.perf_counter()
-    r = recognize(sc.points, db, config)
-    out: dict = {"tilt_deg": float(tilt), "index": int(index), "time_s": time.perf_counter() - t0, "objects": {}}
-    for name, Tg in sc.T_camera_object.items():
-        near = sorted((d for d in r.detections
+def score_detections(detections, truth: dict[str, np.ndarray], vertices: dict[str, np.ndarray],
+                     diameters: dict[str, float], *, match_distance: float = 0.05,
+                     add_fraction: float = 0.1) -> dict[str, dict]:
+    """Score recognised ``detections`` against ground truth ``truth`` (name → ``T_camera_object``):
+    per object ``{"predicted", "add_m", "adi_m", "mse_m2", "add_ok", "adi_ok"}`` (errors only for
+    correct detections; ``vertices``: name → (N, 3) model points in metres)."""
+    out: dict[str, dict] = {}
+    for name, Tg in truth.items():
+        near = sorted((d for d in detections
                        if np.linalg.norm(d.T_camera_object[:3, 3] - Tg[:3, 3]) < match_distance),
                       key=lambda d: np.linalg.norm(d.T_camera_object[:3, 3] - Tg[:3, 3]))
         pred = near[0].object_name if near else "missed"
         entry: dict = {"predicted": pred}
         if pred == name:
-            v = np.asarray(meshes[name].vertices)
+            v = vertices[name]
             e, e_s = add_error(v, near[0].T_camera_object, Tg), adi_error(v, near[0].T_camera_object, Tg)
             entry.update({"add_m": e, "adi_m": e_s, "mse_m2": float(near[0].mse),
-                          "add_ok": bool(e < add_fraction * diam.get(name, np.inf)),
-                          "adi_ok": bool(e_s < add_fraction * diam.get(name, np.inf))})
-        out["objects"][name] = entry
+                          "add_ok": bool(e < add_fraction * diameters.get(name, np.inf)),
+                          "adi_ok": bool(e_s < add_fraction * diameters.get(name, np.inf))})
+        out[name] = entry
     return out
+
+
+def score_scene(meshes: dict[str, TriangleMesh], db: ViewDatabase, config: RecognitionConfig | None, tilt: float,
+                index: int, *, distance: float = 0.9, match_distance: float = 0.05, add_fraction: float = 0.1,
+                seed: int = 0) -> dict:
+    """Render scene number ``index`` (noise seeded by ``(seed, index)``) at camera ``tilt`` (deg),
+    recognise it and score every object (:func:`score_detections`):
+    ``{"tilt_deg", "index", "time_s", "objects": {name: {...}}}``."""
+    import time
+
+    sc = render_scene(table_layout(meshes), tilted_camera(tilt, distance=distance),
+                      rng=np.random.default_rng([seed, index]))
+    t0 = time.perf_counter()
+    r = recognize(sc.points, db, config)
+    seconds = time.perf_counter() - t0
+    objects = score_detections(r.detections, sc.T_camera_object,
+                               {n: np.asarray(m.vertices) for n, m in meshes.items()},
+                               {o["name"]: o["diameter_m"] for o in db.objects},
+                               match_distance=match_distance, add_fraction=add_fraction)
+    return {"tilt_deg": float(tilt), "index": int(index), "time_s": seconds, "objects": objects}
 
 
 def merge_scene_scores(names: list[str], scores: list[dict]) -> EvaluationResult:
