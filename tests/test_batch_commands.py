@@ -202,3 +202,22 @@ def test_eval_recognition_on_a_recorded_scene(shared_data, tmp_path):
     assert main(["eval-recognition", str(model), "--db", str(db), "--scene", f"{scene}={bad}",
                  "--out", str(tmp_path / "o2")]) == 1
     assert not (tmp_path / "o2").exists()
+
+
+def test_model_lists_and_folders(tmp_path):
+    from posekit.batch.train_tasks import collect_models
+    from posekit.errors import DataError
+
+    (tmp_path / "m").mkdir()
+    for n in ("b.ply", "a.obj", "notes.md"):
+        (tmp_path / "m" / n).write_text("x")
+    lst = tmp_path / "models.txt"
+    lst.write_text("# the batch\nm/b.ply\n\nelsewhere/c.pcd  # not there yet\n")
+    got = collect_models([tmp_path / "m", lst])
+    assert got == [tmp_path / "m/a.obj", tmp_path / "m/b.ply", tmp_path / "m/b.ply", tmp_path / "elsewhere/c.pcd"]
+    lst.write_text("m/b.ply\nreadme.md\n")
+    with pytest.raises(DataError, match=r"models.txt:2: 'readme.md' is not a model file"):
+        collect_models([lst])
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(DataError, match="holds no model files"):
+        collect_models([tmp_path / "empty"])

@@ -40,11 +40,25 @@ MODEL_SUFFIXES = (".ply", ".obj", ".stl", ".off", ".pcd")
 
 
 def collect_models(paths: Sequence[str | os.PathLike[str]]) -> list[Path]:
-    """Model files from files and folders (a folder gives its model files, sorted by name).
-    Missing files are kept: their tasks fail and are reported, the others still run."""
+    """Model files from files, folders (their model files, sorted by name) and ``.txt`` lists (one
+    path per line, relative to the list; ``#`` comments).  Missing files are kept: their tasks
+    fail and are reported, the others still run."""
     out: list[Path] = []
     for p in (Path(q).absolute() for q in paths):  # absolute: workers may run elsewhere
-        if p.is_dir():
+        if p.suffix.lower() == ".txt":
+            try:
+                lines = p.read_text(encoding="utf-8").splitlines()
+            except OSError as exc:
+                raise DataError(f"{p}: cannot read the model list ({exc.strerror})") from exc
+            listed = [(i, ln.split("#", 1)[0].strip()) for i, ln in enumerate(lines, 1)]
+            listed = [(i, q) for i, q in listed if q]
+            if not listed:
+                raise DataError(f"{p}: the model list names no files")
+            for i, q in listed:
+                if Path(q).suffix.lower() not in MODEL_SUFFIXES:
+                    raise DataError(f"{p}:{i}: {q!r} is not a model file ({', '.join(MODEL_SUFFIXES)})")
+                out.append((p.parent / q).absolute())
+        elif p.is_dir():
             found = sorted(q for q in p.iterdir() if q.suffix.lower() in MODEL_SUFFIXES and q.is_file())
             if not found:
                 raise DataError(f"{p}: folder holds no model files ({', '.join(MODEL_SUFFIXES)})")

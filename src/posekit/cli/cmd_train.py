@@ -33,7 +33,7 @@ def register(subparsers) -> None:
         examples=EXAMPLES,
     )
     parser.add_argument("models", nargs="+", type=Path, metavar="MODEL|FOLDER",
-                        help="model files, or folders of them (.ply .obj .stl .off .pcd)")
+                        help="model files (.ply .obj .stl .off .pcd), folders of them, or .txt lists of them")
     parser.add_argument("-o", "--output", type=Path, required=True, metavar="DB", help="database file (.npz)")
     parser.add_argument("--units", choices=["auto", "m", "cm", "mm"], default=None,
                         help="model units (default: from the file, else auto: mm when larger than 5 units)")
