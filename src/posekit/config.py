@@ -115,6 +115,32 @@ def _build(cls: type[C], data: Mapping[str, Any], where: str) -> C:
         raise ConfigError(f"{where or cls.__name__}: {exc}") from exc
 
 
+def read_yaml_mapping(path: str | PathLike[str], what: str = "file") -> dict[str, Any] | None:
+    """The top-level mapping of a YAML file (``None`` when empty); errors name the file and line.
+
+    Raises
+    ------
+    ConfigError
+        The file cannot be read, is not valid YAML, or holds something other than a mapping.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read {what} ({exc.strerror})") from exc
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        line = f":{mark.line + 1}" if mark is not None else ""
+        raise ConfigError(f"{path}{line}: invalid YAML ({getattr(exc, 'problem', exc)})") from exc
+    if data is None:
+        return None
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{path}: expected a mapping at the top level of the {what}, got {type(data).__name__}")
+    return dict(data)
+
+
 def load_config(cls: type[C], source: str | PathLike[str] | Mapping[str, Any] | None = None) -> C:
     """Build a config of type ``cls`` from defaults overridden by ``source``.
 
@@ -130,20 +156,9 @@ def load_config(cls: type[C], source: str | PathLike[str] | Mapping[str, Any] | 
     if isinstance(source, Mapping):
         return _build(cls, source, "")
     path = Path(source)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read config file ({exc.strerror})") from exc
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        line = f":{mark.line + 1}" if mark is not None else ""
-        raise ConfigError(f"{path}{line}: invalid YAML ({getattr(exc, 'problem', exc)})") from exc
+    data = read_yaml_mapping(path, "config file")
     if data is None:
         return cls()
-    if not isinstance(data, Mapping):
-        raise ConfigError(f"{path}: expected a mapping of settings at the top level, got {type(data).__name__}")
     try:
         return _build(cls, data, "")
     except ConfigError as exc:

@@ -44,19 +44,12 @@ def load_eval_meshes(models: list[str], db: ViewDatabase, units: str | None = No
 
 def read_truth(path: str | Path) -> dict[str, np.ndarray]:
     """Ground truth of a recorded scene: a YAML mapping object name → 4×4 ``T_camera_object`` (m)."""
-    import yaml
-
+    from posekit.config import read_yaml_mapping
     from posekit.errors import FormatError
 
     p = Path(path)
-    try:
-        data = yaml.safe_load(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise DataError(f"{p}: cannot read the ground-truth file ({exc.strerror})") from exc
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        raise FormatError(p, f"not valid YAML ({exc})", line=mark.line + 1 if mark else None) from exc
-    if not isinstance(data, dict) or not data:
+    data = read_yaml_mapping(p, "ground-truth file")
+    if not data:
         raise FormatError(p, "expected a mapping of object name -> 4x4 T_camera_object (metres)")
     out = {}
     for name, T in data.items():

@@ -35,7 +35,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from posekit.errors import ConfigError, DataError
 
@@ -90,16 +89,12 @@ def _config_class(command: str):
 
 def load_sweep(path: str | os.PathLike[str]) -> SweepSpec:
     """Read and check a sweep file (see the module notes)."""
+    from posekit.config import read_yaml_mapping
+
     p = Path(path)
-    try:
-        data = yaml.safe_load(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ConfigError(f"{p}: cannot read the sweep file ({exc.strerror})") from exc
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        raise ConfigError(f"{p}:{mark.line + 1 if mark else '?'}: not valid YAML ({exc})") from exc
-    if not isinstance(data, dict):
-        raise ConfigError(f"{p}: expected a mapping with command, metric and parameters")
+    data = read_yaml_mapping(p, "sweep file")
+    if data is None:
+        raise ConfigError(f"{p}: the sweep file is empty; it needs command, metric and parameters")
     known = {"command", "args", "config", "metric", "goal", "search", "samples", "seed", "parameters"}
     extra = sorted(set(data) - known)
     if extra:
@@ -130,10 +125,7 @@ def load_sweep(path: str | os.PathLike[str]) -> SweepSpec:
         cpath = Path(data["config"])
         if not cpath.is_absolute():
             cpath = p.parent / cpath
-        try:
-            base = yaml.safe_load(cpath.read_text(encoding="utf-8")) or {}
-        except OSError as exc:
-            raise ConfigError(f"{p}: config file {cpath}: {exc.strerror}") from exc
+        base = read_yaml_mapping(cpath, "settings file") or {}
     spec = SweepSpec(command, args, mfile, mkey, goal, search, int(data.get("samples", 10)), int(data.get("seed", 0)),
                      dict(params), base, str(p))
     _check_parameters(spec, sub)
