@@ -221,3 +221,24 @@ def test_model_lists_and_folders(tmp_path):
     (tmp_path / "empty").mkdir()
     with pytest.raises(DataError, match="holds no model files"):
         collect_models([tmp_path / "empty"])
+
+
+def test_random_search_draws_are_seeded_and_in_range(tmp_path, shared_data):
+    from posekit.batch.sweep import load_sweep, rank_trials, trial_parameters
+
+    log = shared_data("laser/mines_hokuyo/exp1.dat")
+    spec_path = tmp_path / "r.yaml"
+    spec_path.write_text(f"command: slam\nargs: [{log}]\nmetric: metrics.json:keyframes\nsearch: random\n"
+                         "samples: 50\nseed: 3\nparameters:\n  loop.min_score: {low: 0.5, high: 0.8}\n"
+                         "  loop.search_radius: {low: 1, high: 100, log: true}\n  --limit: [100, 200]\n")
+    spec = load_sweep(spec_path)
+    a, b = trial_parameters(spec), trial_parameters(spec)
+    assert a == b and len(a) == 50
+    s = np.array([t["loop.min_score"] for t in a])
+    r = np.array([t["loop.search_radius"] for t in a])
+    assert s.min() >= 0.5 and s.max() <= 0.8 and s.std() > 0.05
+    assert r.min() >= 1 and r.max() <= 100 and np.median(r) < 30  # log-uniform: median near 10
+    assert {t["--limit"] for t in a} == {100, 200}
+    ranked = rank_trials([{"trial": 0, "metric": 2.0}, {"trial": 1, "metric": 1.0}, {"trial": 2, "metric": 1.0}],
+                         "minimize")
+    assert [t["trial"] for t in ranked] == [1, 2, 0]
