@@ -8,18 +8,25 @@ Run::
 Sections: ``optima`` (2D reference optima + time vs GTSAM LM), ``speed3d`` (sphere2500, garage,
 SE-Sync F), ``sesync`` (SE-Sync objective of posekit's optimum vs the published optimum), ``ate``
 (M3500 / ring / ringCity against ground truth), ``robust`` (M3500 and city10000 with 10/30/50 %
-seeded false closures), ``kitti`` (KITTI 00 real closures, every detector setting), ``memory``.
+seeded false closures; ``robust-m3500`` / ``robust-city10000`` for one graph), ``kitti`` (KITTI
+00 real closures, every detector setting), ``memory``.
 GTSAM (``pip install gtsam``, the ``peers`` extra) runs side by side in the same process.
+Timings give wall and CPU time (``time.process_time``) and the 1-minute load average: the
+machine is shared, so compare CPU times when the load is above the core count.  Use
+``OMP_NUM_THREADS=1``.  The fast linear backend is CHOLMOD (``pip install cvxopt``).
 """
 
 from __future__ import annotations
 
+import gc
+import os
+import statistics
 import sys
 import time
 
 import numpy as np
 
-from bench.harness import BenchTable, data_file, optional_peer, peak_memory, time_call
+from bench.harness import BenchTable, data_file, optional_peer, peak_memory
 from posekit.geometry.se2 import se2_from_xytheta
 from posekit.graph.incremental import replay_incremental
 from posekit.graph.init_chain import chain_initialize
@@ -49,6 +56,28 @@ SESYNC = {  # Rosen et al. IJRR 2019, Tables 1-2 (published global optima of F)
 }
 
 
+def _timed(fn, repeat: int = 3) -> dict:
+    """Wall and CPU (``time.process_time``) timings of ``fn()`` after one warm-up run, and the
+    1-minute load average at the end (the machine is shared: compare CPU times when it is busy)."""
+    fn()
+    wall, cpu = [], []
+    for _ in range(repeat):
+        gc.collect()
+        w0, c0 = time.perf_counter(), time.process_time()
+        fn()
+        wall.append(time.perf_counter() - w0)
+        cpu.append(time.process_time() - c0)
+    return {"median_s": statistics.median(wall), "min_s": min(wall), "cpu_median_s": statistics.median(cpu),
+            "cpu_min_s": min(cpu), "runs": repeat, "load1": round(os.getloadavg()[0], 2)}
+
+
+def _run_timed(fn):
+    """``(result, wall_s, cpu_s)`` of one call."""
+    w0, c0 = time.perf_counter(), time.process_time()
+    out = fn()
+    return out, time.perf_counter() - w0, time.process_time() - c0
+
+
 def _gtsam_lm(gtsam, path, is3d: bool):
     """GTSAM LM from readG2o's initial values with a tight prior on pose 0; returns (chi2, iterations)."""
     graph, initial = gtsam.readG2o(str(path), is3d)
@@ -72,25 +101,33 @@ def _gtsam_timing(gtsam, path, is3d, repeat=3):
     def run():
         return gtsam.LevenbergMarquardtOptimizer(graph, initial, gtsam.LevenbergMarquardtParams()).optimize()
 
-    return time_call(run, repeat=repeat, warmup=1)
+    return _timed(run, repeat=repeat)
+
+
+def _backend() -> str:
+    from posekit.graph.linear import available_backends, cholmod_provider
+
+    best = available_backends()[0]
+    return f"cholmod ({cholmod_provider()})" if best == "cholmod" else best
 
 
 def section_optima(gtsam) -> None:
     table = BenchTable("posegraph_optima_2d", description="2D reference optima (SOURCES.md) and time to the optimum; "
-                       "posekit GN from the file's start and LAGO+GN, GTSAM LM side by side (same run)")
+                       "posekit GN from the file's start and LAGO+GN, GTSAM LM side by side (same run), wall and CPU; "
+                       f"linear backend {_backend()}")
     for name, (rel, ref) in OPTIMA_2D.items():
         path = data_file(PG + rel)
         graph = read_g2o(path)
         res = optimize(graph)
-        timing = time_call(lambda: optimize(graph), repeat=3)
+        timing = _timed(lambda g=graph: optimize(g), repeat=3)
         table.add(name, "posekit GN (file init)", timing, chi2=res.chi2_final, reference=ref,
                   rel_error=abs(res.chi2_final - ref) / ref, iterations=res.iterations)
 
-        def lago_gn():
+        def lago_gn(graph=graph):
             return optimize(graph.with_poses(lago_initialize(graph)))
 
         lres = lago_gn()
-        table.add(name, "posekit LAGO+GN", time_call(lago_gn, repeat=3), chi2=lres.chi2_final, reference=ref,
+        table.add(name, "posekit LAGO+GN", _timed(lago_gn, repeat=3), chi2=lres.chi2_final, reference=ref,
                   rel_error=abs(lres.chi2_final - ref) / ref, iterations=lres.iterations)
         if gtsam is not None:
             chi2, its = _gtsam_lm(gtsam, path, False)
@@ -101,26 +138,31 @@ def section_optima(gtsam) -> None:
 
 def section_speed3d(gtsam) -> None:
     table = BenchTable("posegraph_3d", description="3D graphs: chi2 (geodesic residual = GTSAM's convention, "
-                       "and g2o's quaternion-vector residual), SE-Sync F at the result, time vs GTSAM LM")
+                       "and g2o's quaternion-vector residual), SE-Sync F at the result, wall and CPU time vs GTSAM LM "
+                       f"(same run); linear backend {_backend()}")
     for name, rel in (("sphere2500", "sphere2500/sphere2500.g2o"), ("parking garage", "parking_garage/parking-garage.g2o")):
         path = data_file(PG + rel)
         graph = read_g2o(path)
+        if _backend() != "superlu":
+            fallback = SolverOptions(linear_solver="superlu")
+            table.add(name, "posekit GN geodesic, SciPy SuperLU (no fast extra)",
+                      _timed(lambda g=graph, o=fallback: optimize(g, o), repeat=3), chi2=optimize(graph, fallback).chi2_final)
         res = optimize(graph)
-        table.add(name, "posekit GN geodesic (file init)", time_call(lambda: optimize(graph), repeat=2),
+        table.add(name, "posekit GN geodesic (file init)", _timed(lambda g=graph: optimize(g), repeat=3),
                   chi2=res.chi2_final, iterations=res.iterations, sesync_F=sesync_objective(res.graph))
         g2o_res = optimize(graph, SolverOptions(se3_residual="g2o"))
         table.add(name, "posekit GN g2o-residual (file init)", None, chi2=g2o_res.chi2_final,
                   iterations=g2o_res.iterations, time_s=g2o_res.time_s, sesync_F=sesync_objective(g2o_res.graph))
 
-        def chordal_gn():
+        def chordal_gn(graph=graph):
             return optimize(graph.with_poses(chordal_initialize(graph)))
 
         cres = chordal_gn()
-        table.add(name, "posekit chordal+GN", time_call(chordal_gn, repeat=2), chi2=cres.chi2_final,
+        table.add(name, "posekit chordal+GN", _timed(chordal_gn, repeat=3), chi2=cres.chi2_final,
                   iterations=cres.iterations, sesync_F=sesync_objective(cres.graph))
         if gtsam is not None:
             chi2, its = _gtsam_lm(gtsam, path, True)
-            table.add(name, "gtsam LM (file init)", _gtsam_timing(gtsam, path, True, repeat=2), chi2=chi2, iterations=its)
+            table.add(name, "gtsam LM (file init)", _gtsam_timing(gtsam, path, True, repeat=3), chi2=chi2, iterations=its)
     table.finish()
 
 
@@ -164,35 +206,46 @@ def section_ate() -> None:
     table.finish()
 
 
-def section_robust(levels=(0.1, 0.3, 0.5), graphs=("M3500", "city10000"), methods=("dcs", "switchable")) -> None:
+def section_robust(levels=(0.1, 0.3, 0.5), graphs=("M3500", "city10000"),
+                   methods=("dcs", "switchable", "max-mixture", "gnc")) -> None:
     suffix = "" if len(graphs) == 2 and len(levels) == 3 else "_" + "_".join(graphs) + "_" + "_".join(
         str(int(v * 100)) for v in levels)
-    table = BenchTable("posegraph_robust" + suffix, description="seeded random false loop closures (fraction of the correct "
-                       "closures), odometry start; ATE vs the outlier-free solution; time vs the plain L2 solve")
+    table = BenchTable("posegraph_robust" + suffix, description="seeded random false loop closures (fraction of the "
+                       "correct closures, rng seed 1), odometry start, default RobustOptions (consistent seed); ATE vs "
+                       f"ground truth (M3500) or the outlier-free optimum (city10000); time vs the outlier-free L2 solve "
+                       f"(wall and CPU); linear backend {_backend()}")
     files = {"M3500": ("manhattan_M3500/manhattanOlson3500_g2o.g2o", "manhattan_M3500/manhattanOlson3500_nodes_groundTruth.dat"),
              "city10000": ("city10000/city10000.g2o", None)}
     for gname in graphs:
         rel, truth_rel = files[gname]
         graph = read_g2o(data_file(PG + rel))
+        clean_t = _timed(lambda g=graph: optimize(g), repeat=3)
         clean = optimize(graph)
         truth = se2_from_xytheta(np.loadtxt(data_file(PG + truth_rel))) if truth_rel else clean.graph.poses
         clean_ate = pose_graph_ate(clean.graph, truth)["rmse"]
-        table.add(gname, "outlier-free L2", None, time_s=clean.time_s, ate_m=clean_ate,
-                  note="reference: ground truth" if truth_rel else "reference: outlier-free optimum")
+        table.add(gname, "outlier-free L2", clean_t, ate_m=clean_ate, chi2=clean.chi2_final, iterations=clean.iterations,
+                  note="ATE vs ground truth" if truth_rel else "ATE vs the outlier-free optimum")
+        l2_cap = 20 if gname == "M3500" else 3  # L2 only shows the breakage (city: ~2 s per iteration with the fill)
         for level in levels:
             noisy, is_out = add_false_loop_closures(graph, level, rng=np.random.default_rng(1))
             noisy = noisy.with_poses(chain_initialize(noisy.subset_edges(~noisy.is_loop)))
-            plain = optimize(noisy, SolverOptions(max_iterations=20))  # L2 only shows the breakage
             case = f"{gname} +{int(level * 100)}%"
-            table.add(case, "L2 (no robust, <= 20 iterations)", None, time_s=plain.time_s, false_closures=int(is_out.sum()),
-                      ate_m=pose_graph_ate(plain.graph, truth)["rmse"])
-            for method in methods:
-                r = robust_optimize(noisy, RobustOptions(method=method))
+            plain, wall, cpu = _run_timed(lambda g=noisy, c=l2_cap: optimize(g, SolverOptions(max_iterations=c)))
+            table.add(case, f"L2 (no robust, <= {l2_cap} iterations)", None, time_s=wall, cpu_s=cpu,
+                      false_closures=int(is_out.sum()), ate_m=pose_graph_ate(plain.graph, truth)["rmse"],
+                      iterations=plain.iterations, load1=round(os.getloadavg()[0], 2))
+            runs = [(m, RobustOptions(method=m)) for m in methods]
+            if gname == "M3500":
+                runs.append(("gnc, init='given' (plain odometry start)", RobustOptions(method="gnc", init="given")))
+            for name, ropts in runs:
+                r, wall, cpu = _run_timed(lambda g=noisy, o=ropts: robust_optimize(g, o))
                 pr = loop_closure_precision_recall(noisy, r.accepted, ~is_out)
                 ate = pose_graph_ate(r.result.graph, truth)["rmse"]
-                table.add(case, method, None, time_s=r.time_s, time_vs_l2=r.time_s / plain.time_s, ate_m=ate,
-                          ate_vs_clean=ate / clean_ate, precision=pr["precision"], recall=pr["recall"],
-                          iterations=r.inner_iterations)
+                extra = {"ate_vs_clean": ate / clean_ate} if truth_rel else {}
+                table.add(case, name, None, time_s=wall, cpu_s=cpu, time_vs_clean=wall / clean_t["median_s"],
+                          cpu_vs_clean=cpu / clean_t["cpu_median_s"], ate_m=ate, **extra,
+                          chi2_inliers=r.chi2_inliers, precision=pr["precision"], recall=pr["recall"],
+                          iterations=r.inner_iterations, load1=round(os.getloadavg()[0], 2))
     table.finish()
 
 
@@ -217,19 +270,25 @@ def section_kitti(alphas=("0.00", "0.25", "0.50", "0.75", "1.00")) -> None:
         case = f"alpha {alpha} ({int(graph.is_loop.sum())} proposed, {int(correct.sum())} correct)"
         table.add(case, "L2 (no robust)", None, ate_m=pose_graph_ate(plain.graph, truth)["rmse"], time_s=plain.time_s)
         runs = {
-            "switchable (xi=1e4), incremental": lambda: replay_incremental(
-                graph, batch=100, robust=RobustOptions(method="switchable", switch_prior=1e4)),
-            "dcs (phi=1e4), incremental": lambda: replay_incremental(
-                graph, batch=100, robust=RobustOptions(method="dcs", dcs_phi=1e4)),
-            "switchable (xi=1e4), batch from odometry": lambda: robust_optimize(
+            "switchable (xi=1e3), batch from odometry (consistent seed)": lambda start=start: robust_optimize(
+                start, RobustOptions(method="switchable", switch_prior=1e3)),
+            "switchable (xi=1e4), batch from odometry (consistent seed)": lambda start=start: robust_optimize(
                 start, RobustOptions(method="switchable", switch_prior=1e4)),
+            "max-mixture (defaults), batch from odometry (consistent seed)": lambda start=start: robust_optimize(
+                start, RobustOptions(method="max-mixture")),
+            "gnc (defaults), batch from odometry (consistent seed)": lambda start=start: robust_optimize(
+                start, RobustOptions(method="gnc")),
+            "switchable (xi=1e4), incremental": lambda graph=graph: replay_incremental(
+                graph, batch=100, robust=RobustOptions(method="switchable", switch_prior=1e4)),
+            "dcs (phi=1e4), incremental": lambda graph=graph: replay_incremental(
+                graph, batch=100, robust=RobustOptions(method="dcs", dcs_phi=1e4)),
         }
         for name, fn in runs.items():
             r = fn()
             pr = loop_closure_precision_recall(graph, r.accepted, correct)
             ate = pose_graph_ate(r.result.graph, truth)["rmse"]
             table.add(case, name, None, ate_m=ate, ate_vs_reference=ate / ref_ate, precision=pr["precision"],
-                      recall=pr["recall"], time_s=r.time_s)
+                      recall=pr["recall"], time_s=r.time_s, load1=round(os.getloadavg()[0], 2))
     table.finish()
 
 
@@ -258,8 +317,8 @@ def main(argv: list[str]) -> int:
             section_robust()
         elif name == "robust-m3500":
             section_robust(graphs=("M3500",))
-        elif name == "robust-city10":
-            section_robust(levels=(0.1,), graphs=("city10000",))
+        elif name == "robust-city10000":
+            section_robust(graphs=("city10000",))
         elif name == "kitti":
             section_kitti()
         elif name == "memory":

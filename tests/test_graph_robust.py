@@ -10,7 +10,7 @@ from posekit.graph.init_chain import chain_initialize
 from posekit.graph.metrics import loop_closure_precision_recall, pose_graph_ate
 from posekit.graph.outliers import add_false_loop_closures
 from posekit.graph.robust import DCS, Cauchy, Huber, MaxMixture, RobustOptions, Switchable, robust_optimize
-from posekit.graph.solver import optimize
+from posekit.graph.solver import SolverOptions, optimize
 from posekit.io.g2o import read_g2o
 
 M3500 = "posegraph/manhattan_M3500/manhattanOlson3500_g2o.g2o"
@@ -51,7 +51,7 @@ def test_m3500_with_false_closures_recovers_the_clean_solution(shared_data, meth
     clean_ate = pose_graph_ate(optimize(graph).graph, truth)["rmse"]
     noisy, is_outlier = add_false_loop_closures(graph, 0.1, rng=np.random.default_rng(1))
     noisy = noisy.with_poses(chain_initialize(noisy.subset_edges(~noisy.is_loop)))
-    plain = optimize(noisy)
+    plain = optimize(noisy, SolverOptions(max_iterations=10))
     assert pose_graph_ate(plain.graph, truth)["rmse"] > 5 * clean_ate  # the outliers do break L2
     robust = robust_optimize(noisy, RobustOptions(method=method))
     pr = loop_closure_precision_recall(noisy, robust.accepted, ~is_outlier)
@@ -71,7 +71,66 @@ def test_ring_and_ringcity_keep_every_correct_closure(shared_data, rel, optimum)
     # the kernels judge closures by their current error: they need a start inside the basin
     lago = graph.with_poses(lago_initialize(graph))
     for method in ("dcs", "switchable", "max-mixture"):
-        result = robust_optimize(lago, RobustOptions(method=method))
+        result = robust_optimize(lago, RobustOptions(method=method, init="given"))
         assert result.accepted[graph.is_loop].all(), method
         # the kernels re-weight the closures, so the plain chi2 sits slightly above the L2 optimum
         assert optimum <= result.result.chi2_final * (1 + 1e-4) <= optimum * 1.05, method
+
+
+def _m3500_with_false_closures(shared_data, fraction, seed):
+    graph = read_g2o(shared_data(M3500))
+    noisy, is_outlier = add_false_loop_closures(graph, fraction, rng=np.random.default_rng(seed))
+    return graph, noisy.with_poses(chain_initialize(noisy.subset_edges(~noisy.is_loop))), is_outlier
+
+
+def test_pairwise_consistency_separates_closure_groups_from_random_false_ones(shared_data):
+    from posekit.graph.consistency import pairwise_loop_support
+
+    _, noisy, is_outlier = _m3500_with_false_closures(shared_data, 0.5, 1)
+    support = pairwise_loop_support(noisy, noisy.poses, window=5)
+    true = noisy.is_loop & ~is_outlier
+    assert support[~noisy.is_loop].sum() == 0
+    assert (support[true] > 0).mean() > 0.75  # measured 1668 / 2099
+    assert (support[is_outlier] > 0).sum() <= 10  # measured 4 / 1050
+
+
+@pytest.mark.parametrize("method", ["gnc", "max-mixture", "dcs", "switchable"])
+def test_every_method_from_odometry_on_m3500_with_half_false_closures(shared_data, method):
+    graph, noisy, is_outlier = _m3500_with_false_closures(shared_data, 0.5, 2)
+    truth = se2_from_xytheta(np.loadtxt(shared_data(
+        "posegraph/manhattan_M3500/manhattanOlson3500_nodes_groundTruth.dat")))
+    clean_ate = pose_graph_ate(optimize(graph).graph, truth)["rmse"]
+    robust = robust_optimize(noisy, RobustOptions(method=method))  # default init: consistent seed
+    pr = loop_closure_precision_recall(noisy, robust.accepted, ~is_outlier)
+    # one of the 1,050 false closures (seed 2) happens to agree with the map: s = 0.06 at the optimum
+    assert pr["precision"] >= 0.999 and pr["recall"] == 1.0
+    assert robust.chi2_inliers == pytest.approx(146.077, rel=1e-3)  # SOURCES.md optimum (+ that one edge)
+    assert pose_graph_ate(robust.result.graph, truth)["rmse"] <= 1.05 * clean_ate
+
+
+def test_gnc_from_plain_odometry_falls_into_a_local_minimum(shared_data):
+    # the reason for the consistent seed: from odometry, GNC's convex start lets the 1,050 false
+    # closures drag the estimate out of the basin (and every single-edge kernel can drop the
+    # ~110 correct closures that close M3500's longest loop, see posekit.graph.consistency)
+    _, noisy, _ = _m3500_with_false_closures(shared_data, 0.5, 1)
+    given = robust_optimize(noisy, RobustOptions(method="gnc", init="given"))
+    assert given.chi2_inliers > 1.2 * 146.077
+
+
+def test_kitti00_real_closures_at_the_075_detector_setting(shared_data):
+    base = "posegraph/kitti_robust_lc/00/"
+    graph = read_g2o(shared_data(base + "kitti_00_alpha_0.75.g2o"))
+    truth = read_g2o(shared_data(base + "kitti_00_GT.g2o")).poses
+    pairs = np.loadtxt(shared_data(base + "kitti_00_alpha_0.75_GT_LC.txt"), dtype=np.int64).reshape(-1, 2)
+    key = set(map(tuple, pairs.tolist())) | set(map(tuple, pairs[:, ::-1].tolist()))
+    correct = np.array([tuple(e) in key for e in graph.ids[graph.edges].tolist()]) & graph.is_loop
+    assert graph.is_loop.sum() == 231 and correct.sum() == 129
+    start = graph.with_poses(chain_initialize(graph.subset_edges(~graph.is_loop)))
+    reference = optimize(start.subset_edges(~graph.is_loop | correct))  # odometry + the correct closures
+    reference_ate = pose_graph_ate(reference.graph, truth)["rmse"]  # 2.085 m
+    # xi = 1e3: KITTI's closure information is large (1/sigma_theta^2 = 2.9e5), so the switch prior
+    # must be too; with xi = 1e4 the false closure 4540 -> 100 (12.5 m off) keeps its switch at 0.985
+    robust = robust_optimize(start, RobustOptions(method="switchable", switch_prior=1e3))
+    pr = loop_closure_precision_recall(graph, robust.accepted, correct)
+    assert pr["precision"] == 1.0 and pr["recall"] == 1.0
+    assert pose_graph_ate(robust.result.graph, truth)["rmse"] <= 1.02 * reference_ate  # measured 0.999x

@@ -69,11 +69,13 @@ def configure_logging(quiet: bool, verbose: int) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    root = logging.getLogger("posekit")
+    saved = (root.handlers[:], root.level, root.propagate)
     configure_logging(args.quiet, args.verbose)
-    if args.command is None:
-        parser.print_help(sys.stderr)
-        return EXIT_USAGE
     try:
+        if args.command is None:
+            parser.print_help(sys.stderr)
+            return EXIT_USAGE
         return int(args.func(args) or EXIT_OK)
     except PosekitError as exc:
         log.error("%s", exc)
@@ -81,6 +83,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         log.error("interrupted")
         return EXIT_INTERRUPTED
+    finally:  # called in-process (tests, notebooks): leave logging as it was
+        root.handlers[:], root.level, root.propagate = saved
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -37,6 +37,12 @@ def weighted_blocks(res: np.ndarray, Ai: np.ndarray, Aj: np.ndarray, W: np.ndarr
 class NormalEquations:
     """Fixed sparsity pattern of the Hessian of a pose graph.
 
+    The pattern is built on the node-block level (one ``d x d`` block per pair of connected
+    free nodes, ~``d^2`` times fewer keys to sort than entry by entry); every block entry of
+    every edge then has a precomputed position in the CSR ``data`` array.  Entries that touch
+    a fixed node go to one spare slot past the end, so :meth:`assemble` is a single
+    ``np.bincount`` with no masking.
+
     Parameters
     ----------
     num_nodes, d
@@ -53,61 +59,94 @@ class NormalEquations:
                  prior_nodes: np.ndarray, fixed: np.ndarray) -> None:
         self.d = d
         self.num_nodes = num_nodes
+        edge_i = np.asarray(edge_i, dtype=np.int64)
+        edge_j = np.asarray(edge_j, dtype=np.int64)
+        prior_nodes = np.asarray(prior_nodes, dtype=np.int64)
+        free = ~np.asarray(fixed, bool)
+        nv = int(free.sum())
         var = -np.ones(num_nodes, dtype=np.int64)
-        free = ~fixed
-        var[free] = np.arange(int(free.sum()))
+        var[free] = np.arange(nv)
         self.var = var
         self.free = free
-        self.size = int(free.sum()) * d
+        self.size = nv * d
+        vi, vj, vp = var[edge_i], var[edge_j], var[prior_nodes]
+        # block keys (row var, col var): 4 per edge (ii, ij, ji, jj), 1 per prior, 1 per diagonal
+        brow = np.concatenate([np.stack([vi, vi, vj, vj], axis=1).reshape(-1), vp, np.arange(nv)])
+        bcol = np.concatenate([np.stack([vi, vj, vi, vj], axis=1).reshape(-1), vp, np.arange(nv)])
+        valid = (brow >= 0) & (bcol >= 0)
+        keys = np.where(valid, brow * max(nv, 1) + bcol, -1)
+        uniq, block_of = np.unique(keys, return_inverse=True)
+        block_of = block_of.reshape(-1)
+        has_dump = len(uniq) and uniq[0] < 0
+        if has_dump:  # key -1: blocks touching a fixed node
+            uniq = uniq[1:]
+            block_of = block_of - 1
+        urow = uniq // max(nv, 1)
+        ucol = uniq % max(nv, 1)
+        count = np.bincount(urow, minlength=nv)  # blocks per block row
+        first = np.concatenate([[0], np.cumsum(count)])  # first block of each block row
+        local = np.arange(len(uniq)) - first[urow]  # position of a block within its row
+        self.nnz = len(uniq) * d * d
         r = np.arange(d)
-        # edge blocks: (M, 4) row/col nodes
-        a = np.stack([edge_i, edge_i, edge_j, edge_j], axis=1)
-        b = np.stack([edge_i, edge_j, edge_i, edge_j], axis=1)
-        va, vb = var[a], var[b]
-        rows = (va[:, :, None, None] * d + r[:, None]) + 0 * r[None, :]
-        cols = (vb[:, :, None, None] * d + r[None, :]) + 0 * r[:, None]
-        valid = ((va >= 0) & (vb >= 0))[:, :, None, None] & np.ones((1, 1, d, d), bool)
-        pv = var[prior_nodes]
-        prow = (pv[:, None, None] * d + r[:, None]) + 0 * r[None, :]
-        pcol = (pv[:, None, None] * d + r[None, :]) + 0 * r[:, None]
-        pvalid = (pv >= 0)[:, None, None] & np.ones((1, d, d), bool)
-        self.edge_valid = valid.reshape(-1)
-        self.prior_valid = pvalid.reshape(-1)
-        all_rows = np.concatenate([rows.reshape(-1)[self.edge_valid], prow.reshape(-1)[self.prior_valid],
-                                   np.arange(self.size)])
-        all_cols = np.concatenate([cols.reshape(-1)[self.edge_valid], pcol.reshape(-1)[self.prior_valid],
-                                   np.arange(self.size)])
-        keys = all_rows * max(self.size, 1) + all_cols
-        uniq, inverse = np.unique(keys, return_inverse=True)
-        self.nnz = len(uniq)
-        self.inverse = inverse
-        n_entries = len(keys) - self.size
-        self.entry_index = inverse[:n_entries]
-        self.diag_index = inverse[n_entries:]
-        urows = uniq // max(self.size, 1)
-        self.indices = (uniq % max(self.size, 1)).astype(np.int32)
-        self.indptr = np.searchsorted(urows, np.arange(self.size + 1)).astype(np.int32)
-        # gradient scatter
-        gnodes_e = np.stack([edge_i, edge_j], axis=1)
-        gv = var[gnodes_e]
-        grow = gv[:, :, None] * d + r
-        self.grad_valid = ((gv >= 0)[:, :, None] & np.ones((1, 1, d), bool)).reshape(-1)
-        gp = (pv[:, None] * d + r)
-        self.gprior_valid = ((pv >= 0)[:, None] & np.ones((1, d), bool)).reshape(-1)
-        self.grad_rows = np.concatenate([grow.reshape(-1)[self.grad_valid], gp.reshape(-1)[self.gprior_valid]])
+        # CSR position of entry (p, q) of block b: base[b] + p * stride[b] + q
+        base = first[urow] * d * d + local * d
+        stride = count[urow] * d
+        pos = (base[:, None, None] + r[:, None] * stride[:, None, None] + r[None, None, :])
+        pos = np.concatenate([pos.reshape(-1, d * d), np.full((1, d * d), self.nnz)])  # last row: spare
+        block_of = np.where(valid, block_of, len(uniq))
+        m, k = len(edge_i), len(prior_nodes)
+        self.edge_index = pos[block_of[:4 * m]].reshape(m, 4, d, d)
+        self.prior_index = pos[block_of[4 * m:4 * m + k]].reshape(k, d, d)
+        self.diag_index = np.ascontiguousarray(
+            pos[block_of[4 * m + k:]].reshape(nv, d, d)[:, r, r].reshape(-1))
+        # column indices and row pointers of the scalar CSR pattern
+        cols = (ucol[:, None] * d + r).reshape(-1)  # (blocks, d) columns of each block
+        rows_start = np.concatenate([[0], np.cumsum(np.repeat(count * d, d))])
+        self.indptr = rows_start.astype(np.int32 if self.nnz < 2 ** 31 else np.int64)
+        # within row (a, p) the entries are the d columns of each block of row a in order
+        idx = np.empty(self.nnz, dtype=self.indptr.dtype)
+        flat_pos = pos[:-1].reshape(-1)  # (blocks * d * d,) positions for (block, p, q)
+        idx[flat_pos] = np.broadcast_to(cols.reshape(-1, 1, d), (len(uniq), d, d)).reshape(-1)
+        self.indices = idx
+        # gradient scatter (spare slot at self.size)
+        gv = np.stack([vi, vj], axis=1)
+        self.grad_index = np.where(gv[:, :, None] >= 0, gv[:, :, None] * d + r, self.size)
+        self.gprior_index = np.where(vp[:, None] >= 0, vp[:, None] * d + r, self.size)
 
     def assemble(self, blocks: np.ndarray, grads: np.ndarray, prior_blocks: np.ndarray | None = None,
                  prior_grads: np.ndarray | None = None) -> tuple[csr_matrix, np.ndarray]:
-        """Sum the blocks into ``H`` (CSR, full symmetric) and ``g``."""
-        vals = [blocks.reshape(-1)[self.edge_valid]]
-        gvals = [grads.reshape(-1)[self.grad_valid]]
+        """Sum the blocks into ``H`` (CSR, full symmetric) and ``g``.
+
+        ``blocks`` ``(M, 4, d, d)`` (ii, ij, ji, jj), ``grads`` ``(M, 2, d)``; prior blocks
+        ``(K, d, d)`` and gradients ``(K, d)``.
+        """
+        return self.assemble_hessian(blocks, prior_blocks), self.assemble_gradient(grads, prior_grads)
+
+    def assemble_hessian(self, blocks: np.ndarray, prior_blocks: np.ndarray | None = None) -> csr_matrix:
+        """``H`` from the edge blocks ``(M, 4, d, d)`` and prior blocks ``(K, d, d)``."""
         if prior_blocks is not None and len(prior_blocks):
-            vals.append(prior_blocks.reshape(-1)[self.prior_valid])
-            gvals.append(prior_grads.reshape(-1)[self.gprior_valid])
-        data = np.bincount(self.entry_index, weights=np.concatenate(vals), minlength=self.nnz)
-        g = np.bincount(self.grad_rows, weights=np.concatenate(gvals), minlength=self.size)
-        H = csr_matrix((data, self.indices, self.indptr), shape=(self.size, self.size))
-        return H, g
+            index = np.concatenate([self.edge_index.reshape(-1), self.prior_index.reshape(-1)])
+            vals = np.concatenate([blocks.reshape(-1), prior_blocks.reshape(-1)])
+        else:
+            index, vals = self.edge_index.reshape(-1), blocks.reshape(-1)
+        return self.matrix(np.bincount(index, weights=vals, minlength=self.nnz + 1)[:self.nnz])
+
+    def assemble_gradient(self, grads: np.ndarray, prior_grads: np.ndarray | None = None) -> np.ndarray:
+        """``g`` from the edge gradients ``(M, 2, d)`` and prior gradients ``(K, d)``."""
+        if prior_grads is not None and len(prior_grads):
+            gindex = np.concatenate([self.grad_index.reshape(-1), self.gprior_index.reshape(-1)])
+            gvals = np.concatenate([grads.reshape(-1), prior_grads.reshape(-1)])
+        else:
+            gindex, gvals = self.grad_index.reshape(-1), grads.reshape(-1)
+        return np.bincount(gindex, weights=gvals, minlength=self.size + 1)[:self.size]
+
+    def matrix(self, data: np.ndarray) -> csr_matrix:
+        """``H`` from its ``data`` array (this pattern; shares ``indices``/``indptr``)."""
+        H = csr_matrix((self.size, self.size))
+        H.data, H.indices, H.indptr = data, self.indices, self.indptr
+        H.has_sorted_indices = True
+        H.has_canonical_format = True
+        return H
 
     def diagonal(self, H: csr_matrix) -> np.ndarray:
         return H.data[self.diag_index]
@@ -116,7 +155,7 @@ class NormalEquations:
         """A copy of ``H`` with ``values`` added on the diagonal."""
         data = H.data.copy()
         data[self.diag_index] += values
-        return csr_matrix((data, H.indices, H.indptr), shape=H.shape)
+        return self.matrix(data)
 
     def node_step(self, dx: np.ndarray) -> np.ndarray:
         """``(N, d)`` per-node step from the variable vector (zeros for fixed nodes)."""

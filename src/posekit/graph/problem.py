@@ -64,6 +64,10 @@ class GraphProblem:
         else:
             self.edges = EdgesSE3.from_graph(graph.edges, graph.measurements)
         self.normal = NormalEquations(n, self.d, graph.edges[:, 0], graph.edges[:, 1], graph.prior_nodes, fixed)
+        self.active_normal = self.normal
+        self._odometry_connected: bool | None = None
+        self._subset_cache: dict[bytes, NormalEquations] = {}
+        self.linear_solvers: dict = {}  # backend -> SPDSolver, shared by the solves of this problem
 
     # ---------------------------------------------------------------- state handling
     def initial_state(self):
@@ -124,10 +128,18 @@ class GraphProblem:
             return 0.0
         return float(np.einsum("mi,mij,mj->", pres, self.graph.prior_information, pres))
 
-    def linearize(self, state, weights: np.ndarray | None = None):
+    def linearize(self, state, weights: np.ndarray | None = None, drop_below: float = 0.0):
         """Normal equations at ``state`` with per-edge weights on the information.
 
-        Returns ``H`` (CSR), ``g`` and the per-edge residuals ``(M, d)``.
+        Edges whose weight is below ``drop_below`` (rejected loop closures: GNC's zero weights,
+        the max-mixture null component, DCS / switchable weights ~1e-9) are left out of ``H``
+        (not of ``g``, so the fixed point is unchanged): random false closures are what fills
+        the Cholesky factor, and without them each factorisation costs what the clean graph's
+        does.  The pattern of each such edge subset is cached.  Edges are only dropped while the
+        remaining ones still connect the graph (checked once: the odometry must connect it).
+
+        Returns ``H`` (CSR), ``g`` and the per-edge residuals ``(M, d)``; :attr:`active_normal`
+        is the :class:`~posekit.graph.assembly.NormalEquations` of ``H``.
         """
         res, Ai, Aj = self.residuals(state, jacobians=True)
         W = self.information if weights is None else self.information * weights[:, None, None]
@@ -138,5 +150,37 @@ class GraphProblem:
             PW = np.matmul(np.swapaxes(pA, 1, 2), self.graph.prior_information)
             pblocks = np.matmul(PW, pA)
             pgrads = np.einsum("mij,mj->mi", PW, pres)
-        H, g = self.normal.assemble(blocks, grads, pblocks, pgrads)
+        normal = self.normal
+        if weights is not None and drop_below > 0.0:
+            keep = weights >= drop_below
+            if not keep.all() and self._may_drop(keep):
+                normal = self._subset_normal(keep)
+                blocks = blocks[keep]
+        H = normal.assemble_hessian(blocks, pblocks)
+        g = self.normal.assemble_gradient(grads, pgrads)  # the gradient always has every edge
+        self.active_normal = normal
         return H, g, res
+
+    def _may_drop(self, keep: np.ndarray) -> bool:
+        if self._odometry_connected is None:
+            from scipy.sparse import coo_matrix
+            from scipy.sparse.csgraph import connected_components
+
+            g = self.graph
+            e = g.edges[~g.is_loop]
+            n = g.num_nodes
+            adj = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
+            self._odometry_connected = connected_components(adj, directed=False)[0] == 1
+        return bool(self._odometry_connected) and bool(keep[~self.graph.is_loop].all())
+
+    def _subset_normal(self, keep: np.ndarray) -> NormalEquations:
+        key = np.packbits(keep).tobytes()
+        cached = self._subset_cache.get(key)
+        if cached is None:
+            g = self.graph
+            cached = NormalEquations(g.num_nodes, self.d, g.edges[keep, 0], g.edges[keep, 1], g.prior_nodes,
+                                     self.fixed)
+            if len(self._subset_cache) >= 4:
+                self._subset_cache.pop(next(iter(self._subset_cache)))
+            self._subset_cache[key] = cached
+        return cached

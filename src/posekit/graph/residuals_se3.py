@@ -68,10 +68,9 @@ def edge_residuals_se3(state: tuple[np.ndarray, np.ndarray], e: EdgesSE3, mode: 
                        jacobians: bool = True):
     """Residuals ``(M, 6)`` and Jacobians ``A_i, A_j`` ``(M, 6, 6)`` w.r.t. ``(rho, phi)``."""
     t, R = state
-    Ri, Rj = R[e.i], R[e.j]
-    d = t[e.j] - t[e.i]
-    tij = np.einsum("mji,mj->mi", Ri, d)
-    Rij = np.einsum("mki,mkj->mij", Ri, Rj)
+    RiT = np.swapaxes(R[e.i], 1, 2)
+    tij = np.einsum("mij,mj->mi", RiT, t[e.j] - t[e.i])
+    Rij = np.matmul(RiT, R[e.j])  # matmul beats einsum ~3x on stacks of 3x3
     E = np.matmul(e.RzT, Rij)
     m = len(e.i)
     res = np.empty((m, 6))
@@ -87,7 +86,7 @@ def edge_residuals_se3(state: tuple[np.ndarray, np.ndarray], e: EdgesSE3, mode: 
     Aj = np.zeros((m, 6, 6))
     hat_tij = so3_hat(tij)
     if mode == "boxminus":
-        Ai[:, :3, :3] = -np.eye(3)
+        Ai[:, [0, 1, 2], [0, 1, 2]] = -1.0
         Ai[:, :3, 3:] = hat_tij
         Aj[:, :3, :3] = Rij
     else:

@@ -25,13 +25,17 @@ reweighted least squares inside :func:`posekit.graph.solver.optimize`:
     of TLS at threshold ``c2``; the control parameter ``mu`` grows by ``mu_factor`` from a convex
     surrogate to TLS.  Each inner solve is warm-started from the previous one.
 
-:func:`robust_optimize` returns the solution and which loop closures were accepted.
+:func:`robust_optimize` returns the solution and which loop closures were accepted.  By default
+it starts from :func:`consistent_seed`: from a plain odometry start every single-edge method
+above can reject a whole group of correct closures that close one long loop (see
+:mod:`posekit.graph.consistency`).
 """
 
 from __future__ import annotations
 
+import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
@@ -53,6 +57,8 @@ __all__ = [
     "Switchable",
     "robust_optimize",
 ]
+
+log = logging.getLogger(__name__)
 
 ROBUST_METHODS = ("none", "huber", "cauchy", "dcs", "switchable", "max-mixture", "gnc")
 
@@ -114,7 +120,7 @@ class MaxMixture:
     """Two-component max-mixture; ``dof`` is the residual dimension (3 or 6)."""
 
     null_weight: float = 1e-3
-    null_scale: float = 1e-6
+    null_scale: float = 1e-9
     dof: int = 3
 
     @property
@@ -128,6 +134,10 @@ class MaxMixture:
 
     def weight(self, s):
         return np.where(s <= self.null_scale * s + self.offset, 1.0, self.null_scale)
+
+    def constant(self, s):
+        """Pose-independent part of ``rho``: the offset where the null component is chosen."""
+        return np.where(s <= self.null_scale * s + self.offset, 0.0, self.offset)
 
 
 @dataclass(frozen=True)
@@ -143,12 +153,31 @@ class RobustOptions:
         uses the edge dimension (3 in 2D, 6 in 3D), so that a closure whose chi2 equals its
         expected value keeps its switch at 0.5.
     mm_null_weight, mm_null_scale
-        Max-mixture null component's weight and information scale.
+        Max-mixture null component's weight ``w0`` and information scale ``lambda``.  A closure
+        takes the null component when ``s > (-2 log w0 - dof log lambda) / (1 - lambda)``
+        (76 in 2D, 138 in 3D with the defaults).  ``lambda = 1e-9``: a rejected closure must
+        not pull; with ``1e-6`` the 1,050 rejected false closures of M3500 + 50 % (seed 1) still
+        moved the solution by 9.4 m ATE (0.80 m with ``1e-9``).
     gnc_c2
         GNC-TLS threshold on ``s`` (``None``: the 99 % chi-square quantile of the edge dimension:
         11.34 in 2D, 16.81 in 3D).
-    gnc_mu_factor, gnc_max_outer, gnc_inner_iterations
-        GNC schedule.
+    gnc_mu_init, gnc_mu_factor, gnc_max_outer, gnc_inner_iterations
+        GNC schedule: ``mu`` starts at ``gnc_mu_init``, by default 0.1 from the consistent seed
+        (already in the right basin; the textbook convex start would let the false closures
+        drag it out again) and ``c2 / (2 s_max - c2)`` from a given start (``s_max`` the
+        largest closure error, so every closure begins in the convex zone); it grows by
+        ``gnc_mu_factor`` per outer step, with ``gnc_inner_iterations`` warm-started
+        linearisations per step (one is enough: the weights move slowly).
+    init
+        ``"given"``: start from the graph's poses.  ``"consistent"`` (default): start from a
+        seed that false closures cannot corrupt and that a long loop closed by many closures at
+        once does not defeat (:func:`consistent_seed`: odometry chaining, then a few
+        least-squares iterations and a loose DCS solve over the odometry and the loop closures
+        with a pairwise-consistent partner, :mod:`posekit.graph.consistency`); the chosen method
+        then judges *every* closure from there.  Falls back to ``"given"`` when
+        the odometry alone does not connect the graph.
+    consistency_window
+        Node-rank window of the pairwise consistency test.
     accept_weight
         A loop closure counts as accepted when its final weight exceeds this: the switch value
         (switchable), the residual scale (DCS), ``rho'`` (Huber, Cauchy), the chosen component
@@ -163,12 +192,15 @@ class RobustOptions:
     dcs_phi: float = 1.0
     switch_prior: float | None = None
     mm_null_weight: float = 1e-3
-    mm_null_scale: float = 1e-6
+    mm_null_scale: float = 1e-9
     gnc_c2: float | None = None
-    gnc_mu_factor: float = 1.4
+    gnc_mu_init: float | None = None
+    gnc_mu_factor: float = 2.0
     gnc_max_outer: int = 100
-    gnc_inner_iterations: int = 3
+    gnc_inner_iterations: int = 1
     accept_weight: float = 0.5
+    init: Literal["given", "consistent"] = "consistent"
+    consistency_window: int = 5
     solver: SolverOptions = field(default_factory=SolverOptions)
 
 
@@ -226,15 +258,36 @@ def robust_optimize(graph: PoseGraph, options: RobustOptions | None = None, *,
                     progress: Progress | None = None) -> RobustResult:
     """Optimise ``graph`` treating its loop closures (``graph.is_loop``) as possibly wrong.
 
-    The graph's poses are the initial guess; use odometry chaining
+    With ``options.init == "consistent"`` (default) the start is :func:`consistent_seed`
+    (odometry chaining plus the pairwise-consistent closures); with ``"given"`` the graph's
+    poses are the start: then use odometry chaining
     (:func:`posekit.graph.init_chain.chain_initialize`), which false closures cannot corrupt,
     rather than a global initialisation over all edges.
     """
     opts = options or RobustOptions()
+    if opts.init not in ("given", "consistent"):
+        raise ConfigError(f"unknown robust init {opts.init!r}; use given or consistent")
     t0 = time.perf_counter()
     graph.check_connected()
     loops = graph.is_loop
+    seeded = None
     problem = GraphProblem(graph, se3_residual=opts.solver.se3_residual)
+    if opts.init == "consistent" and opts.method != "none" and loops.any():
+        given = problem.initial_state()
+        chi2_given = float(problem.edge_chi2(problem.residuals(given)).sum()
+                           + problem.prior_chi2(problem.prior_residuals(given)))
+        poses, seeded = _seed(graph, opts)
+        graph = graph.with_poses(poses)
+        problem.graph = graph  # same edges: only the start changes
+        result = _robust(graph, problem, opts, progress, t0, seeded)
+        result.result.chi2_initial = chi2_given  # of the caller's poses, not of the seed
+        return result
+    return _robust(graph, problem, opts, progress, t0, seeded)
+
+
+def _robust(graph: PoseGraph, problem: GraphProblem, opts: RobustOptions, progress: Progress | None,
+            t0: float, seeded: np.ndarray | None) -> RobustResult:
+    loops = graph.is_loop
     if opts.method == "none":
         res = optimize(graph, opts.solver, problem=problem, progress=progress)
         return _finish(problem, res, np.ones(graph.num_edges), opts, 0, res.iterations, t0)
@@ -252,24 +305,88 @@ def robust_optimize(graph: PoseGraph, options: RobustOptions | None = None, *,
         else:
             w[loops] = kernel.weight(s[loops])
         return _finish(problem, res, w, opts, 0, res.iterations, t0)
-    return _gnc(graph, problem, opts, progress, t0)
+    return _gnc(graph, problem, opts, progress, t0, seeded)
 
 
-def _gnc(graph: PoseGraph, problem: GraphProblem, opts: RobustOptions, progress, t0: float) -> RobustResult:
+def consistent_seed(graph: PoseGraph, opts: RobustOptions | None = None) -> np.ndarray:
+    """Start poses for robust optimisation that false loop closures cannot corrupt.
+
+    Odometry chaining; then, over the odometry plus the loop closures that have a
+    pairwise-consistent partner (:func:`~posekit.graph.consistency.pairwise_loop_support`, window
+    ``opts.consistency_window``), a few least-squares iterations followed by a loose DCS solve
+    (``opts.dcs_phi``).  Returns the graph's own poses when its odometry edges do not connect it.
+
+    Returns
+    -------
+    ndarray
+        ``(N, 3, 3)``/``(N, 4, 4)`` ``T_world_node``.
+    """
+    return _seed(graph, opts or RobustOptions())[0]
+
+
+def _seed(graph: PoseGraph, opts: RobustOptions) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`consistent_seed` and the ``(M,)`` mask of the loop closures it trusts (supported
+    and accepted by its DCS solve)."""
+    from posekit.graph.consistency import pairwise_loop_support
+    from posekit.graph.init_chain import chain_initialize
+
+    used = np.zeros(graph.num_edges, bool)
+    odometry = graph.subset_edges(~graph.is_loop)
+    if len(odometry.components()) > 1:
+        return graph.poses, used
+    chained = chain_initialize(odometry, keep_roots=True)
+    support = pairwise_loop_support(graph, chained, window=opts.consistency_window)
+    used = graph.is_loop & (support > 0)
+    sub = graph.subset_edges(~graph.is_loop | used).with_poses(chained)
+    if not sub.is_loop.any():
+        return chained, used
+    # the supported closures are nearly all correct (M3500 + 50 %: 4 of 1,050 false ones pass):
+    # least squares over them pulls in a long loop that a kernel would reject from odometry,
+    # then DCS drops the few false ones that slipped through (both loose: the chosen method
+    # polishes; no edge dropping: this subgraph has hardly any false closures to fill H)
+    problem = GraphProblem(sub, se3_residual=opts.solver.se3_residual)  # shared: one pattern, one analysis
+    quick = replace(opts.solver, max_iterations=min(opts.solver.max_iterations, 5), rel_tol=1e-2, drop_weight=0.0)
+    l2 = optimize(sub, quick, problem=problem)
+    kernel = DCS(opts.dcs_phi)
+    res = optimize(sub, replace(quick, max_iterations=opts.solver.max_iterations), kernel=kernel,
+                   robust_mask=sub.is_loop, initial_state=l2.state, problem=problem)
+    log.info("consistent seed: %d of %d loop closures supported; L2 %d + DCS %d iterations",
+             int(used.sum()), int(graph.is_loop.sum()), l2.iterations, res.iterations)
+    s = problem.edge_chi2(problem.residuals(res.state))
+    trusted = used.copy()
+    trusted[used] = kernel.scale(s[sub.is_loop]) > opts.accept_weight
+    return res.graph.poses, trusted
+
+
+def _gnc(graph: PoseGraph, problem: GraphProblem, opts: RobustOptions, progress, t0: float,
+         seeded: np.ndarray | None = None) -> RobustResult:
     loops = graph.is_loop
     c2 = opts.gnc_c2 if opts.gnc_c2 is not None else (11.345 if graph.dim == 2 else 16.812)
     weights = np.ones(graph.num_edges)
-    res = optimize(graph, opts.solver, problem=problem)
-    state = res.state
-    inner = res.iterations
+    state = problem.initial_state()
+    inner = 0
     s = problem.edge_chi2(problem.residuals(state))
     smax = float(s[loops].max()) if loops.any() else 0.0
-    if smax <= c2:
-        return _finish(problem, res, weights, opts, 0, inner, t0)
-    mu = c2 / max(2.0 * smax - c2, 1e-12)
-    inner_opts = SolverOptions(method=opts.solver.method, max_iterations=opts.gnc_inner_iterations,
-                               rel_tol=1e-3, linear_solver=opts.solver.linear_solver,
-                               se3_residual=opts.solver.se3_residual)
+    if smax <= c2:  # every closure already an inlier: the plain solve, then check again
+        res = optimize(graph, opts.solver, initial_state=state, problem=problem)
+        state, inner = res.state, res.iterations
+        s = problem.edge_chi2(problem.residuals(state))
+        smax = float(s[loops].max()) if loops.any() else 0.0
+        if smax <= c2:
+            return _finish(problem, res, weights, opts, 0, inner, t0)
+    # textbook start: mu such that the closure with error s_ref is at the edge of the convex zone;
+    # s_ref = the largest error overall, or, from the consistent seed, the largest error among
+    # the closures the seed trusted (at most mu = 0.1: the seed is in the right basin, and a
+    # convex start would let the false closures drag it out again)
+    trusted = loops if seeded is None or not seeded.any() else seeded
+    s_ref = float(s[trusted].max()) if trusted.any() else smax
+    if opts.gnc_mu_init is not None:
+        mu = opts.gnc_mu_init
+    elif seeded is not None and seeded.any():
+        mu = min(0.1, c2 / max(2.0 * s_ref - c2, 1e-12))
+    else:
+        mu = c2 / max(2.0 * smax - c2, 1e-12)
+    inner_opts = replace(opts.solver, max_iterations=opts.gnc_inner_iterations, rel_tol=1e-3)
     outer = 0
     for outer in range(1, opts.gnc_max_outer + 1):
         sl = s[loops]

@@ -60,10 +60,14 @@ class SolverOptions:
         the first Gauss-Newton step.
     linear_solver
         ``"auto"``, ``"cholmod"``, ``"qdldl"`` or ``"superlu"`` (see :mod:`posekit.graph.linear`);
-        ``"auto"`` takes CHOLMOD when installed, else QDLDL in 2D and SuperLU in 3D (the faster
-        of the two on sphere2500 / city10000 here).
+        ``"auto"`` takes CHOLMOD when installed (scikit-sparse, or CVXOPT's bundled copy: the
+        ``fast`` extra), else QDLDL in 2D and SuperLU in 3D (the faster of the two on
+        sphere2500 / city10000 here).
     se3_residual
         ``"geodesic"``, ``"g2o"`` or ``"boxminus"`` (see :mod:`posekit.graph.residuals_se3`).
+    drop_weight
+        Robust solves: loop closures whose weight is below this are left out of ``H`` (kept in
+        the gradient), see :meth:`posekit.graph.problem.GraphProblem.linearize`; 0 keeps all.
     """
 
     method: Literal["gn", "lm", "dogleg"] = "gn"
@@ -74,6 +78,7 @@ class SolverOptions:
     trust_radius: float | None = None
     linear_solver: str = "auto"
     se3_residual: str = "geodesic"
+    drop_weight: float = 1e-6
 
 
 @dataclass
@@ -135,6 +140,17 @@ class _Objective:
         prior = self.problem.prior_chi2(self.problem.prior_residuals(state))
         return self.cost(s, prior), s, prior
 
+    def constant(self, s: np.ndarray) -> float:
+        """The part of the cost that does not depend on the poses locally (max-mixture offsets).
+
+        The relative-decrease test compares a decrease with the cost minus this part, else the
+        null components' offsets (~55 per rejected closure) would stop the solver early.
+        """
+        if self.kernel is None or not hasattr(self.kernel, "constant"):
+            return 0.0
+        sk = s[self.mask] if self.fixed_weights is None else (s * self.fixed_weights)[self.mask]
+        return float(self.kernel.constant(sk).sum())
+
     def cost(self, s: np.ndarray, prior: float) -> float:
         if self.fixed_weights is not None:
             s = s * self.fixed_weights
@@ -188,7 +204,7 @@ def optimize(graph: PoseGraph, options: SolverOptions | None = None, *, kernel: 
     backend = opts.linear_solver
     if backend == "auto" and graph.dim == 3:
         backend = "cholmod" if "cholmod" in available_backends() else "superlu"  # measured faster on 6x6 blocks
-    linear = SPDSolver(backend)
+    linear = problem.linear_solvers.setdefault(backend, SPDSolver(backend))  # symbolic work reused
     state = problem.initial_state() if initial_state is None else initial_state
     cost, s, prior = objective.evaluate(state)
     chi2_initial = float(s.sum() + prior)
@@ -206,7 +222,7 @@ def optimize(graph: PoseGraph, options: SolverOptions | None = None, *, kernel: 
     while iterations < opts.max_iterations and not converged:
         iterations += 1
         weights = objective.weights(s)
-        H, g, _ = problem.linearize(state, weights)
+        H, g, _ = problem.linearize(state, weights, opts.drop_weight)
         accepted = False
         info: dict = {}
         if opts.method == "gn":
@@ -218,7 +234,7 @@ def optimize(graph: PoseGraph, options: SolverOptions | None = None, *, kernel: 
             if lam is None:
                 lam = opts.lambda_init
             for _ in range(40):
-                dx = linear.solve(problem.normal.add_to_diagonal(H, lam), -g)
+                dx = linear.solve(problem.active_normal.add_to_diagonal(H, lam), -g)
                 new_state = problem.retract(state, dx)
                 new_cost, new_s, new_prior = objective.evaluate(new_state)
                 if new_cost < cost and np.isfinite(new_cost):
@@ -275,7 +291,7 @@ def optimize(graph: PoseGraph, options: SolverOptions | None = None, *, kernel: 
         report(progress, iterations, opts.max_iterations)
         if not np.isfinite(cost):
             raise DataError(f"the cost became {cost} at iteration {iterations}")
-        if accepted and abs(decrease) <= opts.rel_tol * max(previous, 1e-300):
+        if accepted and abs(decrease) <= opts.rel_tol * max(previous - objective.constant(s), 1e-300):
             converged, reason = True, "relative cost decrease below rel_tol"
         elif step < opts.step_tol:
             converged, reason = True, "step below step_tol"
