@@ -50,10 +50,14 @@ def bench_milk(table: BenchTable) -> None:
             res["r"] = recognize(scene.xyz, db, cfg)
 
         timing = time_call(run, repeat=3, warmup=1)
+        c0 = time.process_time()
+        run()
+        cpu_s = time.process_time() - c0
         r = res["r"]
         milk = [d for d in r.detections if d.object_name == "milk"]
         T = milk[0].T_camera_object if milk else np.full((4, 4), np.nan)
-        table.add(f"milk recognize 640x480 ({desc})", "posekit", timing, target_s=0.5,
+        table.add(f"milk recognize 640x480 ({desc})", "posekit", timing, target_s=0.5, cpu_s=round(cpu_s, 3),
+                  load_avg=round(os.getloadavg()[0], 2),
                   found=bool(milk), n_detections=len(r.detections), t_err_mm=float(np.linalg.norm(T[:3, 3]) * 1e3),
                   r_err_deg=_rot_err(T[:3, :3]) if milk else float("nan"),
                   stages={k: round(v, 4) for k, v in r.timings.items()})
@@ -118,30 +122,70 @@ LMO_OBJECTS = ("obj_000001", "obj_000005", "obj_000006", "obj_000008", "obj_0000
                "obj_000011", "obj_000012")
 
 
+def _bop_models_info() -> dict[str, dict]:
+    import json
+
+    info = json.loads(data_file("objects/lmo/models/models_info.json").read_text())
+    return {f"obj_{int(k):06d}": v for k, v in info.items()}
+
+
 def bench_lmo(table: BenchTable) -> None:
+    """Train the 8 LM-O objects (80 views each), then recognise the 5 tilted table scenes with
+    each descriptor. Scores: ``correct`` (the detection nearest each object, within 5 cm, names
+    it), ADD / ADI below 0.1 × the database diameter (``evaluate_tilts``), and ``add_s_bop``:
+    BOP's rule — ADI for the objects models_info.json marks symmetric (eggbox, glue), ADD for
+    the others, below 0.1 × BOP's diameter (the largest vertex distance). Times per scene: wall
+    and CPU (process time) of ``recognize`` alone, with the load average."""
+    import posekit.recognition.evaluate as ev_mod
     from posekit.recognition.model_files import read_model
 
     models = [read_model(data_file(f"objects/lmo/models/{o}.ply"), units="mm") for o in LMO_OBJECTS]
+    load0 = os.getloadavg()[0]
     t0, c0 = time.perf_counter(), time.process_time()
     db = train_database(models, TrainingConfig(level=1))
     table.add("train 8 LM-O objects x 80 views", "posekit", {"median_s": time.perf_counter() - t0, "runs": 1},
-              target_s=60.0, n_views=db.n_views, cpu_s=round(time.process_time() - c0, 1))
-    from posekit.recognition.evaluate import evaluate_tilts
+              target_s=60.0, n_views=db.n_views, cpu_s=round(time.process_time() - c0, 1),
+              load_avg=f"{load0:.2f}/{os.getloadavg()[0]:.2f}")
     from posekit.types.cloud import TriangleMesh
 
     meshes = {m.name: TriangleMesh(m.geometry.vertices * 0.001, m.geometry.faces) for m in models}
-    for desc in ("esf", "vfh", "cvfh"):
-        cfg = load_config(RecognitionConfig, {"matching": {"descriptor": desc, "k": 10},
-                                              "segmentation": {"plane_threshold": 0.005, "cluster_tolerance": 0.03},
-                                              "verification": {"min_inlier_fraction": 0.5,
-                                                               "min_explained_fraction": 0.5}})
-        ev = evaluate_tilts(meshes, db, cfg)
-        table.add(f"LM-O synthetic 5 tilts ({desc})", "posekit",
-                  {"median_s": float(np.median(ev.times)), "runs": len(ev.times)},
-                  correct=f"{ev.n_correct}/{ev.n_scenes_objects}", add_01d=f"{ev.n_add_ok}/{ev.n_scenes_objects}",
-                  adi_01d=f"{ev.n_adi_ok}/{ev.n_scenes_objects}",
-                  mean_add_mm={n: round(1e3 * float(np.mean(v)), 2) for n, v in ev.add.items() if v},
-                  confusion=ev.confusion)
+    info = _bop_models_info()
+    cpu: list[float] = []
+    plain = ev_mod.recognize
+
+    def timed(*args, **kwargs):  # CPU time of recognize alone (the wall time is evaluate's)
+        c = time.process_time()
+        out = plain(*args, **kwargs)
+        cpu.append(time.process_time() - c)
+        return out
+
+    ev_mod.recognize = timed
+    try:
+        for desc in ("esf", "vfh", "cvfh"):
+            cpu.clear()
+            load0 = os.getloadavg()[0]
+            cfg = load_config(RecognitionConfig, {"matching": {"descriptor": desc, "k": 10},
+                                                  "segmentation": {"plane_threshold": 0.005,
+                                                                   "cluster_tolerance": 0.03},
+                                                  "verification": {"min_inlier_fraction": 0.5,
+                                                                   "min_explained_fraction": 0.5}})
+            ev = ev_mod.evaluate_tilts(meshes, db, cfg)
+            add_s = 0
+            for name in ev.names:
+                sym = any(k.startswith("symmetries") for k in info[name])
+                errs = ev.adi[name] if sym else ev.add[name]
+                add_s += sum(e < 0.1 * info[name]["diameter"] * 1e-3 for e in errs)
+            table.add(f"LM-O synthetic 5 tilts ({desc})", "posekit",
+                      {"median_s": float(np.median(ev.times)), "runs": len(ev.times)}, target_s=0.5,
+                      cpu_s=round(float(np.median(cpu)), 3), load_avg=f"{load0:.2f}/{os.getloadavg()[0]:.2f}",
+                      correct=f"{ev.n_correct}/{ev.n_scenes_objects}",
+                      add_01d=f"{ev.n_add_ok}/{ev.n_scenes_objects}",
+                      adi_01d=f"{ev.n_adi_ok}/{ev.n_scenes_objects}",
+                      add_s_bop=f"{add_s}/{ev.n_scenes_objects}",
+                      mean_add_mm={n: round(1e3 * float(np.mean(v)), 2) for n, v in ev.add.items() if v},
+                      confusion=ev.confusion)
+    finally:
+        ev_mod.recognize = plain
 
 
 def main(argv: list[str]) -> None:

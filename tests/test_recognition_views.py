@@ -50,9 +50,11 @@ def test_zbuffer_keeps_only_front_faces(rng):
     T = camera_pose_looking_at(np.array([0, 0, 1.0]), 0.4)  # camera above, looking down -z
     view = render_points(pts, T, CameraModel(100, 100, 57.0), depth_tolerance=0.002)
     seen = pts[view.index]
-    # only the top face (z = +0.05) is visible from straight above; side samples within the
-    # 2 mm depth tolerance of the top edge may pass
-    assert seen[:, 2].min() >= 0.05 - 0.002 - 1e-12
+    # only the top face (z = +0.05) is visible from straight above; at the outline, side
+    # samples within the splat tolerance (2 mm + 6 pixel footprints) of the top edge may pass
+    cam = CameraModel(100, 100, 57.0)
+    tol = 0.002 + 6.0 * 0.35 / cam.focal
+    assert seen[:, 2].min() >= 0.05 - tol
     assert np.mean(np.isclose(seen[:, 2], 0.05)) > 0.97
     assert len(seen) > 500
     # view points are the model points in the camera frame
@@ -92,3 +94,30 @@ def test_point_model_views_are_subsets(rng):
 
     dd, _ = cKDTree(pts).query(fused)
     assert dd.max() == 0.0 and len(fused) > 0.9 * len(pts)
+
+
+def test_zbuffer_keeps_oblique_surfaces_and_hides_back_faces(rng):
+    """A sphere seen from 0.9 m by the 640 × 480 camera: the splat used to hide every surface
+    beyond ~55° incidence (objects lost their silhouettes); now surfaces up to 80° pass, and a
+    4 mm plate seen face-on never shows its bottom face through the top."""
+    from posekit.recognition.scene_gen import tilted_camera
+
+    cam = CameraModel(640, 480, float(np.degrees(2 * np.arctan(320 / 525.0))))
+    T = tilted_camera(0.0, 0.9)
+    sphere = trimesh.creation.icosphere(4, radius=0.1)
+    p, n = sample_mesh_surface(sphere.vertices, sphere.faces, int(4e6 * 4 * np.pi * 0.01), rng)
+    view = render_points(p, T, cam, depth_tolerance=0.002)
+    pc, nc = view.points_view, n[view.index] @ T[:3, :3].T
+    ray = pc / np.linalg.norm(pc, axis=1, keepdims=True)
+    incidence = np.degrees(np.arccos(np.abs(np.einsum("ij,ij->i", nc, ray))))
+    assert np.einsum("ij,ij->i", nc, pc).max() <= 0  # front faces only
+    assert (incidence > 75).sum() > 200 and incidence.max() > 80
+    # the old rule (no slope term) loses every surface beyond ~61 degrees
+    old = render_points(p, T, cam, depth_tolerance=0.002, occlusion_slope=0.0)
+    nco = n[old.index] @ T[:3, :3].T
+    po = old.points_view / np.linalg.norm(old.points_view, axis=1, keepdims=True)
+    assert np.degrees(np.arccos(np.abs(np.einsum("ij,ij->i", nco, po)))).max() < 62
+    plate = trimesh.creation.box([0.2, 0.2, 0.004])
+    pp, _ = sample_mesh_surface(plate.vertices, plate.faces, int(4e6 * 0.08), rng)
+    seen = pp[render_points(pp, T, cam, depth_tolerance=0.002).index]
+    assert len(seen) > 5000 and (seen[:, 2] < 0).sum() == 0

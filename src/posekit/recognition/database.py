@@ -1,7 +1,8 @@
 """The on-disk view database: one ``.npz`` file (numpy arrays only, loaded with
 ``allow_pickle=False``) holding a JSON manifest, so a database can never execute code.
 
-Layout (``FORMAT = "posekit-recognition-db"``, ``VERSION = 1``):
+Layout (``FORMAT = "posekit-recognition-db"``, ``VERSION = 2``; version 2: training views rendered
+with the slope-aware occlusion test, the faster ESF):
 
 * ``manifest``: uint8 JSON bytes — format, version, objects (name, source, units, scale,
   diameter), the training config, descriptor names and sizes;
@@ -34,7 +35,7 @@ from posekit.util.atomic import atomic_write_bytes
 __all__ = ["FORMAT", "VERSION", "ViewDatabase", "load_database", "save_database"]
 
 FORMAT = "posekit-recognition-db"
-VERSION = 1
+VERSION = 2
 _ARRAYS = ("view_object", "T_view_model", "view_offsets", "view_points", "view_normals",
            "desc_vfh", "desc_esf", "crh_view_ray", "crh_mean_normal", "model_offsets",
            "model_points", "model_normals", "desc_cvfh", "cvfh_view")

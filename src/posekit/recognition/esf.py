@@ -24,9 +24,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from posekit.errors import DataError
+from posekit.errors import DataError, DependencyError
+from posekit.util.optional import require
 
-__all__ = ["ESF_SIZE", "esf"]
+__all__ = ["ESF_SIZE", "esf", "line_counts"]
 
 ESF_SIZE = 640
 _G = 64
@@ -49,10 +50,43 @@ def _occupancy(vox: np.ndarray) -> np.ndarray:
     return occ[1:-1, 1:-1, 1:-1]
 
 
-def _line_counts(occ: np.ndarray, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Occupied and total voxels on the 3-D DDA lines from voxels ``a`` to ``b`` ((M, 3) int).
+_KERNELS: dict[str, object] = {}
 
-    Lines are processed in chunks of similar length (sorted) so the padding stays small."""
+
+def _kernel():
+    """The numba line kernel, or ``None`` without numba (the numpy code runs instead)."""
+    if "k" not in _KERNELS:
+        try:
+            require("numba", extra="fast", purpose="the compiled ESF line tracing")
+        except DependencyError:
+            _KERNELS["k"] = None
+        else:
+            from posekit.recognition._esf_kernels import line_counts as k
+
+            _KERNELS["k"] = k
+    return _KERNELS["k"]
+
+
+def line_counts(occ: np.ndarray, a: np.ndarray, b: np.ndarray, *, engine: str = "auto",
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Occupied and total voxels on the 3-D DDA lines from voxels ``a`` to ``b`` ((M, 3) int)
+    of the 64³ occupancy grid ``occ``. ``engine``: ``"numpy"``, ``"numba"`` (extra ``fast``)
+    or ``"auto"`` (numba when it imports); both give identical counts."""
+    k = _kernel() if engine in ("auto", "numba") else None
+    if engine == "numba" and k is None:
+        require("numba", extra="fast", purpose="the compiled ESF line tracing")
+    if k is None:
+        return _line_counts_numpy(occ, a, b)
+    hits = np.empty(len(a), dtype=np.int64)
+    total = np.empty(len(a), dtype=np.int64)
+    k(np.ascontiguousarray(occ).ravel(), np.ascontiguousarray(a, dtype=np.int64),
+      np.ascontiguousarray(b, dtype=np.int64), _G, hits, total)
+    return hits, total
+
+
+def _line_counts_numpy(occ: np.ndarray, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`line_counts` in numpy: lines are processed in chunks of similar length (sorted)
+    so the padding stays small."""
     occ_flat = occ.ravel()
     d = b - a
     steps = np.abs(d).max(axis=1)
@@ -75,8 +109,12 @@ def _line_counts(occ: np.ndarray, a: np.ndarray, b: np.ndarray) -> tuple[np.ndar
     return hits, total
 
 
+def _sq(d: np.ndarray) -> np.ndarray:
+    return np.einsum("ij,ij->i", d, d)
+
+
 def esf(points: np.ndarray, *, n_samples: int = 20000, rng: np.random.Generator | None = None,
-        ) -> np.ndarray:
+        engine: str = "auto") -> np.ndarray:
     """ESF of one object cluster.
 
     Parameters
@@ -87,6 +125,9 @@ def esf(points: np.ndarray, *, n_samples: int = 20000, rng: np.random.Generator 
         Triplets drawn.
     rng
         Random generator (default ``np.random.default_rng(0)``): same seed, same histogram.
+    engine
+        Line tracing: ``"auto"`` (numba when installed, extra ``fast``), ``"numpy"`` or
+        ``"numba"``; the histogram is the same with either.
 
     Returns
     -------
@@ -110,6 +151,8 @@ def esf(points: np.ndarray, *, n_samples: int = 20000, rng: np.random.Generator 
     # draw triplets, redraw degenerate ones (a few rounds; PCL redraws until valid)
     n = len(s)
     tri = np.zeros((0, 3), dtype=np.int64)
+    length = np.zeros((0, 3))  # edge lengths: e0 = (1,2) opposite vertex 0, e1 = (0,2), e2 = (0,1)
+    heron = np.zeros(0)
     for _ in range(20):
         need = n_samples - len(tri)
         if need <= 0:
@@ -117,49 +160,43 @@ def esf(points: np.ndarray, *, n_samples: int = 20000, rng: np.random.Generator 
         cand = rng.integers(0, n, size=(int(need * 1.3) + 16, 3))
         cand = cand[(cand[:, 0] != cand[:, 1]) & (cand[:, 1] != cand[:, 2]) & (cand[:, 0] != cand[:, 2])]
         p0, p1, p2 = s[cand[:, 0]], s[cand[:, 1]], s[cand[:, 2]]
-        la = np.linalg.norm(p1 - p2, axis=1)
-        lb = np.linalg.norm(p0 - p2, axis=1)
-        lc = np.linalg.norm(p0 - p1, axis=1)
-        hs = 0.5 * (la + lb + lc)
-        heron = hs * (hs - la) * (hs - lb) * (hs - lc)
-        tri = np.concatenate([tri, cand[heron > 0.001]])[:n_samples]
+        ln = np.sqrt(np.stack([_sq(p1 - p2), _sq(p0 - p2), _sq(p0 - p1)], axis=1))
+        hs = 0.5 * ln.sum(axis=1)
+        her = hs * (hs - ln[:, 0]) * (hs - ln[:, 1]) * (hs - ln[:, 2])
+        ok = her > 0.001
+        tri = np.concatenate([tri, cand[ok]])[:n_samples]
+        length = np.concatenate([length, ln[ok]])[:n_samples]
+        heron = np.concatenate([heron, her[ok]])[:n_samples]
     if len(tri) < n_samples:
         raise DataError("esf: the points are (nearly) collinear; no valid triangles")
-    P = [s[tri[:, k]] for k in range(3)]
-    V = [vox[tri[:, k]] for k in range(3)]
-    # edges: e0 = (1,2) opposite vertex 0, e1 = (0,2), e2 = (0,1)
+    m = len(tri)
     ends = [(1, 2), (0, 2), (0, 1)]
-    length = np.stack([np.linalg.norm(P[i] - P[j], axis=1) for i, j in ends], axis=1)  # (M, 3)
-    occ_cnt = np.empty((len(tri), 3), dtype=np.int64)
-    tot_cnt = np.empty((len(tri), 3), dtype=np.int64)
-    for e, (i, j) in enumerate(ends):
-        occ_cnt[:, e], tot_cnt[:, e] = _line_counts(occ, V[i], V[j])
+    va = np.concatenate([vox[tri[:, i]] for i, _ in ends])
+    vb = np.concatenate([vox[tri[:, j]] for _, j in ends])
+    hits, tot = line_counts(occ, va, vb, engine=engine)
+    occ_cnt, tot_cnt = hits.reshape(3, m).T, tot.reshape(3, m).T
     cls = np.where(occ_cnt >= tot_cnt - 1, 0, np.where(occ_cnt <= 7, 1, 2))  # 0 in, 1 out, 2 mix
     ratio = occ_cnt / tot_cnt
-    # angles at each vertex k, between the two edges meeting there
-    ang = np.empty((len(tri), 3))
+    # the angle at vertex k lies between the two edges other than e_k (law of cosines, |cos|)
+    sq = length * length
+    ang = np.empty((m, 3))
     for k in range(3):
-        o = [m for m in range(3) if m != k]
-        u, v = P[o[0]] - P[k], P[o[1]] - P[k]
-        cosang = np.abs(np.einsum("ij,ij->i", u, v)) / np.maximum(
-            np.linalg.norm(u, axis=1) * np.linalg.norm(v, axis=1), 1e-12)
+        o1, o2 = [e for e in range(3) if e != k]
+        cosang = np.abs(sq[:, o1] + sq[:, o2] - sq[:, k]) / np.maximum(2 * length[:, o1] * length[:, o2], 1e-12)
         ang[:, k] = np.arccos(np.clip(cosang, 0.0, 1.0))
-    area = 0.5 * np.linalg.norm(np.cross(P[1] - P[0], P[2] - P[0]), axis=1)
-    d3 = np.sqrt(area)
+    d3 = np.sqrt(np.sqrt(heron))  # sqrt(area), Heron's area
     occ3, tot3 = occ_cnt.sum(axis=1), tot_cnt.sum(axis=1)
     cls3 = np.where(occ3 <= 21, 1, np.where(tot3 - occ3 < 4, 0, 2))
 
     def b64(v: np.ndarray, vmax: float) -> np.ndarray:
         return np.clip(np.rint(v / vmax * 63).astype(np.int64), 0, 63) if vmax > 0 else np.zeros(len(v), int)
 
-    h = np.zeros((10, 64))
-    ab = b64(ang.ravel(), np.pi / 2)
-    np.add.at(h, (cls.ravel(), ab), 1.0)  # A3: in/out/mix by the opposite edge (edge k ⟷ vertex k)
-    np.add.at(h, (3 + np.minimum(cls3, 2), b64(d3, d3.max())), 1.0)  # D3 in/out/mix -> rows 3, 4, 5
-    db = b64(length.ravel(), length.max())
-    np.add.at(h, (6 + cls.ravel(), db), 1.0)  # D2 in/out/mix -> rows 6, 7, 8
+    rows = [cls.ravel() * 64 + b64(ang.ravel(), np.pi / 2),  # A3 in/out/mix by the opposite edge
+            (3 + np.minimum(cls3, 2)) * 64 + b64(d3, d3.max()),  # D3 in/out/mix -> rows 3, 4, 5
+            (6 + cls.ravel()) * 64 + b64(length.ravel(), length.max())]  # D2 in/out/mix -> rows 6, 7, 8
     mix = cls.ravel() == 2
-    np.add.at(h[9], b64(ratio.ravel()[mix], 1.0), 1.0)
+    rows.append(9 * 64 + b64(ratio.ravel()[mix], 1.0))
+    h = np.bincount(np.concatenate(rows), minlength=640).astype(np.float64).reshape(10, 64)
     weights = np.array([1, 1, 1, 0.5, 0.5, 1.0, 0.5, 2.0, 2.0, 1.0])
     out = (h * weights[:, None]).ravel()
     return out / out.sum()

@@ -68,8 +68,7 @@ def voxel_grid(points: np.ndarray, leaf: float, *, mode: str = "centroid",
     inverse = inverse.reshape(-1)
     keep = counts >= min_points_per_voxel
     if mode == "centroid":
-        sums = np.zeros((len(counts), 3))
-        np.add.at(sums, inverse, p)
+        sums = np.stack([np.bincount(inverse, weights=p[:, a], minlength=len(counts)) for a in range(3)], axis=1)
         out = sums / counts[:, None]
     else:
         out = (ijk[first] + 0.5) * leaf

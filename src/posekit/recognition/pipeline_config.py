@@ -79,12 +79,16 @@ class SegmentationConfig:
 
 @dataclass(frozen=True)
 class MatchingConfig:
-    """Descriptor and k-NN view retrieval. ``backend`` brute|kdtree (k-d tree: L1/L2 only)."""
+    """Descriptor and k-NN view retrieval. ``backend`` brute|kdtree (k-d tree: L1/L2 only).
+    ``per_object``: besides the ``k`` nearest views, the ``per_object`` nearest views of every
+    object (brute force) give hypotheses too, so an object whose views all rank behind
+    another object's still gets verified (0: off, the design's plain k-NN)."""
 
     descriptor: Literal["vfh", "esf", "cvfh"] = "esf"
     cvfh_tolerance: float = 0.015
     metric: Literal["l1", "l2", "chi2"] = "l1"
     k: int = 5
+    per_object: int = 1
     backend: Literal["brute", "kdtree"] = "brute"
     esf_samples: int = 20000
 
@@ -101,34 +105,65 @@ class PoseConfig:
 
 @dataclass(frozen=True)
 class IcpStageConfig:
-    """ICP refinement: ``iterations`` per hypothesis at ``max_distance`` (m) on the voxelised
-    clouds, then a final fine stage on the full-resolution cluster for the winner.
-    ``probe_iterations``: a first short ICP pass; a hypothesis with fewer than half the
-    required inliers (within 2 × the inlier distance) after it is not refined further.
-    ``fine_max_points``: the fine stage uses at most this many model points (an even stride
-    through the visible points, so they stay exact model points). ``max_hypotheses``: per cluster, only the hypotheses whose initial pose puts the most view
-    points within ``max_distance`` of the cluster are refined."""
+    """ICP refinement of the hypotheses, coarse to fine, then a fine stage for the winner.
+
+    Per hypothesis, ICP registers ``source_points`` points of the matched view (an even
+    stride through them) to the voxelised cluster in stages: the reach of stage ``i`` is
+    ``schedule[i] × max_distance`` (m). Stage 0 is a probe of ``probe_iterations`` with
+    ``probe_metric`` (point-to-point by default: its closed-form step stays stable from the
+    20–40° errors of a coarse view match, where a point-to-plane Gauss–Newton step
+    overshoots), the later stages ``metric`` (point-to-point: the lean loop of
+    :mod:`~posekit.recognition.refine`; point-to-plane: :func:`posekit.registration.icp_3d`); a
+    hypothesis with fewer than half the required inliers (within 2 × the inlier distance)
+    after it is rejected without further work. The later stages share ``iterations``; a
+    stage ends early when an update moves less than ``tolerance`` (m and rad).
+    ``max_hypotheses``: per cluster, only the hypotheses whose initial pose puts
+    ``prescore_points`` view points closest to the cluster (mean distance, truncated at
+    ``max_distance``) are refined.
+    The winner gets a final stage on the full-resolution scene points within
+    ``fine_max_distance``, with at most ``fine_max_points`` visible model points (an even
+    stride, so they stay exact model points)."""
 
     enabled: bool = True
-    max_hypotheses: int = 4
+    max_hypotheses: int = 6
     probe_iterations: int = 8
+    probe_metric: Literal["point_to_point", "point_to_plane"] = "point_to_point"
+    metric: Literal["point_to_point", "point_to_plane"] = "point_to_point"
     max_distance: float = 0.02
-    iterations: int = 30
+    iterations: int = 20
+    schedule: tuple[float, ...] = (1.0, 0.5, 0.25)
+    source_points: int = 120
+    tolerance: float = 1e-5
+    prescore_points: int = 64
     fine_max_distance: float = 0.005
-    fine_iterations: int = 30
-    fine_max_points: int = 3000
+    fine_iterations: int = 15
+    fine_max_points: int = 1000
 
 
 @dataclass(frozen=True)
 class VerificationConfig:
     """Hypothesis verification: a model point is an inlier within ``inlier_distance`` (m) of
     the scene cluster; a cluster point is explained within the same distance of the posed
-    model. A hypothesis is kept when both fractions reach their minimum."""
+    model. A hypothesis is kept when both fractions reach their minimum.
+
+    ``occlusion_aware``: the model points are those of the fused model visible from the
+    sensor at the hypothesised pose, and those hidden behind the object points of the scene
+    (more than ``inlier_distance``) do not count
+    (:func:`~posekit.recognition.pose.verify_visible`); at least ``min_visible_fraction`` of
+    the visible model must remain. Off: the matched view's points are scored as they are
+    (:func:`~posekit.recognition.pose.verify`). ``select``: among the hypotheses that pass,
+    keep the highest ``score`` (inlier × explained fraction, ties by MSE) or, as the design,
+    the minimum ``mse``. ``accept_score``: a cluster's remaining hypotheses are skipped once
+    one passes with at least this score (above 1: refine them all)."""
 
     enabled: bool = True
     inlier_distance: float = 0.005
     min_inlier_fraction: float = 0.6
     min_explained_fraction: float = 0.6
+    occlusion_aware: bool = True
+    min_visible_fraction: float = 0.3
+    accept_score: float = 0.9
+    select: Literal["score", "mse"] = "score"
 
 
 @dataclass(frozen=True)

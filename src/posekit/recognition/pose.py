@@ -12,6 +12,12 @@ registers the view's points (object frame) to the cluster. Verification: ``inlie
 = posed model points within ``inlier_distance`` of the cluster, ``explained_fraction`` =
 cluster points within that distance of the posed fused model; MSE = mean squared distance of
 the inliers (m²), as the design's table 5.5–5.9.
+
+:func:`verify_visible` is the occlusion-aware form used by the pipeline: the model points
+are those of the fused model a camera at the origin sees at the hypothesised pose (not the
+training view's, which was seen from up to a view spacing away), and the points hidden by
+other objects (:class:`~posekit.recognition.occlusion.OccluderDepth`) are left out of the
+inlier fraction; ``visible_fraction`` is the share left in.
 """
 
 from __future__ import annotations
@@ -22,9 +28,10 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from posekit.recognition.crh import rotation_to_z, rotation_z
+from posekit.recognition.occlusion import OccluderDepth
 from posekit.recognition.views import CameraModel, render_points
 
-__all__ = ["Verification", "initial_pose", "transform", "verify", "visible_model_points"]
+__all__ = ["Verification", "initial_pose", "transform", "verify", "verify_visible", "visible_model_points"]
 
 
 def transform(T: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -71,9 +78,16 @@ class Verification:
     mse: float
     n_model: int
     n_scene: int
+    visible_fraction: float = 1.0
 
-    def passes(self, min_inlier: float, min_explained: float) -> bool:
-        return self.inlier_fraction >= min_inlier and self.explained_fraction >= min_explained
+    def passes(self, min_inlier: float, min_explained: float, min_visible: float = 0.0) -> bool:
+        return (self.inlier_fraction >= min_inlier and self.explained_fraction >= min_explained
+                and self.visible_fraction >= min_visible)
+
+    @property
+    def score(self) -> float:
+        """``inlier_fraction × explained_fraction`` (1 for a model that fits its cluster)."""
+        return self.inlier_fraction * self.explained_fraction
 
 
 def verify(model_points_camera: np.ndarray, scene_points: np.ndarray, inlier_distance: float,
@@ -95,3 +109,41 @@ def verify(model_points_camera: np.ndarray, scene_points: np.ndarray, inlier_dis
     mse = float(np.mean(d[inl] ** 2)) if inl.any() else float("inf")
     return Verification(float(inl.mean()) if len(inl) else 0.0, float(np.isfinite(ds).mean()) if len(ds) else 0.0,
                         mse, len(model_points_camera), len(scene_points))
+
+
+def verify_visible(model_points_object: np.ndarray, T_camera_object: np.ndarray, cluster_points: np.ndarray,
+                   inlier_distance: float, cluster_tree: cKDTree, model_tree_object: cKDTree, *,
+                   pixel: float, occluders: OccluderDepth | None = None,
+                   occlusion_margin: float | None = None) -> Verification:
+    """Occlusion-aware verification (see the module notes).
+
+    Parameters
+    ----------
+    model_points_object
+        ``(M, 3)`` fused model points (object frame, m), e.g. voxelised to the scene's leaf.
+    T_camera_object
+        The hypothesis (4, 4).
+    cluster_points, cluster_tree
+        The scene cluster (camera frame, m) and its k-d tree.
+    model_tree_object
+        k-d tree over the full fused model (object frame) for the explained fraction.
+    pixel
+        Render pixel (m) of the visibility test.
+    occluders, occlusion_margin
+        Depth of the other clusters and how far (m, default 2 × ``inlier_distance``) behind
+        it a model point counts as hidden.
+    """
+    vis = visible_model_points(model_points_object, T_camera_object, pixel=pixel)
+    pc = transform(T_camera_object, vis)
+    if occluders is not None:
+        hidden = occluders.occluded(pc, 2 * inlier_distance if occlusion_margin is None else occlusion_margin)
+        seen = pc[~hidden]
+    else:
+        seen = pc
+    d, _ = cluster_tree.query(seen, k=1, distance_upper_bound=inlier_distance)
+    inl = np.isfinite(d)
+    q = transform(np.linalg.inv(T_camera_object), cluster_points)
+    ds, _ = model_tree_object.query(q, k=1, distance_upper_bound=inlier_distance)
+    mse = float(np.mean(d[inl] ** 2)) if inl.any() else float("inf")
+    return Verification(float(inl.mean()) if len(inl) else 0.0, float(np.isfinite(ds).mean()) if len(ds) else 0.0,
+                        mse, len(seen), len(cluster_points), len(seen) / max(len(pc), 1))

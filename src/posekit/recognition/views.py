@@ -15,7 +15,13 @@ the table cannot occur). This is our reading; the thesis does not say how 161 ar
 Rendering is a z-buffer of *splats*: the mesh surface is sampled densely (area-weighted,
 seeded), every sample is projected into a pinhole camera, the buffer keeps the smallest
 depth per pixel over a 3 × 3 footprint, and a sample is visible when it is within
-``depth_tolerance`` of that depth. One visible sample per pixel (the nearest) forms the view.
+``depth_tolerance + occlusion_slope · z / f`` of that depth (``z / f`` is the pixel's
+footprint at depth z). The slope term lets a surface seen obliquely pass its own splat: a
+surface whose depth grows by ``tan θ`` footprints per pixel is self-occluded without it from
+θ ≈ 50° on (the silhouettes of every object vanished); the default 6 ≈ tan 80° keeps
+surfaces up to 80–85° incidence, the structured-light limit of :mod:`.scene_gen`, while a
+back surface seen through a one-pixel hole of the front stays hidden (tested on a 4 mm
+plate). One visible sample per pixel (the nearest) forms the view.
 Dense point models are rendered the same way from their own points (hidden-point removal by
 splatting), so their views are exact subsets of the model points.
 
@@ -156,8 +162,11 @@ class RenderedView:
 
 
 def render_points(points_model: np.ndarray, T_view_model: np.ndarray, camera: CameraModel,
-                  depth_tolerance: float) -> RenderedView:
-    """Render surface samples (model frame, m) by a splat z-buffer (see the module notes)."""
+                  depth_tolerance: float, *, occlusion_slope: float = 6.0) -> RenderedView:
+    """Render surface samples (model frame, m) by a splat z-buffer (see the module notes).
+
+    ``depth_tolerance`` (m) plus ``occlusion_slope`` pixel footprints: how far behind the
+    nearest depth of its 3 × 3 neighbourhood a sample may lie and still be visible."""
     pts = np.asarray(points_model, dtype=np.float64)
     pc = pts @ T_view_model[:3, :3].T + T_view_model[:3, 3]
     z = pc[:, 2]
@@ -172,7 +181,8 @@ def render_points(points_model: np.ndarray, T_view_model: np.ndarray, camera: Ca
     np.minimum.at(zbuf, pix, z[idx])
     zsplat = minimum_filter(zbuf.reshape(camera.height, camera.width), size=3, mode="constant",
                             cval=np.inf).ravel()
-    vis = z[idx] <= zsplat[pix] + depth_tolerance
+    zi = z[idx]
+    vis = zi <= zsplat[pix] + depth_tolerance + occlusion_slope * zi / f
     idx, pix = idx[vis], pix[vis]
     # one sample per pixel: the nearest
     order = np.lexsort((z[idx], pix))
