@@ -1,25 +1,35 @@
 """Object pose (issue 9): generated scenes with ground truth, distractors, real mOSD scenes.
 
-Run: ``cd /work/main && .venv/bin/python -m bench.objpose [--scenes 10] [--quick]``
+Run: ``cd /work/main && OMP_NUM_THREADS=1 .venv/bin/python -m bench.objpose [--scenes 10] [--skip-mosd]``
+
+Times are wall clock (``median_s``) and the process CPU time (``cpu_median_s``); the load
+average of the machine at the start and end of the run is in the ``machine load`` row.
 
 1. Generated scenes (640x480, box 0.19x0.26x0.075 m + open cup r 4 cm h 10 cm, rocks, every
    other scene with an occluding rock): colour models trained on 2 separate scenes, per-pixel
    Lab segmentation, Scaling Series + ICP + validation; position / heading errors (box: yaw
    modulo its 180° symmetry; cup: axis tilt, spin about the axis reported separately), time
-   per pose, segmentation time and F1.
+   per pose, segmentation time and F1; the CRF weights learned by the structured SVM (default)
+   and by the logistic fit, side by side (F1, training time).
 2. Distractors: wrong shape (cup points with the box model, box points with the cup model,
    a blue bag with the box model, rock clutter with both), wrong colour (a blue box under the
    yellow colour model): false-positive rate of the validation.
 3. mOSD (real Kinect): per-point colour segmentation scored on the labels (colour model
    trained on learn0 + learn33), and per labelled object a box, a closed cylinder and an open
    cup fitted (sizes from the labelled points and the table plane, pose by the Scaling Series +
-   ICP), the validated one with the highest on-surface fraction kept: fraction of the object's
-   points within 1 cm of its surface.
+   ICP; a cylinder's radius is then re-measured about the fitted axis and the pose re-run), the
+   validated one with the highest on-surface fraction kept: fraction of the object's points
+   within 1 cm of its surface.
+4. Multi-view: each generated scene seen from three camera headings at known poses, colour
+   segmentation per view plus a false detection injected into one view; the views fused into
+   candidates on the ground map, a pose per candidate checked against the other views:
+   candidates found / false, world position and heading errors, time per object.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 import numpy as np
@@ -28,9 +38,11 @@ from bench.harness import BenchTable, data_file
 from posekit.objpose.crf_learning import UnaryWeights
 from posekit.objpose.metrics import pose_errors
 from posekit.objpose.models import BoxModel, CylinderModel
+from posekit.objpose.multiview import View, estimate_poses_multiview
 from posekit.objpose.pipeline import PoseConfig, estimate_pose, estimate_pose_from_points
 from posekit.objpose.scene_gen import Ellipsoid, generate_scene
 from posekit.objpose.segmentation import ColourModel, segment, segmentation_scores
+from posekit.objpose.sizing import plane_frame, size_models_on_plane
 from posekit.objpose.validation import surface_fraction
 
 BOX = BoxModel((0.19, 0.26, 0.075))
@@ -38,61 +50,81 @@ CUP = CylinderModel(0.04, 0.1, closed_top=False)
 YELLOW, RED, BLUE = (0.95, 0.85, 0.1), (0.9, 0.2, 0.1), (0.1, 0.2, 0.8)
 
 
-def _scene(rng, occluder, extra=()):
-    objs = [("battery", BOX, rng.uniform(-0.1, 0.1), rng.uniform(-0.1, 0.05), rng.uniform(-3, 3), YELLOW),
+def _objects(rng, extra=()):
+    return [("battery", BOX, rng.uniform(-0.1, 0.1), rng.uniform(-0.1, 0.05), rng.uniform(-3, 3), YELLOW),
             ("cup", CUP, rng.uniform(0.12, 0.2), rng.uniform(0.1, 0.18), rng.uniform(-3, 3), RED), *extra]
-    return generate_scene(objs, occluder=occluder, rng=rng)
+
+
+def _scene(rng, occluder, extra=()):
+    return generate_scene(_objects(rng, extra), occluder=occluder, rng=rng)
+
+
+def _timed(fn, *args, **kwargs):
+    """``(result, wall s, cpu s)`` of ``fn(*args, **kwargs)``."""
+    t0, c0 = time.perf_counter(), time.process_time()
+    out = fn(*args, **kwargs)
+    return out, time.perf_counter() - t0, time.process_time() - c0
+
+
+def _times(wall, cpu) -> dict:
+    return {"median_s": float(np.median(wall)), "mean_s": float(np.mean(wall)),
+            "cpu_median_s": float(np.median(cpu)), "cpu_mean_s": float(np.mean(cpu))}
 
 
 def generated(table: BenchTable, n_scenes: int, rng) -> None:
     train = [_scene(rng, False) for _ in range(2)]
     colours = {n: ColourModel.fit([s.rgb for s in train], [s.labels == k + 1 for s in train], name=n)
                for k, n in enumerate(["battery", "cup"])}
-    learned = UnaryWeights.fit([s.rgb for s in train], [s.labels == 1 for s in train], colours["battery"])
-    learned_f1, learned_t = [], []
+    learned = {}
+    for method in ("ssvm", "logistic"):
+        w, wall, cpu = _timed(UnaryWeights.fit, [s.rgb for s in train], [s.labels == 1 for s in train],
+                              colours["battery"], method=method)
+        learned[method] = (w, wall, cpu)
+    learned_f1: dict[str, list] = {m: [] for m in learned}
+    learned_t: dict[str, list] = {m: [] for m in learned}
     errs: dict[str, list] = {"battery": [], "cup": []}
-    seg_t, seg_f1, seg_f1_crf, crf_t = [], {"battery": [], "cup": []}, [], []
+    seg_t, seg_c, seg_f1, seg_f1_crf, crf_t, crf_c = [], [], {"battery": [], "cup": []}, [], [], []
     for i in range(n_scenes):
         s = _scene(rng, occluder=(i % 2 == 1))
         up = np.linalg.inv(s.T_world_camera)[:3, :3] @ [0, 0, 1.0]
         for k, (name, model) in enumerate([("battery", BOX), ("cup", CUP)]):
-            t0 = time.perf_counter()
-            mask = segment(s.rgb, colours[name])
-            seg_t.append(time.perf_counter() - t0)
+            mask, wall, cpu = _timed(segment, s.rgb, colours[name])
+            seg_t.append(wall)
+            seg_c.append(cpu)
             seg_f1[name].append(segmentation_scores(mask, s.labels == k + 1)["f1"])
-            if k == 0 and i < 3:
-                t0 = time.perf_counter()
-                crf = segment(s.rgb, colours[name], crf_weight=2.0)
-                crf_t.append(time.perf_counter() - t0)
+            if k == 0 and i < 4:
+                crf, wall, cpu = _timed(segment, s.rgb, colours[name], crf_weight=2.0)
+                crf_t.append(wall)
+                crf_c.append(cpu)
                 seg_f1_crf.append(segmentation_scores(crf, s.labels == k + 1)["f1"])
-                t0 = time.perf_counter()
-                lm = learned.segment(s.rgb, colours[name])
-                learned_t.append(time.perf_counter() - t0)
-                learned_f1.append(segmentation_scores(lm, s.labels == k + 1)["f1"])
-            res = estimate_pose(model, s.depth, mask, s.camera, rng=np.random.default_rng(i))
+                for method, (w, _, _) in learned.items():
+                    lm, wall, cpu = _timed(w.segment, s.rgb, colours[name])
+                    learned_t[method].append((wall, cpu))
+                    learned_f1[method].append(segmentation_scores(lm, s.labels == k + 1)["f1"])
+            res, wall, cpu = _timed(estimate_pose, model, s.depth, mask, s.camera, rng=np.random.default_rng(i))
             if res.T_camera_model is None:
-                errs[name].append((np.nan, np.nan, np.nan, res.timings.get("total_pose", np.nan), False))
+                errs[name].append((np.nan, np.nan, np.nan, wall, cpu, False))
                 continue
             e = pose_errors(model, res.T_camera_model, s.T_camera_model(k), up_camera=up)
-            errs[name].append((e["position_m"], e["heading_deg"], e.get("spin_deg", np.nan),
-                               res.timings["total_pose"], res.valid))
+            errs[name].append((e["position_m"], e["heading_deg"], e.get("spin_deg", np.nan), wall, cpu, res.valid))
     for name, rows in errs.items():
         a = np.array(rows, dtype=float)
-        ok = a[:, 4] > 0
-        times = a[:, 3]
-        table.add(f"generated {name} ({len(a)} scenes)", "posekit",
-                  {"median_s": float(np.nanmedian(times)), "mean_s": float(np.nanmean(times))}, target_s=0.5,
+        ok = a[:, 5] > 0
+        table.add(f"generated {name} ({len(a)} scenes)", "posekit", _times(a[:, 3], a[:, 4]), target_s=0.5,
                   valid=int(ok.sum()), mean_position_mm=float(np.nanmean(a[ok, 0]) * 1000),
                   max_position_mm=float(np.nanmax(a[ok, 0]) * 1000), mean_heading_deg=float(np.nanmean(a[ok, 1])),
                   max_heading_deg=float(np.nanmax(a[ok, 1])),
                   mean_abs_spin_deg=float(np.nanmean(np.abs(a[ok, 2]))) if name == "cup" else None,
                   seg_f1=float(np.mean(seg_f1[name])))
-    table.add("segmentation 640x480 per-pixel", "posekit", {"median_s": float(np.median(seg_t))}, target_s=0.3)
-    table.add("segmentation 640x480 graph-cut CRF", "posekit", {"median_s": float(np.median(crf_t))}, target_s=0.3,
+    table.add("segmentation 640x480 per-pixel", "posekit", _times(seg_t, seg_c), target_s=0.3)
+    table.add("segmentation 640x480 graph-cut CRF (w_V 2)", "posekit", _times(crf_t, crf_c), target_s=0.3,
               seg_f1=float(np.mean(seg_f1_crf)))
-    table.add("segmentation 640x480 learned CRF (colour+Gabor, logistic w_D, w_V by F1)", "posekit",
-              {"median_s": float(np.median(learned_t))}, target_s=0.3, seg_f1=float(np.mean(learned_f1)),
-              w_V=learned.pairwise)
+    for method, (w, fit_wall, fit_cpu) in learned.items():
+        t = np.array(learned_t[method])
+        label = "structured SVM, default" if method == "ssvm" else "logistic w_D, w_V by F1"
+        table.add(f"segmentation 640x480 learned CRF ({label})", method, _times(t[:, 0], t[:, 1]), target_s=0.3,
+                  seg_f1=float(np.mean(learned_f1[method])), min_seg_f1=float(np.min(learned_f1[method])),
+                  w_V=w.pairwise, train_wall_s=fit_wall, train_cpu_s=fit_cpu)
 
 
 def distractors(table: BenchTable, n_scenes: int, rng) -> None:
@@ -123,39 +155,6 @@ def distractors(table: BenchTable, n_scenes: int, rng) -> None:
     table.add("distractors: all", "posekit", trials=trials, false_positive_rate=accepted / max(1, trials))
 
 
-def _plane_frame(table_pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    c = table_pts.mean(0)
-    _, _, vt = np.linalg.svd(table_pts - c, full_matrices=False)
-    n = vt[2] * (-1 if vt[2] @ c > 0 else 1)          # normal towards the camera
-    return n, c
-
-
-def _fit_models(pts: np.ndarray, up: np.ndarray, c0: np.ndarray):
-    """Box and cylinder sizes and initial centres from an object's points resting on the table."""
-    h = (pts - c0) @ up
-    height = float(np.percentile(h, 99))
-    e1 = np.cross(up, [1.0, 0, 0])
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(up, e1)
-    xy = np.stack([pts @ e1, pts @ e2], axis=1)
-    best = None
-    for a in np.radians(np.arange(0, 90, 2)):
-        R = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
-        q = xy @ R
-        ext = np.percentile(q, 99.5, axis=0) - np.percentile(q, 0.5, axis=0)
-        if best is None or ext.prod() < best[0]:
-            best = (ext.prod(), ext)
-    ext = best[1]
-    # cylinder: algebraic circle fit to the side wall (points below the top cap)
-    wall = xy[h < 0.8 * height] if np.sum(h < 0.8 * height) > 20 else xy
-    A = np.c_[2 * wall, np.ones(len(wall))]
-    sol, *_ = np.linalg.lstsq(A, (wall ** 2).sum(1), rcond=None)
-    r = float(np.sqrt(max(1e-6, sol[2] + sol[0] ** 2 + sol[1] ** 2)))
-    r = min(r, 0.2)
-    return (BoxModel((float(ext[0]), float(ext[1]), height)), CylinderModel(r, height),
-            CylinderModel(r, height, closed_top=False))
-
-
 def mosd(table: BenchTable) -> None:
     from posekit.io.pcd import read_pcd
 
@@ -165,36 +164,62 @@ def mosd(table: BenchTable) -> None:
 
     learn = [load(f) for f in ["learn/learn0", "learn/learn33"]]
     colours = ColourModel.fit([l[2] for l in learn], [l[1] >= 20 for l in learn], name="objects")
-    learned = UnaryWeights.fit([l[2] for l in learn], [l[1] >= 20 for l in learn], colours)
+    learned = {m: UnaryWeights.fit([l[2] for l in learn], [l[1] >= 20 for l in learn], colours, method=m)
+               for m in ("ssvm", "logistic")}
+    f1s: dict[str, list] = {"per-pixel": [], "ssvm": [], "logistic": []}
     fracs, names = [], []
-    times = []
+    times, cpus = [], []
     for rel in ["test/test0", "test/test16", "test/test24", "learn/learn33"]:
         cloud, lab, rgb = load(rel)
         valid = lab > 0
         pred = segment(rgb, colours)
         s = segmentation_scores(pred[valid], (lab >= 20)[valid])
-        sl = segmentation_scores(learned.segment(rgb, colours)[valid], (lab >= 20)[valid])
+        sl = {m: segmentation_scores(w.segment(rgb, colours)[valid], (lab >= 20)[valid]) for m, w in learned.items()}
+        if rel.startswith("test/"):                      # held out (learn33 is a training image)
+            f1s["per-pixel"].append(s["f1"])
+            for m in learned:
+                f1s[m].append(sl[m]["f1"])
         table.add(f"mOSD {rel} segmentation", "posekit", precision=s["precision"], recall=s["recall"], f1=s["f1"],
-                  learned_crf_f1=sl["f1"], learned_crf_precision=sl["precision"], learned_crf_recall=sl["recall"])
+                  ssvm_crf_f1=sl["ssvm"]["f1"], ssvm_crf_precision=sl["ssvm"]["precision"],
+                  ssvm_crf_recall=sl["ssvm"]["recall"], logistic_crf_f1=sl["logistic"]["f1"],
+                  logistic_crf_precision=sl["logistic"]["precision"], logistic_crf_recall=sl["logistic"]["recall"])
         xyz = cloud.xyz
-        up, c0 = _plane_frame(xyz[(cloud.labels > 0) & (cloud.labels < 10)])
+        up, c0 = plane_frame(xyz[(cloud.labels > 0) & (cloud.labels < 10)])
         for obj in sorted(set((lab[lab >= 20] // 10).tolist())):
             pts = xyz[(cloud.labels // 10 == obj) & np.isfinite(xyz).all(1)]
-            box, cyl, cup = _fit_models(pts, up, c0)
+            box, cyl, cup = size_models_on_plane(pts, up, c0)
             best = None
             # a circle fit that ran to the 0.2 m clamp is a flat face, not a cylinder
             shapes = (box,) if cyl.radius_m >= 0.2 else (box, cyl, cup)
             for model in shapes:
-                t0 = time.perf_counter()
-                res = estimate_pose_from_points(model, pts, PoseConfig(), rng=np.random.default_rng(obj))
-                times.append(time.perf_counter() - t0)
+                res, wall, cpu = _timed(estimate_pose_from_points, model, pts, PoseConfig(),
+                                        rng=np.random.default_rng(obj))
+                times.append(wall)
+                cpus.append(cpu)
                 if res.T_camera_model is None:
                     continue
-                f = surface_fraction(model, pts, res.T_camera_model, 0.01, visibility=False)
-                # shape selection: the validated model with the most points on its surface
-                key = (res.valid, res.inlier_fraction)
-                if best is None or key > best[0]:
-                    best = (key, model, res, f)
+                tried = [(model, res)]
+                if isinstance(model, CylinderModel):
+                    # size refinement: the wall radius as the median distance of the wall points
+                    # from the fitted axis (the circle fit sees only the front half of the wall)
+                    T = res.T_camera_model
+                    pm = (pts - T[:3, 3]) @ T[:3, :3]
+                    on_wall = np.abs(pm[:, 2]) < 0.4 * model.height
+                    if on_wall.sum() > 50:
+                        r2 = float(np.median(np.hypot(pm[on_wall, 0], pm[on_wall, 1])))
+                        m2 = CylinderModel(min(max(r2, 1e-3), 0.2), model.height, closed_top=model.closed_top)
+                        res2, wall, cpu = _timed(estimate_pose_from_points, m2, pts, PoseConfig(),
+                                                 t_initial=T[:3, 3], rng=np.random.default_rng(obj))
+                        times.append(wall)
+                        cpus.append(cpu)
+                        if res2.T_camera_model is not None:
+                            tried.append((m2, res2))
+                for m, r in tried:
+                    f = surface_fraction(m, pts, r.T_camera_model, 0.01, visibility=False)
+                    # shape selection: the validated model with the most points on its surface
+                    key = (r.valid, r.inlier_fraction)
+                    if best is None or key > best[0]:
+                        best = (key, m, r, f)
             _, model, res, f = best
             fracs.append(f)
             names.append(f"{rel}#{obj}")
@@ -204,22 +229,81 @@ def mosd(table: BenchTable) -> None:
                       size_m=[round(v, 3) for v in (model.size if isinstance(model, BoxModel)
                                                     else (model.radius_m, model.height))],
                       within_1cm=f, valid=res.valid, reason=res.reason[:60])
-    table.add("mOSD all objects", "posekit", {"median_s": float(np.median(times))}, target_s=0.5,
+    table.add("mOSD held-out segmentation F1 (test0, test16, test24)", "posekit",
+              per_pixel_f1=float(np.mean(f1s["per-pixel"])), ssvm_crf_f1=float(np.mean(f1s["ssvm"])),
+              logistic_crf_f1=float(np.mean(f1s["logistic"])))
+    table.add("mOSD all objects", "posekit", _times(times, cpus), target_s=0.5,
               objects=len(fracs), mean_within_1cm=float(np.mean(fracs)), min_within_1cm=float(np.min(fracs)),
               objects_ge_90pct=int(np.sum(np.array(fracs) >= 0.9)))
+
+
+def multiview(table: BenchTable, n_scenes: int, rng) -> None:
+    yaws = (-0.5, 0.0, 0.5)
+    train = [_scene(rng, False) for _ in range(2)]
+    colours = [ColourModel.fit([t.rgb for t in train], [t.labels == k + 1 for t in train]) for k in range(2)]
+    rows: dict[str, list] = {"battery": [], "cup": []}
+    false_cands = {"battery": 0, "cup": 0}
+    stage: dict[str, list] = {"battery": [], "cup": []}
+    for i in range(n_scenes):
+        objs = _objects(rng)
+        seed = int(rng.integers(1 << 31))
+        scenes = [generate_scene(objs, camera_yaw=yaw, occluder=(i % 2 == 1 and v == 1),
+                                 rng=np.random.default_rng(seed)) for v, yaw in enumerate(yaws)]
+        for k, (name, model) in enumerate([("battery", BOX), ("cup", CUP)]):
+            truth = scenes[0].objects[k].T_world_model
+            views = []
+            for v, sc in enumerate(scenes):
+                mask = segment(sc.rgb, colours[k])
+                if v == 0:                                # a false detection in one view only
+                    r0, c0 = int(rng.integers(300, 440)), int(rng.integers(20, 560))
+                    mask = mask.copy()
+                    mask[r0:r0 + 30, c0:c0 + 50] = True
+                views.append(View(sc.depth, mask, sc.camera, sc.T_world_camera))
+            res, wall, cpu = _timed(estimate_poses_multiview, model, views, rng=np.random.default_rng(i))
+            stage[name].append((res.timings["fusion"], res.timings["poses"] / max(1, len(res.poses))))
+            near = [p for p in res.poses if np.linalg.norm(p.candidate.xy - truth[:2, 3]) < 0.05]
+            false_cands[name] += len(res.poses) - len(near)
+            hit = near[0] if near else None
+            if hit is None or hit.T_world_model is None:
+                rows[name].append((np.nan, np.nan, np.nan, wall, cpu, False, 0))
+                continue
+            e = pose_errors(model, hit.T_world_model, truth, up_camera=np.array([0.0, 0.0, 1.0]))
+            cand_err = float(np.linalg.norm(hit.candidate.xy - truth[:2, 3]))
+            rows[name].append((e["position_m"], e["heading_deg"], cand_err, wall, cpu, hit.valid, 1))
+    for name, r in rows.items():
+        a = np.array(r, dtype=float)
+        ok = a[:, 5] > 0
+        table.add(f"multi-view {name} ({len(a)} scenes x 3 views, 1 false detection each)", "posekit",
+                  _times(a[:, 3], a[:, 4]), target_s=1.5, fusion_median_s=float(np.median([t[0] for t in stage[name]])),
+                  pose_per_candidate_median_s=float(np.median([t[1] for t in stage[name]])),
+                  found=int(a[:, 6].sum()), valid=int(ok.sum()),
+                  false_candidates=false_cands[name],
+                  mean_candidate_error_mm=float(np.nanmean(a[:, 2]) * 1000),
+                  mean_position_mm=float(np.nanmean(a[ok, 0]) * 1000) if ok.any() else None,
+                  max_position_mm=float(np.nanmax(a[ok, 0]) * 1000) if ok.any() else None,
+                  mean_heading_deg=float(np.nanmean(a[ok, 1])) if ok.any() else None,
+                  max_heading_deg=float(np.nanmax(a[ok, 1])) if ok.any() else None)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--scenes", type=int, default=10)
     ap.add_argument("--skip-mosd", action="store_true")
+    ap.add_argument("--skip-multiview", action="store_true")
     args = ap.parse_args()
     rng = np.random.default_rng(2026)
+    load0 = os.getloadavg()
+    t0, c0 = time.perf_counter(), time.process_time()
     table = BenchTable("objpose", description="Object pose: Scaling Series + ICP + validation (issue 9)")
     generated(table, args.scenes, rng)
     distractors(table, args.scenes, rng)
     if not args.skip_mosd:
         mosd(table)
+    if not args.skip_multiview:
+        multiview(table, args.scenes, np.random.default_rng(7))
+    table.add("machine load", "posekit", load_avg_1min_start=load0[0], load_avg_1min_end=os.getloadavg()[0],
+              omp_num_threads=os.environ.get("OMP_NUM_THREADS"), run_wall_s=time.perf_counter() - t0,
+              run_cpu_s=time.process_time() - c0)
     table.finish()
 
 

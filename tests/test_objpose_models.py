@@ -60,3 +60,16 @@ def test_model_from_spec():
     for bad in ["box:0.1x0.2", "cylinder:0.1", "box:-1x1x1", "nothing.ply"]:
         with pytest.raises(ConfigError):
             model_from_spec(bad)
+
+
+@pytest.mark.parametrize("model", [BoxModel((0.19, 0.26, 0.075)), CylinderModel(0.04, 0.1),
+                                   CylinderModel(0.04, 0.1, closed_top=False)])
+def test_component_wise_distance_matches_stacked(model, rng):
+    # the likelihood's fast path (x, y, z arrays) must agree with the (..., 3) methods
+    pts = rng.uniform(-0.2, 0.2, (7, 50, 3))
+    x, y, z = pts[..., 0], pts[..., 1], pts[..., 2]
+    d, n = model.distance_and_normal(pts)
+    d2, nx, ny, nz = model.distance_and_normal_xyz(x, y, z)
+    np.testing.assert_allclose(d2, d, atol=1e-12)
+    np.testing.assert_allclose(np.stack([nx, ny, nz], axis=-1), n, atol=1e-12)
+    np.testing.assert_allclose(model.surface_distance_xyz(x, y, z), model.surface_distance(pts), atol=1e-12)

@@ -128,3 +128,40 @@ def test_cli_objpose(scenes, tmp_path):
     T = np.array(out["T_camera_model"])
     assert np.linalg.norm(T[:3, 3] - scene.T_camera_model(0)[:3, 3]) < 0.008
     assert next((tmp_path / "res").rglob("overlay.png")).stat().st_size > 1000
+    # with learned CRF weights (structured SVM) in place of the per-pixel colour decision
+    from posekit.objpose.crf_learning import UnaryWeights
+
+    colours = ColourModel.load(tmp_path / "yellow.npz")
+    UnaryWeights.fit([scenes[0].rgb], [scenes[0].labels == 1], colours).save(tmp_path / "crf.npz")
+    rc = main(["objpose", str(tmp_path / "rgb.png"), str(tmp_path / "depth.png"), "--camera",
+               str(tmp_path / "cam.yaml"), "--model", "box:0.19x0.26x0.075", "--class-model",
+               str(tmp_path / "yellow.npz"), "--crf-weights", str(tmp_path / "crf.npz"), "--out",
+               str(tmp_path / "res2"), "--no-plot", "--quiet"])
+    assert rc == 0
+    out = json.loads(next((tmp_path / "res2").rglob("objpose.json")).read_text())
+    assert out["valid"]
+    assert np.linalg.norm(np.array(out["T_camera_model"])[:3, 3] - scene.T_camera_model(0)[:3, 3]) < 0.008
+
+
+def test_upside_down_sample_is_turned_over(scenes, monkeypatch):
+    # the Scaling Series handing back the cup upside down (its wall fits the points as well):
+    # validation rejects it (the camera sees through the hypothesised bottom) and the 180° turn
+    # about a model axis recovers the true pose; without the turn the result stays rejected
+    from posekit.objpose import pipeline
+    from posekit.objpose.pipeline import PoseConfig
+    from posekit.objpose.scaling_series import ScalingSeriesResult
+
+    scene = scenes[1]
+    truth = scene.T_camera_model(1)
+    wrong = truth @ np.diag([1.0, -1.0, -1.0, 1.0])
+
+    def upside_down(model, pts, t_initial, config, free_space=None, rng=None):
+        return ScalingSeriesResult(wrong.copy(), 1.0, 1, 1, wrong[None, :3, :3], wrong[None, :3, 3])
+
+    monkeypatch.setattr(pipeline, "scaling_series", upside_down)
+    up = _up(scene)
+    res = estimate_pose(CUP, scene.depth, scene.labels == 2, scene.camera, PoseConfig(restarts=0))
+    assert res.valid, res.reason
+    assert pose_errors(CUP, res.T_camera_model, truth, up_camera=up)["rotation_deg"] < 2.0
+    stuck = estimate_pose(CUP, scene.depth, scene.labels == 2, scene.camera, PoseConfig(restarts=0, try_flips=False))
+    assert not stuck.valid and "sees through" in stuck.reason

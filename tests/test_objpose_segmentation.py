@@ -34,14 +34,15 @@ def test_unseen_colour_is_background(two_scenes):
     assert not segment(blue, yellow).any()
 
 
-def test_learned_crf_segments_unseen_scene(two_scenes, tmp_path):
+@pytest.mark.parametrize("method", ["ssvm", "logistic"])
+def test_learned_crf_segments_unseen_scene(two_scenes, tmp_path, method):
     pytest.importorskip("maxflow", reason="PyMaxflow (graph cuts) not installed")
     train, test = two_scenes
     colours = ColourModel.fit([train.rgb], [train.labels == 1])
     colours.save(tmp_path / "c.npz")
     again = ColourModel.load(tmp_path / "c.npz")
     np.testing.assert_array_equal(again.log_fg, colours.log_fg)
-    weights = UnaryWeights.fit([train.rgb], [train.labels == 1], colours)
+    weights = UnaryWeights.fit([train.rgb], [train.labels == 1], colours, method=method)
     assert weights.w.shape == (6,) and np.isfinite(weights.w).all()
     plain = segmentation_scores(segment(test.rgb, colours), test.labels == 1)["f1"]
     learned = segmentation_scores(weights.segment(test.rgb, colours), test.labels == 1)["f1"]
@@ -61,3 +62,50 @@ def test_bad_input(tmp_path):
     (tmp_path / "bad.npz").write_bytes(b"not a zip")
     with pytest.raises(FormatError):
         ColourModel.load(tmp_path / "bad.npz")
+
+
+def test_graph_cut_is_the_exact_map_on_a_small_grid(rng):
+    # brute force over all 2^9 labellings of a 3x3 grid: the cut attains the maximum score
+    pytest.importorskip("maxflow", reason="PyMaxflow (graph cuts) not installed")
+    import itertools
+
+    from posekit.objpose.segmentation import graph_cut
+
+    for _ in range(5):
+        u = rng.normal(0, 1.0, (3, 3))
+        ex, ey = rng.uniform(0, 1, (3, 2)), rng.uniform(0, 1, (2, 3))
+        w = rng.uniform(0.2, 1.5)
+
+        def score(y, u=u, ex=ex, ey=ey, w=w):
+            return (y * u).sum() - w * ((y[:, 1:] != y[:, :-1]) * ex).sum() - w * ((y[1:] != y[:-1]) * ey).sum()
+
+        best = max(score(np.array(b, float).reshape(3, 3)) for b in itertools.product([0, 1], repeat=9))
+        y = graph_cut(u, ex, ey, w)
+        assert score(y.astype(float)) == pytest.approx(best, abs=1e-9)
+
+
+def test_crf_weights_round_trip(two_scenes, tmp_path):
+    train = two_scenes[0]
+    colours = ColourModel.fit([train.rgb], [train.labels == 1])
+    w = UnaryWeights.fit([train.rgb], [train.labels == 1], colours, method="logistic")
+    w.save(tmp_path / "w.npz")
+    again = UnaryWeights.load(tmp_path / "w.npz")
+    np.testing.assert_array_equal(again.w, w.w)
+    assert (again.bias, again.pairwise) == (w.bias, w.pairwise)
+    np.savez(tmp_path / "short.npz", w=np.zeros(3), bias=0.0, pairwise=1.0)
+    with pytest.raises(FormatError, match="6 finite unary weights"):
+        UnaryWeights.load(tmp_path / "short.npz")
+    (tmp_path / "junk.npz").write_bytes(b"junk")
+    with pytest.raises(FormatError):
+        UnaryWeights.load(tmp_path / "junk.npz")
+
+
+def test_unary_image_matches_the_feature_product(two_scenes):
+    from posekit.objpose.crf_learning import unary_features
+    from posekit.objpose.segmentation import lab_from_rgb
+
+    s = two_scenes[1]
+    colours = ColourModel.fit([two_scenes[0].rgb], [two_scenes[0].labels == 1])
+    w = UnaryWeights(np.array([1.0, -1.2, -20.0, 8.0, 28.0, 45.0]), 2.2, 1.0)
+    np.testing.assert_allclose(w.unary_image(lab_from_rgb(s.rgb), colours), w.unary(unary_features(s.rgb, colours)),
+                               atol=1e-5)

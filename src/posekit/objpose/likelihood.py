@@ -43,14 +43,23 @@ def inlier_fractions(model: ObjectModel, points_camera: np.ndarray, R_camera_mod
     ``(P,)`` fractions in [0, 1].
     """
     z = np.asarray(points_camera, dtype=np.float64)
-    d = z[None, :, :] - t_camera_model[:, None, :]                       # (P, N, 3)
-    p_model = d @ R_camera_model                                         # rows: R^T (z - t)
+    R = np.asarray(R_camera_model, dtype=np.float64)
+    t = np.asarray(t_camera_model, dtype=np.float64)
+    # model-frame points R^T (z - t), component-first (P, 3, N), by one batched product with
+    # the homogeneous points: [R^T | -R^T t] @ [z; 1]
+    Rt = np.swapaxes(R, 1, 2)
+    M = np.concatenate([Rt, -(Rt @ t[:, :, None])], axis=2)                # (P, 3, 4)
+    zh = np.vstack([z.T, np.ones(len(z))])                                 # (4, N)
+    p = M @ zh
+    x, y, w = p[:, 0], p[:, 1], p[:, 2]
     if not visibility or getattr(model, "two_sided", False):
-        return (model.surface_distance(p_model) <= eps).mean(axis=1)
-    dist, n_model = model.distance_and_normal(p_model)
-    # the view ray from the camera to each point, in the model frame, is R^T z
-    ray_model = z[None, :, :] @ R_camera_model
-    facing = np.einsum("pni,pni->pn", n_model, ray_model) < grazing * np.linalg.norm(z, axis=1)[None, :]
+        return (model.surface_distance_xyz(x, y, w) <= eps).mean(axis=1)
+    dist, nx, ny, nz = model.distance_and_normal_xyz(x, y, w)
+    # the view ray from the camera to each point, in the model frame: R^T z = p + R^T t, so
+    # n . ray = n . p + n . (R^T t)
+    c = -M[:, :, 3]                                                        # (P, 3) = R^T t
+    dot = nx * (x + c[:, 0:1]) + ny * (y + c[:, 1:2]) + nz * (w + c[:, 2:3])
+    facing = dot < grazing * np.linalg.norm(z, axis=1)[None, :]
     return ((dist <= eps) & facing).mean(axis=1)
 
 
@@ -94,18 +103,24 @@ class FreeSpace:
         self.fx, self.fy, self.cx, self.cy, self.margin = fx, fy, cx, cy, margin
 
     def _project(self, samples: np.ndarray, normals: np.ndarray, R: np.ndarray, t: np.ndarray):
-        pc = samples[None] @ np.swapaxes(R, 1, 2) + t[:, None, :]          # (P, K, 3)
-        nc = normals[None] @ np.swapaxes(R, 1, 2)
-        facing = np.einsum("pki,pki->pk", nc, pc) < 0
-        z = pc[..., 2]
+        R = np.asarray(R, dtype=np.float64)
+        t = np.asarray(t, dtype=np.float64)
+        s = np.asarray(samples, dtype=np.float64)
+        n = np.asarray(normals, dtype=np.float64)
+        # pixel-homogeneous samples component-first (P, 3, K): K [R | t] @ [s; 1] = (u z, v z, z)
+        Kmat = np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+        q = (Kmat @ np.concatenate([R, t[:, :, None]], axis=2)) @ np.vstack([s.T, np.ones(len(s))])
+        # facing: (R n) . (R s + t) = n . s + n . (R^T t)
+        facing = ((n * s).sum(1)[None, :] + (t[:, None, :] @ R)[:, 0, :] @ n.T) < 0
+        z = q[:, 2]
         with np.errstate(divide="ignore", invalid="ignore"):
-            u = np.rint(pc[..., 0] / z * self.fx + self.cx)
-            v = np.rint(pc[..., 1] / z * self.fy + self.cy)
+            iz = 1.0 / z
+            u = q[:, 0] * iz + 0.5                      # +0.5: floor rounds to the nearest pixel
+            v = q[:, 1] * iz + 0.5
         H, W = self.depth.shape
         inside = facing & (z > 0) & (u >= 0) & (u < W) & (v >= 0) & (v < H)
-        ui = np.where(inside, u, 0).astype(np.int64)
-        vi = np.where(inside, v, 0).astype(np.int64)
-        return z, inside, ui, vi
+        flat = np.where(inside, np.floor(v) * W + np.floor(u), 0.0).astype(np.int64)
+        return z, inside, flat
 
     def coverage(self, samples: np.ndarray, normals: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
         """``(P,)`` fraction of the visible, unoccluded model samples that land on the foreground
@@ -113,10 +128,10 @@ class FreeSpace:
         patch of ground fitted by a box face). NaN without a mask or with no visible sample."""
         if self.mask is None:
             return np.full(len(R), np.nan)
-        z, inside, ui, vi = self._project(samples, normals, R, t)
-        meas = self.depth[vi, ui]
+        z, inside, flat = self._project(samples, normals, R, t)
+        meas = self.depth.ravel()[flat]
         seen = inside & ~(meas < z - self.margin)        # not hidden behind something nearer
-        on = seen & self.mask[vi, ui]
+        on = seen & self.mask.ravel()[flat]
         with np.errstate(invalid="ignore"):
             return on.sum(1) / np.where(seen.sum(1) > 0, seen.sum(1), np.nan)
 
@@ -126,8 +141,8 @@ class FreeSpace:
         ``samples``/``normals``: ``(K, 3)`` model-frame surface points and outward normals;
         ``R``/``t``: ``(P, 3, 3)``/``(P, 3)`` poses ``T_camera_model``.
         """
-        z, inside, ui, vi = self._project(samples, normals, R, t)
-        meas = self.depth[vi, ui]
+        z, inside, flat = self._project(samples, normals, R, t)
+        meas = self.depth.ravel()[flat]
         known = inside & np.isfinite(meas)
         bad = known & (meas > z + self.margin)
         return bad.sum(1) / np.maximum(known.sum(1), 1)

@@ -43,6 +43,22 @@ class ObjectModel:
         """Both :meth:`surface_distance` and :meth:`closest_normal` in one pass."""
         return self.surface_distance(points), self.closest_normal(points)
 
+    def distance_and_normal_xyz(self, x: np.ndarray, y: np.ndarray, z: np.ndarray
+                                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`distance_and_normal` on coordinate arrays: ``x, y, z`` of one shape (model
+        frame, m) -> ``(dist, nx, ny, nz)`` of that shape.
+
+        The likelihood's inner loop: laid out component by component, the elementwise work runs
+        on contiguous rows instead of reducing over a short last axis. The default stacks the
+        components and calls :meth:`distance_and_normal`; boxes and cylinders override it.
+        """
+        d, n = self.distance_and_normal(np.stack([x, y, z], axis=-1))
+        return d, n[..., 0], n[..., 1], n[..., 2]
+
+    def surface_distance_xyz(self, x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """:meth:`surface_distance` on coordinate arrays (see :meth:`distance_and_normal_xyz`)."""
+        return self.surface_distance(np.stack([x, y, z], axis=-1))
+
     def sample_surface(self, n: int, rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray]:
         """``n`` points spread uniformly by area over the surface, with their outward normals."""
         raise NotImplementedError  # pragma: no cover
@@ -94,6 +110,24 @@ class BoxModel(ObjectModel):
         n[..., 1] = np.where(qy == qmax, np.where(y < 0, -1.0, 1.0), 0.0)
         n[..., 2] = np.where(qz == qmax, np.where(z < 0, -1.0, 1.0), 0.0)
         return dist, n
+
+    def distance_and_normal_xyz(self, x, y, z):
+        h = self.half
+        qx, qy, qz = np.abs(x) - h[0], np.abs(y) - h[1], np.abs(z) - h[2]
+        qmax = np.maximum(np.maximum(qx, qy), qz)
+        ox, oy, oz = np.maximum(qx, 0.0), np.maximum(qy, 0.0), np.maximum(qz, 0.0)
+        dist = np.sqrt(ox * ox + oy * oy + oz * oz) - np.minimum(qmax, 0.0)
+        # +-1 on the nearest face's axis (the sign of the coordinate), 0 elsewhere
+        nx = np.copysign(qx == qmax, x, dtype=np.float64)
+        ny = np.copysign(qy == qmax, y, dtype=np.float64)
+        nz = np.copysign(qz == qmax, z, dtype=np.float64)
+        return dist, nx, ny, nz
+
+    def surface_distance_xyz(self, x, y, z):
+        h = self.half
+        qx, qy, qz = np.abs(x) - h[0], np.abs(y) - h[1], np.abs(z) - h[2]
+        ox, oy, oz = np.maximum(qx, 0.0), np.maximum(qy, 0.0), np.maximum(qz, 0.0)
+        return np.sqrt(ox * ox + oy * oy + oz * oz) - np.minimum(np.maximum(np.maximum(qx, qy), qz), 0.0)
 
     def sample_surface(self, n: int, rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray]:
         rng = np.random.default_rng(0) if rng is None else rng
@@ -171,6 +205,31 @@ class CylinderModel(ObjectModel):
         capn = np.zeros(points.shape)
         capn[..., 2] = np.where(points[..., 2] >= 0, 1.0, -1.0) if self.closed_top else -1.0
         return np.minimum(wall, cap), np.where(on_cap[..., None], capn, n)
+
+    def _distance_xyz(self, x, y, z):
+        rho = np.sqrt(x * x + y * y)
+        dr = rho - self.radius_m
+        dz = np.abs(z) - 0.5 * self.height
+        dzp = np.maximum(dz, 0.0)
+        wall = np.sqrt(dr * dr + dzp * dzp)
+        cap_r = np.maximum(dr, 0.0)
+        cz = dz if self.closed_top else np.abs(z + 0.5 * self.height)
+        cap = np.sqrt(cz * cz + cap_r * cap_r)
+        return rho, wall, cap
+
+    def surface_distance_xyz(self, x, y, z):
+        _, wall, cap = self._distance_xyz(x, y, z)
+        return np.minimum(wall, cap)
+
+    def distance_and_normal_xyz(self, x, y, z):
+        rho, wall, cap = self._distance_xyz(x, y, z)
+        on_cap = cap < wall
+        inv = 1.0 / np.maximum(rho, 1e-12)
+        nx = np.where(on_cap, 0.0, x * inv)
+        ny = np.where(on_cap, 0.0, y * inv)
+        capz = np.where(z >= 0, 1.0, -1.0) if self.closed_top else -1.0
+        nz = np.where(on_cap, capz, 0.0)
+        return np.minimum(wall, cap), nx, ny, nz
 
     def sample_surface(self, n: int, rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray]:
         rng = np.random.default_rng(0) if rng is None else rng

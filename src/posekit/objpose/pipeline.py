@@ -38,6 +38,7 @@ class PoseConfig:
     restarts: int = 2                   #: extra Scaling Series runs when validation fails
     free_space: bool = True             #: use the depth image as negative information
     free_space_margin: float = 0.01     #: m
+    try_flips: bool = True              #: on a first rejected pose, also try it turned over (model x, y)
 
 
 @dataclass(frozen=True)
@@ -95,6 +96,13 @@ def _largest_region(mask: np.ndarray) -> np.ndarray:
     return lab == np.argmax(counts)
 
 
+# the usual local optimum of the sampling, as a turn of the model about its own axes: upside
+# down (180° about x or y: a cup seen from the side fits its wall either way up). A quarter turn
+# about z (a box with its footprint edges swapped) was tried too: ICP then settles, validated,
+# several mm off where a fresh Scaling Series run lands within 2 mm, so it is left out.
+_FLIPS = (np.diag([1.0, -1.0, -1.0, 1.0]), np.diag([-1.0, 1.0, -1.0, 1.0]))
+
+
 def _icp(model: ObjectModel, points: np.ndarray, T_camera_model: np.ndarray, cfg: PoseConfig,
          rng: np.random.Generator) -> tuple[np.ndarray, bool]:
     from posekit.registration import IcpConfig, icp_3d
@@ -144,13 +152,28 @@ def estimate_pose_from_points(model: ObjectModel, points_camera: np.ndarray, con
                 T = T_icp
             timings["icp"] = timings.get("icp", 0.0) + time.perf_counter() - t1
         v = validate_pose(model, pts, T, cfg.validation, free_space=free_space)
-        if best is None or v.inlier_fraction > best[1].inlier_fraction:
+        if not v.valid and cfg.try_flips and attempt == 0:
+            # the usual wrong answer fits the points about as well upside down: try it turned
+            # over (first attempt only: the restarts sample afresh, and rejections stay cheap).
+            # Their own generator leaves the restarts' samples as they would be without.
+            t1 = time.perf_counter()
+            turn_rng = np.random.default_rng(12345)
+            for flip in _FLIPS:
+                T_f, conv_f = _icp(model, pts, T @ flip, cfg, turn_rng) if cfg.icp else (T @ flip, False)
+                v_f = validate_pose(model, pts, T_f, cfg.validation, free_space=free_space)
+                if (v_f.valid, v_f.inlier_fraction) > (v.valid, v.inlier_fraction):
+                    T, v, converged = T_f, v_f, conv_f
+                if v.valid:
+                    break
+            timings["flips"] = timings.get("flips", 0.0) + time.perf_counter() - t1
+        # a validated pose beats any rejected one, then the higher on-surface fraction
+        if best is None or (v.valid, v.inlier_fraction) > (best[1].valid, best[1].inlier_fraction):
             best = (T, v, ss, converged)
         if v.valid:
             break
     assert best is not None
     T, v, ss, converged = best
-    timings["scaling_series"] = time.perf_counter() - t0 - timings.get("icp", 0.0)
+    timings["scaling_series"] = time.perf_counter() - t0 - timings.get("icp", 0.0) - timings.get("flips", 0.0)
     timings["attempts"] = float(attempt + 1)
     timings["total_pose"] = time.perf_counter() - t0
     return ObjectPose(T, v.valid, v.inlier_fraction, v.reason, n, timings, ss.inlier_fraction, converged)

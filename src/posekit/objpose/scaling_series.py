@@ -73,7 +73,7 @@ def _perturb(R: np.ndarray, t: np.ndarray, delta: float, per_ball: int, ts: floa
     Rr = np.repeat(R, per_ball, axis=0)
     tr = np.repeat(t, per_ball, axis=0)
     dR = so3_exp(u[:, 3:] * rs)
-    return np.einsum("nij,njk->nik", dR, Rr), tr + u[:, :3] * ts
+    return dR @ Rr, tr + u[:, :3] * ts
 
 
 def _systematic(weights: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:

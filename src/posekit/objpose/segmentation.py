@@ -21,7 +21,8 @@ import numpy as np
 
 from posekit.errors import DataError, FormatError
 
-__all__ = ["ColourModel", "lab_from_rgb", "segment", "segment_unary", "segmentation_scores"]
+__all__ = ["ColourModel", "contrast_weights", "graph_cut", "lab_from_rgb", "segment", "segment_unary",
+           "segmentation_scores"]
 
 _BINS = (8, 16, 16)
 
@@ -98,8 +99,11 @@ class ColourModel:
 
     def log_odds(self, rgb: np.ndarray) -> np.ndarray:
         """``(H, W)`` back-projected log odds ``log n_fg(colour) - log n_bg(colour)``."""
-        idx = _bin_index(lab_from_rgb(rgb))
-        return (self.log_fg - self.log_bg)[idx]
+        return self.log_odds_lab(lab_from_rgb(rgb))
+
+    def log_odds_lab(self, lab: np.ndarray) -> np.ndarray:
+        """:meth:`log_odds` of an image already converted by :func:`lab_from_rgb`."""
+        return (self.log_fg - self.log_bg)[_bin_index(lab)]
 
     def save(self, path: str | Path) -> None:
         import io
@@ -130,38 +134,70 @@ def segment(rgb: np.ndarray, model: ColourModel, *, crf_weight: float = 0.0, bet
     rgb = np.asarray(rgb)
     if rgb.ndim != 3 or rgb.shape[2] != 3:
         raise DataError(f"segment needs an (H, W, 3) colour image, got shape {rgb.shape}")
-    return segment_unary(model.log_odds(rgb) - model.threshold, rgb, crf_weight=crf_weight, beta=beta)
+    lab = lab_from_rgb(rgb)
+    unary = model.log_odds_lab(lab) - model.threshold
+    return segment_unary(unary, rgb, crf_weight=crf_weight, beta=beta, lab=lab)
 
 
-def segment_unary(unary: np.ndarray, rgb: np.ndarray, *, crf_weight: float = 0.0,
-                  beta: float | None = None) -> np.ndarray:
-    """Binary CRF labelling of ``(H, W)`` foreground log odds ``unary`` (> 0 = foreground);
-    the pairwise contrast term uses the Lab colours of ``rgb``. Exact by graph cut."""
-    if crf_weight <= 0:
-        return unary > 0
+def contrast_weights(lab: np.ndarray, beta: float | None = None) -> tuple[np.ndarray, np.ndarray, float]:
+    """Contrast-sensitive edge factors ``exp(-beta ||x_i - x_j||^2)`` of the 4-connected grid.
+
+    Parameters
+    ----------
+    lab
+        ``(H, W, 3)`` Lab image.
+    beta
+        Contrast scale; default ``1 / (2 mean ||x_i - x_j||^2)`` over the image's edges.
+
+    Returns
+    -------
+    ``(H, W-1)`` horizontal and ``(H-1, W)`` vertical factors in (0, 1], and the beta used.
+    """
+    lab = np.asarray(lab, dtype=np.float32)
+    gx = lab[:, 1:] - lab[:, :-1]
+    gy = lab[1:] - lab[:-1]
+    dx = np.einsum("hwc,hwc->hw", gx, gx)
+    dy = np.einsum("hwc,hwc->hw", gy, gy)
+    if beta is None:
+        beta = 1.0 / (2.0 * max(1e-6, (float(dx.sum()) + float(dy.sum())) / max(1, dx.size + dy.size)))
+    return np.exp(-beta * dx).astype(np.float64), np.exp(-beta * dy).astype(np.float64), float(beta)
+
+
+def graph_cut(unary: np.ndarray, edges_x: np.ndarray, edges_y: np.ndarray, weight: float) -> np.ndarray:
+    """Exact MAP of ``max_y sum_i y_i unary_i - weight sum_(i,j) e_ij [y_i != y_j]`` by one max-flow.
+
+    ``unary`` (H, W) foreground log odds; ``edges_x`` (H, W-1) and ``edges_y`` (H-1, W) the
+    non-negative edge factors (:func:`contrast_weights`); ``weight >= 0``. Returns the (H, W)
+    bool labelling (True = foreground). The graph is built with one vectorised edge insertion.
+    """
     from posekit.util.optional import require
 
     maxflow = require("maxflow", extra="objpose", purpose="graph-cut CRF segmentation (PyPI: PyMaxflow)")
-    lab = lab_from_rgb(rgb)
-    dx = ((lab[:, 1:] - lab[:, :-1]) ** 2).sum(-1)
-    dy = ((lab[1:] - lab[:-1]) ** 2).sum(-1)
-    if beta is None:
-        beta = 1.0 / (2.0 * max(1e-6, float(np.concatenate([dx.ravel(), dy.ravel()]).mean())))
     H, W = unary.shape
-    g = maxflow.Graph[float]()
-    ids = g.add_grid_nodes((H, W))
-    wx = np.zeros((H, W))
-    wx[:, :-1] = crf_weight * np.exp(-beta * dx)
-    wy = np.zeros((H, W))
-    wy[:-1] = crf_weight * np.exp(-beta * dy)
-    right = np.array([[0, 0, 0], [0, 0, 1], [0, 0, 0]])
-    downs = np.array([[0, 0, 0], [0, 0, 0], [0, 1, 0]])
-    g.add_grid_edges(ids, weights=wx, structure=right, symmetric=True)
-    g.add_grid_edges(ids, weights=wy, structure=downs, symmetric=True)
+    n = H * W
+    g = maxflow.Graph[float](n, 2 * n)
+    g.add_nodes(n)
+    idx = np.arange(n, dtype=np.int64).reshape(H, W)
+    i = np.concatenate([idx[:, :-1].ravel(), idx[:-1].ravel()])
+    j = np.concatenate([idx[:, 1:].ravel(), idx[1:].ravel()])
+    cap = weight * np.concatenate([np.ravel(edges_x), np.ravel(edges_y)])
+    g.add_edges(i, j, cap, cap)
     # source side = foreground: cost of labelling bg is max(unary, 0), fg is max(-unary, 0)
-    g.add_grid_tedges(ids, np.maximum(unary, 0), np.maximum(-unary, 0))
+    u = np.asarray(unary, dtype=np.float64)
+    g.add_grid_tedges(idx, np.maximum(u, 0), np.maximum(-u, 0))
     g.maxflow()
-    return ~g.get_grid_segments(ids)
+    return ~g.get_grid_segments(idx)
+
+
+def segment_unary(unary: np.ndarray, rgb: np.ndarray, *, crf_weight: float = 0.0,
+                  beta: float | None = None, lab: np.ndarray | None = None) -> np.ndarray:
+    """Binary CRF labelling of ``(H, W)`` foreground log odds ``unary`` (> 0 = foreground);
+    the pairwise contrast term uses the Lab colours of ``rgb`` (or ``lab`` when given, to skip
+    the conversion). Exact by graph cut."""
+    if crf_weight <= 0:
+        return unary > 0
+    ex, ey, _ = contrast_weights(lab_from_rgb(rgb) if lab is None else lab, beta)
+    return graph_cut(unary, ex, ey, crf_weight)
 
 
 def segmentation_scores(pred: np.ndarray, truth: np.ndarray) -> dict[str, float]:
