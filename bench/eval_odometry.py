@@ -33,6 +33,7 @@ Run::
 
     .venv/bin/python -m bench.eval_odometry --part pairs
     .venv/bin/python -m bench.eval_odometry --part drift
+    .venv/bin/python -m bench.eval_odometry --part drift --engine numpy   # the reference engine
 """
 
 from __future__ import annotations
@@ -64,9 +65,9 @@ def _stats(e: np.ndarray) -> dict:
     return {"mean": float(np.mean(e)), "median": float(np.median(e)), "std": float(np.std(e))}
 
 
-def pairs_part(max_pairs: int | None) -> dict:
+def pairs_part(max_pairs: int | None, engine: str = "auto") -> dict:
     base = OdometryConfig().icp
-    base = replace(base, search=replace(base.search, max_distance=1.0),
+    base = replace(base, engine=engine, search=replace(base.search, max_distance=1.0),
                    convergence=replace(base.convergence, max_iterations=50))
     variants = {f"{m}/{b}": replace(base, metric=m, search=replace(base.search, backend=b))
                 for m in ("point_to_point", "point_to_line") for b in ("boxing", "kdtree")}
@@ -113,7 +114,7 @@ def pairs_part(max_pairs: int | None) -> dict:
     return out
 
 
-def drift_part(window: float, mode: str, logs: list[str] | None = None) -> dict:
+def drift_part(window: float, mode: str, logs: list[str] | None = None, engine: str = "auto") -> dict:
     from posekit.eval.trajectory_metrics import relation_error
 
     out: dict = {}
@@ -139,6 +140,7 @@ def drift_part(window: float, mode: str, logs: list[str] | None = None) -> dict:
                 if b == a + 1:
                     rel_consecutive.append((t_raw[a], t_raw[b], T))
         cfg = OdometryConfig(mode=mode)
+        cfg = replace(cfg, icp=replace(cfg.icp, engine=engine))
         t0 = time.perf_counter()
         result = run_odometry(inputs, cfg)
         seconds = time.perf_counter() - t0
@@ -172,14 +174,18 @@ def main() -> int:
     parser.add_argument("--window", type=float, default=20.0, help="relation time window (s)")
     parser.add_argument("--mode", choices=["scan_to_map", "scan_to_scan"], default="scan_to_map")
     parser.add_argument("--logs", default=None, help="drift part: comma-separated subset of intel,fr079,mit-csail")
+    parser.add_argument("--engine", choices=["auto", "numba", "numpy"], default="auto",
+                        help="ICP engine (IcpConfig.engine); the output file name says which unless auto")
     args = parser.parse_args()
     report: dict = {}
     if args.part in ("pairs", "all"):
-        report["pairs"] = pairs_part(args.max_pairs)
+        report["pairs"] = pairs_part(args.max_pairs, args.engine)
     if args.part in ("drift", "all"):
-        report["drift"] = drift_part(args.window, args.mode, args.logs.split(",") if args.logs else None)
+        report["drift"] = drift_part(args.window, args.mode, args.logs.split(",") if args.logs else None,
+                                     args.engine)
     OUT_DIR.mkdir(parents=True, exist_ok=True)
-    path = OUT_DIR / f"eval_odometry_{args.part}_{args.mode}.json"
+    suffix = "" if args.engine == "auto" else f"_{args.engine}"
+    path = OUT_DIR / f"eval_odometry_{args.part}_{args.mode}{suffix}.json"
     path.write_text(json.dumps(report, indent=2) + "\n")
     print(f"wrote {path}")
     return 0

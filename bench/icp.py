@@ -1,5 +1,7 @@
 """ICP benchmarks (issue 3): 2D point-to-line speed and accuracy vs small_gicp, boxing vs k-d tree,
 exact recovery on real scans, and the 3D LiDAR pair vs small_gicp GICP — side by side in one run.
+Rows for both ICP engines (``IcpConfig.engine``: the default uses numba when the extra ``fast``
+is installed; ``numpy`` is the reference); every timing has wall and CPU (``cpu_*``) columns.
 
 Run: ``cd /work/main && .venv/bin/python -m bench.icp [2d] [search] [exact] [3d]`` (all parts by
 default; single-threaded everywhere: numpy's
@@ -19,9 +21,9 @@ import time
 
 import numpy as np
 
-from bench.harness import BenchTable, data_file, optional_peer, time_call
+from bench.harness import BenchTable, data_file, optional_peer
 from posekit.config import load_config
-from posekit.registration import IcpConfig, icp_2d, icp_3d
+from posekit.registration import IcpConfig, compiled, icp_2d, icp_3d
 
 
 def _se2(x, y, th):
@@ -55,27 +57,52 @@ def _intel_scans(n):
 
 
 def _per_pair_median(fn, pairs, repeat=3):
-    times = []
+    """Per pair the best of ``repeat`` runs, wall and CPU (``time.process_time``); medians over pairs.
+
+    The CPU columns are the stable ones on a shared machine (wall time includes time the
+    process waited for a core)."""
+    times, cpu = [], []
     for a, b in pairs:
-        best = math.inf
+        best = best_cpu = math.inf
         for _ in range(repeat):
-            t0 = time.perf_counter()
+            c0, t0 = time.process_time(), time.perf_counter()
             fn(a, b)
             best = min(best, time.perf_counter() - t0)
+            best_cpu = min(best_cpu, time.process_time() - c0)
         times.append(best)
+        cpu.append(best_cpu)
     return {"median_s": statistics.median(times), "min_s": min(times), "mean_s": statistics.fmean(times),
-            "runs": len(times)}
+            "runs": len(times), "cpu_median_s": statistics.median(cpu)}
+
+
+def _time_cpu(fn, repeat=5):
+    """``time_call`` plus the CPU time (``time.process_time``) of each run: median and min."""
+    fn()
+    wall, cpu = [], []
+    for _ in range(repeat):
+        c0, t0 = time.process_time(), time.perf_counter()
+        fn()
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return {"median_s": statistics.median(wall), "min_s": min(wall), "mean_s": statistics.fmean(wall),
+            "runs": repeat, "cpu_median_s": statistics.median(cpu), "cpu_min_s": min(cpu)}
 
 
 def bench_2d(table: BenchTable, scans) -> None:
     sg = optional_peer("small_gicp")
     pairs = [(scans[i + 1], scans[i]) for i in range(100, 2900, 10)]  # (source, target)
     configs = {
-        "posekit point-to-line kdtree": load_config(IcpConfig, {"search": {"backend": "kdtree"}}),
-        "posekit point-to-line boxing": load_config(IcpConfig, {"search": {"backend": "boxing"}}),
-        "posekit point-to-line kdtree, no covariance": load_config(
-            IcpConfig, {"search": {"backend": "kdtree"}, "covariance": {"enabled": False}}),
+        "posekit point-to-line default (numba engine: boxing)": load_config(IcpConfig, {}),
+        "posekit point-to-line default, no covariance": load_config(IcpConfig, {"covariance": {"enabled": False}}),
+        "posekit point-to-line numba engine, kdtree": load_config(IcpConfig, {"search": {"backend": "kdtree"}}),
+        "posekit point-to-line numpy engine (default: kdtree)": load_config(IcpConfig, {"engine": "numpy"}),
+        "posekit point-to-line numpy engine, boxing": load_config(
+            IcpConfig, {"engine": "numpy", "search": {"backend": "boxing"}}),
+        "posekit point-to-line numpy engine, kdtree, no covariance": load_config(
+            IcpConfig, {"engine": "numpy", "covariance": {"enabled": False}}),
     }
+    if not compiled.available():
+        configs = {k: v for k, v in configs.items() if "numba" not in k and "default" not in k}
     case = f"intel 180-beam consecutive pairs ({len(pairs)} pairs, per-pair min of 3, median)"
     for name, cfg in configs.items():
         res = [icp_2d(a, b, None, cfg) for a, b in pairs]
@@ -97,11 +124,12 @@ def bench_2d(table: BenchTable, scans) -> None:
     T = _se2(0.2, -0.1, math.radians(5))
     src = (P - T[:2, 2]) @ T[:2, :2]
     case = "intel scan 1250 vs itself moved (0.2, -0.1) m, 5 deg"
-    cfg = load_config(IcpConfig, {"search": {"backend": "kdtree"}})
-    r = icp_2d(src, P, None, cfg)
-    et, er = _err2(r.T_target_source, T)
-    table.add(case, "posekit", time_call(lambda: icp_2d(src, P, None, cfg), repeat=50),
-              error_mm=et * 1e3, error_deg=er, iterations=r.iterations)
+    for name, eng in (("posekit (default engine)", "auto"), ("posekit numpy engine", "numpy")):
+        cfg = load_config(IcpConfig, {"engine": eng})
+        r = icp_2d(src, P, None, cfg)
+        et, er = _err2(r.T_target_source, T)
+        table.add(case, name, _time_cpu(lambda c=cfg: icp_2d(src, P, None, c), repeat=50),
+                  error_mm=et * 1e3, error_deg=er, iterations=r.iterations)
     if sg is not None:
         a3, b3 = np.column_stack([src, np.zeros(len(src))]), np.column_stack([P, np.zeros(len(P))])
         for kind in ("ICP",):
@@ -110,7 +138,7 @@ def bench_2d(table: BenchTable, scans) -> None:
             T4 = rs.T_target_source
             T2 = np.array([[T4[0, 0], T4[0, 1], T4[0, 3]], [T4[1, 0], T4[1, 1], T4[1, 3]], [0, 0, 1]])
             et, er = _err2(T2, T)
-            table.add(case, f"small_gicp {kind}", time_call(lambda k=kind: sg.align(
+            table.add(case, f"small_gicp {kind}", _time_cpu(lambda k=kind: sg.align(
                 b3, a3, registration_type=k, downsampling_resolution=1e-3, max_correspondence_distance=1.0,
                 num_threads=1, max_iterations=50), repeat=50), error_mm=et * 1e3, error_deg=er,
                 iterations=rs.iterations)
@@ -122,13 +150,23 @@ def bench_search(table: BenchTable, scans) -> None:
     from posekit.registration.search_kdtree import KdTreeIndex
 
     pairs = [(scans[i + 1], scans[i]) for i in range(100, 2900, 10)]
+
+    def boxing_numba(b, reach):
+        return BoxingIndex(b, reach, compiled=True)
+
+    def query_numba(idx, a):
+        return compiled.boxing_query_2d(idx, a)
+
+    impls = [("posekit boxing (numpy)", BoxingIndex, None), ("posekit kdtree", KdTreeIndex, None)]
+    if compiled.available():
+        impls.insert(0, ("posekit boxing (numba engine)", boxing_numba, query_numba))
     for reach in (0.25, 1.0):
         case = f"intel scans: build + 6 queries, reach {reach} m ({len(pairs)} pairs)"
-        for name, cls in (("posekit boxing", BoxingIndex), ("posekit kdtree", KdTreeIndex)):
-            def fn(a, b, c=cls, reach=reach):
+        for name, cls, query in impls:
+            def fn(a, b, c=cls, reach=reach, query=query):
                 idx = c(b, reach)
                 for _ in range(6):
-                    idx.query(a)
+                    idx.query(a) if query is None else query(idx, a)
             table.add(case, name, _per_pair_median(fn, pairs))
 
 
@@ -169,28 +207,29 @@ def bench_3d(table: BenchTable) -> None:
     case = "small_gicp LiDAR pair (69,792 / 69,088 points), 1 thread, identity start"
     # small_gicp's stop rule (an update below 1 mm and 0.1 deg), so both do the same work
     stop = {"translation_tol": 1e-3, "rotation_tol": math.radians(0.1)}
-    variants = {
-        "posekit GICP, voxel 0.1": {"metric": "gicp", "preprocess": {"voxel_size": 0.1}},
-        "posekit GICP, voxel 0.25": {"metric": "gicp", "preprocess": {"voxel_size": 0.25}},
-        "posekit point-to-plane, voxel 0.1": {"preprocess": {"voxel_size": 0.1}},
-        "posekit point-to-plane, voxel 0.25": {"preprocess": {"voxel_size": 0.25}},
-    }
+    variants = {}
+    for vox in (0.1, 0.25):
+        for eng in ("auto", "numpy"):
+            label = "default engine" if eng == "auto" else "numpy engine"
+            variants[f"posekit GICP, voxel {vox}, {label}"] = {"metric": "gicp", "engine": eng,
+                                                                "preprocess": {"voxel_size": vox}}
+        variants[f"posekit point-to-plane, voxel {vox}"] = {"preprocess": {"voxel_size": vox}}
     for name, d in variants.items():
         d = {**d, "search": {"max_distance": 1.0}, "minimizer": {"kernel": "none"}, "covariance": {"enabled": False},
              "convergence": stop}
         cfg = load_config(IcpConfig, d)
         r = icp_3d(src, tgt, None, cfg)
         et, er = _err3(r.T_target_source, T_ref)
-        table.add(case, name, time_call(lambda c=cfg: icp_3d(src, tgt, None, c), repeat=3),
+        table.add(case, name, _time_cpu(lambda c=cfg: icp_3d(src, tgt, None, c), repeat=5),
                   error_mm=et * 1e3, error_deg=er, iterations=r.iterations, converged=bool(r))
     if sg is not None:
         for res_m in (0.1, 0.25):
             for kind in ("GICP", "PLANE_ICP"):
                 r = sg.align(tgt, src, registration_type=kind, downsampling_resolution=res_m, num_threads=1)
                 et, er = _err3(r.T_target_source, T_ref)
-                table.add(case, f"small_gicp {kind}, voxel {res_m}", time_call(
+                table.add(case, f"small_gicp {kind}, voxel {res_m}", _time_cpu(
                     lambda k=kind, v=res_m: sg.align(tgt, src, registration_type=k, downsampling_resolution=v,
-                                                     num_threads=1), repeat=3),
+                                                     num_threads=1), repeat=5),
                           error_mm=et * 1e3, error_deg=er, iterations=r.iterations, converged=bool(r.converged))
 
 
@@ -208,6 +247,8 @@ def main(parts: list[str]) -> None:
         bench_exact(table, scans)
     if "3d" in parts:
         bench_3d(table)
+    table.add("machine", "load average (1, 5, 15 min) at the end", None, load_avg=list(os.getloadavg()),
+              numba_engine=compiled.available())
     table.finish()
 
 

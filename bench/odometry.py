@@ -9,15 +9,19 @@ machine is shared: the CPU-time column is the more stable one.  No peer library 
 odometry in-process (KISS-ICP and small_gicp are 3D; the reference notes show their 2D use is
 degenerate), so there is no peer row.
 
+The default ICP engine is numba when the extra ``fast`` is installed (``IcpConfig.engine``); the
+``numpy`` row is the reference engine.  Each row also records the 1-minute load average.
+
 Run::
 
-    .venv/bin/python -m bench.odometry            # whole intel log, all variants
+    OMP_NUM_THREADS=1 .venv/bin/python -m bench.odometry            # whole intel log, all variants
     .venv/bin/python -m bench.odometry --quick    # first 2,000 scans
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import resource
 import time
 import tracemalloc
@@ -46,8 +50,9 @@ def _measure(fn, trace: bool = False):
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="first 2,000 scans only")
-    parser.add_argument("--variants", default="default,boxing,kdtree,scan_to_scan,ci",
-                        help="comma-separated subset of default,boxing,kdtree,scan_to_scan,ci")
+    parser.add_argument("--variants", default="default,boxing,kdtree,scan_to_scan,ci,numpy",
+                        help="comma-separated subset of default,boxing,kdtree,scan_to_scan,ci,numpy "
+                             "(numpy: the default with IcpConfig.engine='numpy', the reference engine)")
     parser.add_argument("--tracemalloc", action="store_true",
                         help="also measure the Python/numpy allocation peak of the default run (slow)")
     args = parser.parse_args()
@@ -68,17 +73,20 @@ def main() -> int:
         "kdtree": replace(base, icp=replace(icp, search=replace(icp.search, backend="kdtree"))),
         "scan_to_scan": replace(base, mode="scan_to_scan"),
         "ci": replace(base, fusion="ci"),
+        "numpy": replace(base, icp=replace(icp, engine="numpy")),
     }
     read_wall = wall
     for name in args.variants.split(","):
         cfg = variants[name]
         result, wall, cpu, peak = _measure(lambda cfg=cfg: run_odometry(inputs, cfg))
         counts = result.counts()
-        label = f"posekit {cfg.mode} {cfg.icp.metric} {cfg.icp.search.backend} fusion={cfg.fusion}"
+        label = (f"posekit {cfg.mode} {cfg.icp.metric} {cfg.icp.search.backend} fusion={cfg.fusion} "
+                 f"engine={cfg.icp.engine}")
         table.add(case, label, {"median_s": wall + read_wall, "runs": 1},
                   target_s=30.0 if not args.quick and name == "default" else None,
                   odometry_wall_s=wall, cpu_s=cpu, scans_per_s=len(inputs) / wall,
                   matched=counts["matched"] + counts["fused"], failed=counts["failed"], skipped=counts["skipped"],
+                  load_avg_1m=os.getloadavg()[0],
                   peak_rss_mib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
         print(f"{name}: {wall:.1f} s wall ({cpu:.1f} s CPU) + {read_wall:.1f} s reading "
               f"= {wall + read_wall:.1f} s; {len(inputs) / wall:.0f} scans/s; {counts}", flush=True)

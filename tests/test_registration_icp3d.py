@@ -38,8 +38,10 @@ def test_small_gicp_pair_within_2cm_and_0p1deg(shared_data):
 
 
 def test_small_gicp_pair_gicp_metric(shared_data):
-    """Our GICP at small_gicp's 0.1 m voxels and stop rule lands within 5 mm / 0.06° of the
-    reference (small_gicp's own GICP, which likely produced the reference, is at 0.2 mm)."""
+    """Our GICP at small_gicp's 0.1 m voxels and stop rule lands within 1 mm / 0.005° of the
+    reference: small_gicp's own GICP, which likely produced the reference, is at 0.18 mm /
+    0.0009° (``bench/icp.py``), ours at 0.18 mm / 0.0009° since every point's covariance is
+    plane-regularised as in small_gicp (gating them by planarity left 3.0 mm / 0.043°)."""
     from posekit.io.ply import read_ply_cloud
 
     src = read_ply_cloud(shared_data("lidar3d/pair_small_gicp/source.ply"))
@@ -51,7 +53,7 @@ def test_small_gicp_pair_gicp_metric(shared_data):
     res = icp_3d(src, tgt, None, cfg)
     assert res and res.covariance is None, res.reason
     et, er = _errors(res.T_target_source, T_ref)
-    assert et < 0.005 and er < 0.06, (et, er)
+    assert et < 0.001 and er < 0.005, (et, er)
 
 
 @pytest.mark.parametrize("metric", ["point_to_plane", "point_to_point", "gicp"])

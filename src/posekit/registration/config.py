@@ -75,9 +75,11 @@ class SearchConfig:
     ----------
     backend
         ``"boxing"`` (Chetverikov 1991 grid), ``"kdtree"`` (scipy cKDTree), ``"brute"``
-        (all pairs, for tests) or ``"auto"`` (the k-d tree in 2D and 3D: on real intel scans
-        it was 3-7x faster than boxing in ``bench/icp.py``, see
-        :data:`posekit.registration.target.DEFAULT_SEARCH`).
+        (all pairs, for tests) or ``"auto"``: the faster one in ``bench/icp.py`` — with the
+        numba engine boxing (its compiled query beats the k-d tree on intel scans and on the
+        3D LiDAR pair; in 3D only while the grid stays small), otherwise the k-d tree (3-7x
+        faster than the numpy boxing query), see
+        :data:`posekit.registration.target.DEFAULT_SEARCH_COMPILED`.
     max_distance
         Largest distance (m) at which a target point can be a partner at all; the box size of
         the boxing structure. Must cover the initial error.
@@ -223,12 +225,19 @@ class IcpConfig:
     """Every setting of :func:`~posekit.registration.icp_2d` / :func:`~posekit.registration.icp_3d`.
 
     ``metric``: ``point_to_point``, ``point_to_line`` (2D, Censi's PL-ICP error),
-    ``point_to_plane`` (3D), ``gicp`` (3D generalized ICP with plane-regularised covariances
-    from the normals of both clouds; no Censi covariance) or ``auto`` (point-to-line in 2D,
+    ``point_to_plane`` (3D), ``gicp`` (3D generalized ICP with every point's covariance
+    plane-regularised about its PCA normal, both clouds, as small_gicp; no Censi covariance) or ``auto`` (point-to-line in 2D,
     point-to-plane in 3D).
+
+    ``engine``: ``numpy`` (the reference implementation), ``numba`` (compiled inner loops —
+    the 2D ICP loop, the boxing search, PCA normals, GICP normal equations — from the
+    optional extra ``fast``; see :mod:`posekit.registration.compiled` for what they
+    cover — the rest runs numpy) or ``auto`` (numba when installed). Both engines give the
+    same answers to rounding; with numba the ``auto`` search is boxing.
     """
 
     metric: Metric = "auto"
+    engine: Literal["auto", "numba", "numpy"] = "auto"
     preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
     search: SearchConfig = field(default_factory=SearchConfig)
     weighting: WeightingConfig = field(default_factory=WeightingConfig)

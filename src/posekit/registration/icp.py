@@ -5,6 +5,11 @@ target point (:mod:`.search_boxing`, :mod:`.search_kdtree`, :mod:`.search_brute`
 the pairs (:mod:`.weighting`), 4. reject pairs (:mod:`.rejection`), 5. compute the error of
 each pair (:mod:`.residuals`), 6. minimise (:mod:`.minimize`), 7. loop until a convergence
 criterion holds; then the Censi covariance (:mod:`.covariance`).
+
+The numpy code here is the reference engine. With ``IcpConfig.engine`` resolving to numba
+(extra ``fast``), the same loop for 2D point-to-line / point-to-point on a boxing target, its
+end (fitness, covariance) and the GICP normal equations run as compiled kernels of
+:mod:`.compiled`, giving the same answers to rounding.
 """
 
 from __future__ import annotations
@@ -16,6 +21,8 @@ from typing import Any
 import numpy as np
 
 from posekit.errors import ConfigError, DataError
+from posekit.registration import compiled
+from posekit.registration.compiled import use_compiled
 from posekit.registration.config import IcpConfig
 from posekit.registration.covariance import censi_covariance, inflate_degenerate
 from posekit.registration.minimize import (
@@ -147,6 +154,7 @@ def register(points_source: Any, target: Any, T_target_source_init: np.ndarray |
     elif target.dim != dim:
         raise DataError(f"target was built for {target.dim}D points, registration is {dim}D")
     conv = cfg.convergence
+    engine_compiled = use_compiled(cfg.engine)
     use_normals = metric != "point_to_point"
     gicp = metric == "gicp"
     if cfg.minimizer.method == "svd" and metric != "point_to_point":
@@ -160,11 +168,14 @@ def register(points_source: Any, target: Any, T_target_source_init: np.ndarray |
     usable = target.normal_ok_ext if use_normals else target.found_ext
     src_normals = None
     if cfg.weighting.kind == "normal_compatibility" or gicp:
-        src_normals, _ = estimate_normals(src, cfg.preprocess.normal_neighbors, cfg.preprocess.normal_radius,
-                                          workers=cfg.search.workers)
+        src_normals, src_ok = estimate_normals(src, cfg.preprocess.normal_neighbors, cfg.preprocess.normal_radius,
+                                               workers=cfg.search.workers, compiled=engine_compiled, keep_all=gicp)
     if gicp:
-        # points without a planar neighbourhood keep an isotropic covariance (no normal)
+        # every point's covariance is plane-regularised about its PCA normal (Segal et al., as
+        # small_gicp), planar or not; only points without neighbours keep an isotropic one
         C_src = plane_covariances(src_normals)
+        if cfg.weighting.kind == "normal_compatibility":
+            src_normals = np.where(src_ok[:, None], src_normals, 0.0)
         C_tgt = target.plane_covariances_ext
         usable = target.found_ext
     query = target.index.query_ext
@@ -187,100 +198,138 @@ def register(points_source: Any, target: Any, T_target_source_init: np.ndarray |
     prev_pairs: np.ndarray | None = None
     history: list[np.ndarray] = []  # the last poses, to detect correspondence cycles
     it = 0
-    for it in range(1, conv.max_iterations + 1):
-        p = src @ T[:dim, :dim].T + T[:dim, dim]
-        dist, idx = query(p)
-        keep = usable[idx]
-        if not plain_rejection:
-            th = rejection_threshold(rej, dist[keep], reach, rejection_sigma)
-            keep &= dist <= th
+    fast = engine_compiled and compiled.covers(cfg, metric, dim, target.backend)
+    compiled_gicp = engine_compiled and gicp
+    if fast:  # the same loop, compiled (posekit.registration.compiled)
+        T, code, it, step, dist, idx, keep = compiled.icp_loop_2d(src, T, target, cfg, metric, rejection_sigma,
+                                                                  plain_rejection, cycle_tol)
         sel = np.flatnonzero(keep)
-        if len(sel) < conv.min_pairs:
-            reason = f"too few pairs: {len(sel)} < {conv.min_pairs} within reach"
-            break
         j = idx[sel]
-        ps, q = p[sel], tp.take(j, axis=0)
-        w = None if plain_weights else pair_weights(
-            cfg.weighting, dist[sel], reach,
-            None if src_normals is None else src_normals[sel] @ T[:dim, :dim].T,
-            None if tn is None else tn.take(j, axis=0))
-        if gicp:
-            R = T[:3, :3]
-            Cs = np.matmul(np.matmul(R, C_src[sel]), R.T)
-            H, g, cost, maha = gicp_normal_equations(ps, q, Cs, C_tgt.take(j, axis=0), w)
-            if kernel != "none":
-                kw = kernel_weights(kernel, maha, kscale)  # Mahalanobis error, ~metres (C ~ I)
-                H, g, cost, _ = gicp_normal_equations(ps, q, Cs, C_tgt.take(j, axis=0),
-                                                      kw if w is None else w * kw)
-            try:
-                delta = -np.linalg.solve(H, g)
-            except np.linalg.LinAlgError:
-                reason = "degenerate: singular normal equations (the pairs do not constrain the pose)"
-                break
-            T = apply_increment(T, delta)
-            dt = math.hypot(*delta[:3])
-            dr = math.hypot(*delta[3:])
-        elif closed_form:
+        converged, reason = compiled.stop_reason(compiled.kernels(), code, step, len(sel), cfg)
+        w = None if plain_weights else pair_weights(cfg.weighting, dist[sel], reach)
+        if closed_form:
             kw = kernel_weights(kernel, dist[sel], kscale)
             if kw is not None:
                 w = kw if w is None else w * kw
-            if w is not None and not w.sum() > 0:
-                reason = "all pair weights are zero"
-                break
-            step = closed_form_step(ps, q, w)
-            dt = float(np.hypot.reduce(step[:dim, dim]))
-            c = (np.trace(step[:dim, :dim]) - (dim - 2)) / 2.0
-            dr = math.acos(min(1.0, max(-1.0, c)))
-            e2 = np.einsum("ij,ij->i", ps - q, ps - q)
-            cost = float(e2.sum() if w is None else w @ e2)
-            T = step @ T
-        else:
-            r, Jm = linearize(metric, ps, q, tn.take(j, axis=0) if use_normals else None)
-            ww = w if (w is None or use_normals) else np.repeat(w, dim)
-            kw = kernel_weights(kernel, r if use_normals else np.repeat(dist[sel], dim), kscale)
-            if kw is not None:
-                ww = kw if ww is None else ww * kw
-            try:
-                delta, H, g, cost = gauss_newton_step(r, Jm, ww)
-                if remap_ratio > 0:
-                    delta, _ = remap_degenerate(H, g, scale, remap_ratio)
-            except np.linalg.LinAlgError:
-                reason = "degenerate: singular normal equations (the pairs do not constrain the pose)"
-                break
-            if not np.isfinite(delta).all():
-                reason = "degenerate: non-finite update"
-                break
-            T = apply_increment(T, delta)
-            dt = math.hypot(*delta[:dim])
-            dr = abs(float(delta[2])) if dim == 2 else math.hypot(*delta[3:])
-        if dt < ttol and dr < rtol:
-            converged, reason = True, "converged: update below tolerance"
-            break
-        if (conv.relative_cost_tol > 0 and prev_pairs is not None and dt < 100 * ttol and dr < 100 * rtol
-                and prev_cost - cost <= conv.relative_cost_tol * prev_cost and np.array_equal(prev_pairs, j)):
-            converged, reason = True, "converged: relative cost decrease below tolerance"
-            break
-        # A pose seen 2-4 iterations ago again: the correspondences cycle; no iteration helps.
-        step = max(dt, dr)
-        if step < conv.max_oscillation:
-            for back_T in history[:-1]:
-                if np.abs(T - back_T).max() < cycle_tol:
-                    converged, reason = True, f"converged: correspondences cycle (step {step:.2g})"
-                    break
-            if converged:
-                break
-        prev_cost, prev_pairs = cost, j
-        history.append(T)
-        if len(history) > 4:
-            history.pop(0)
     else:
-        reason = f"max_iterations ({conv.max_iterations}) reached"
+        for it in range(1, conv.max_iterations + 1):
+            p = src @ T[:dim, :dim].T + T[:dim, dim]
+            dist, idx = query(p)
+            keep = usable[idx]
+            if not plain_rejection:
+                th = rejection_threshold(rej, dist[keep], reach, rejection_sigma)
+                keep &= dist <= th
+            sel = np.flatnonzero(keep)
+            j = idx[sel]
+            if len(sel) < conv.min_pairs:
+                reason = f"too few pairs: {len(sel)} < {conv.min_pairs} within reach"
+                break
+            ps, q = p[sel], tp.take(j, axis=0)
+            w = None if plain_weights else pair_weights(
+                cfg.weighting, dist[sel], reach,
+                None if src_normals is None else src_normals[sel] @ T[:dim, :dim].T,
+                None if tn is None else tn.take(j, axis=0))
+            if gicp:
+                if compiled_gicp:  # the same normal equations, compiled
+                    H, g, cost = compiled.gicp_normal_equations(p, sel, j, tp, C_src, C_tgt, T[:3, :3], w,
+                                                                kernel, kscale)
+                else:
+                    R = T[:3, :3]
+                    Cs = np.matmul(np.matmul(R, C_src[sel]), R.T)
+                    H, g, cost, maha = gicp_normal_equations(ps, q, Cs, C_tgt.take(j, axis=0), w)
+                    if kernel != "none":
+                        kw = kernel_weights(kernel, maha, kscale)  # Mahalanobis error, ~metres (C ~ I)
+                        H, g, cost, _ = gicp_normal_equations(ps, q, Cs, C_tgt.take(j, axis=0),
+                                                              kw if w is None else w * kw)
+                try:
+                    delta = -np.linalg.solve(H, g)
+                except np.linalg.LinAlgError:
+                    reason = "degenerate: singular normal equations (the pairs do not constrain the pose)"
+                    break
+                T = apply_increment(T, delta)
+                dt = math.hypot(*delta[:3])
+                dr = math.hypot(*delta[3:])
+            elif closed_form:
+                kw = kernel_weights(kernel, dist[sel], kscale)
+                if kw is not None:
+                    w = kw if w is None else w * kw
+                if w is not None and not w.sum() > 0:
+                    reason = "all pair weights are zero"
+                    break
+                step = closed_form_step(ps, q, w)
+                dt = float(np.hypot.reduce(step[:dim, dim]))
+                c = (np.trace(step[:dim, :dim]) - (dim - 2)) / 2.0
+                dr = math.acos(min(1.0, max(-1.0, c)))
+                e2 = np.einsum("ij,ij->i", ps - q, ps - q)
+                cost = float(e2.sum() if w is None else w @ e2)
+                T = step @ T
+            else:
+                r, Jm = linearize(metric, ps, q, tn.take(j, axis=0) if use_normals else None)
+                ww = w if (w is None or use_normals) else np.repeat(w, dim)
+                kw = kernel_weights(kernel, r if use_normals else np.repeat(dist[sel], dim), kscale)
+                if kw is not None:
+                    ww = kw if ww is None else ww * kw
+                try:
+                    delta, H, g, cost = gauss_newton_step(r, Jm, ww)
+                    if remap_ratio > 0:
+                        delta, _ = remap_degenerate(H, g, scale, remap_ratio)
+                except np.linalg.LinAlgError:
+                    reason = "degenerate: singular normal equations (the pairs do not constrain the pose)"
+                    break
+                if not np.isfinite(delta).all():
+                    reason = "degenerate: non-finite update"
+                    break
+                T = apply_increment(T, delta)
+                dt = math.hypot(*delta[:dim])
+                dr = abs(float(delta[2])) if dim == 2 else math.hypot(*delta[3:])
+            if dt < ttol and dr < rtol:
+                converged, reason = True, "converged: update below tolerance"
+                break
+            if (conv.relative_cost_tol > 0 and prev_pairs is not None and dt < 100 * ttol and dr < 100 * rtol
+                    and prev_cost - cost <= conv.relative_cost_tol * prev_cost and np.array_equal(prev_pairs, j)):
+                converged, reason = True, "converged: relative cost decrease below tolerance"
+                break
+            # A pose seen 2-4 iterations ago again: the correspondences cycle; no iteration helps.
+            step = max(dt, dr)
+            if step < conv.max_oscillation:
+                for back_T in history[:-1]:
+                    if np.abs(T - back_T).max() < cycle_tol:
+                        converged, reason = True, f"converged: correspondences cycle (step {step:.2g})"
+                        break
+                if converged:
+                    break
+            prev_cost, prev_pairs = cost, j
+            history.append(T)
+            if len(history) > 4:
+                history.pop(0)
+        else:
+            reason = f"max_iterations ({conv.max_iterations}) reached"
     n_pairs = len(sel)
     fitness = 0.0
     rmse = math.inf
     covariance = hessian = None
     degenerate = False
-    if n_pairs >= 1 and len(j) == n_pairs:
+    ccfg = cfg.covariance
+    if fast and metric == "point_to_line" and n_pairs >= 1 and (not ccfg.enabled or ccfg.noise_model == "range"):
+        # the same end, compiled: fitness, RMSE, Censi covariance
+        n_in, se2, length, state, cov_c, hess_c = compiled.finish_line_2d(
+            src, sel, j, T, target, cfg, w, converged and ccfg.enabled)
+        fitness = n_in / n_src
+        rmse = math.sqrt(se2 / n_in) if n_in else math.inf
+        if converged and fitness < conv.min_fitness:
+            converged = False
+            reason = f"fitness {fitness:.3f} below min_fitness {conv.min_fitness} (after: {reason})"
+        if state == 2:
+            converged = False
+            reason = "degenerate: singular Hessian at the solution"
+        elif state == 1:
+            var = ccfg.degenerate_variance if ccfg.degenerate_variance is not None else reach**2
+            covariance, weak = inflate_degenerate(cov_c, hess_c, length, ccfg.degeneracy_ratio, var)
+            hessian = hess_c
+            if weak:
+                degenerate = True
+                reason += f"; degenerate: {weak} unobservable direction(s), covariance inflated"
+    elif n_pairs >= 1 and len(j) == n_pairs:
         R, t = T[:dim, :dim], T[:dim, dim]
         ps = src[sel] @ R.T + t
         q = tp.take(j, axis=0)
@@ -309,7 +358,6 @@ def register(points_source: Any, target: Any, T_target_source_init: np.ndarray |
                 converged = False
                 reason = "degenerate: singular Hessian at the solution"
             else:
-                ccfg = cfg.covariance
                 var = ccfg.degenerate_variance if ccfg.degenerate_variance is not None else reach**2
                 length = math.sqrt(float(np.mean(np.einsum("ij,ij->i", ps - t, ps - t))))
                 covariance, weak = inflate_degenerate(covariance, hessian, length, ccfg.degeneracy_ratio, var)

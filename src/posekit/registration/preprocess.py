@@ -99,9 +99,9 @@ def points_from_ranges(
 
 def valid_points(points: np.ndarray, *, name: str = "points") -> np.ndarray:
     """The rows of ``points`` whose coordinates are all finite (a copy only when some are not)."""
-    ok = np.isfinite(points).all(axis=1)
-    if ok.all():
+    if np.isfinite(points).all():  # one reduction instead of a per-row one in the common case
         return points
+    ok = np.isfinite(points).all(axis=1)
     log.debug("%s: dropped %d non-finite points of %d", name, int((~ok).sum()), len(points))
     return points[ok]
 
@@ -119,12 +119,12 @@ def range_gate(points: np.ndarray, min_range: float = 0.0, max_range: float | No
 
 def _cell_keys(points: np.ndarray, size: float) -> np.ndarray:
     """One int64 key per point for the voxel of side ``size`` holding it."""
-    ijk = np.floor(points * (1.0 / size)).astype(np.int64)
-    ijk -= ijk.min(axis=0)
-    span = ijk.max(axis=0) + 1
-    key = ijk[:, 0]
+    ijk = np.floor(points.T * (1.0 / size)).astype(np.int64)  # (d, N): contiguous rows, fast reductions
+    key = ijk[0] - ijk[0].min()
     for axis in range(1, points.shape[1]):
-        key = key * span[axis] + ijk[:, axis]
+        c = ijk[axis]
+        lo = c.min()
+        key = key * (int(c.max()) - int(lo) + 1) + (c - lo)
     return key
 
 
@@ -171,6 +171,8 @@ def estimate_normals(
     radius: float | None = None,
     tree: cKDTree | None = None,
     workers: int = 1,
+    compiled: bool = False,
+    keep_all: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Unit normals by PCA of each point's nearest neighbours (2D: line normal, 3D: plane normal).
 
@@ -186,6 +188,13 @@ def estimate_normals(
         A ``cKDTree`` already built on ``points`` (saves the build).
     workers
         Threads for the neighbour query (scipy ``workers``).
+    compiled
+        Do the PCA with the numba kernel (:func:`posekit.registration.compiled.pca_normals`;
+        the same answers, optional extra ``fast``) when ``radius`` is ``None``.
+    keep_all
+        Return the PCA normal (the smallest eigenvector) of every point with enough
+        neighbours, also where ``ok`` is False (GICP regularises every point's covariance);
+        default: zeros there.
 
     Returns
     -------
@@ -207,6 +216,10 @@ def estimate_normals(
         tree = cKDTree(points)
     ub = np.inf if radius is None else radius
     dist, idx = tree.query(points, k=k, distance_upper_bound=ub, workers=workers)
+    if compiled and radius is None and not (keep_all and dim == 2):
+        from posekit.registration.compiled import pca_normals
+
+        return pca_normals(points, idx, keep_all)
     if radius is None:  # fast path: every neighbour found; coordinates gathered one axis at a time
         count = np.full(n, k)
         cols = []
@@ -244,7 +257,10 @@ def estimate_normals(
             np.einsum("nk,nk->n", cx, cx), np.einsum("nk,nk->n", cy, cy), np.einsum("nk,nk->n", cz, cz),
             np.einsum("nk,nk->n", cx, cy), np.einsum("nk,nk->n", cx, cz), np.einsum("nk,nk->n", cy, cz))
         ok = (count >= need) & (lam[:, 0] * 3.0 <= lam[:, 1]) & (lam[:, 1] >= 1e-4 * lam[:, 2]) & (lam[:, 2] > 0)
-    normals[~ok] = 0.0
+    if keep_all:
+        normals[count < need] = 0.0
+    else:
+        normals[~ok] = 0.0
     return normals, ok
 
 

@@ -48,6 +48,9 @@ class BoxingIndex:
         Box side (m, ≥ ``max_distance``); default ``max_distance``.
     max_boxes
         Most boxes per axis (the box side grows if needed).
+    compiled
+        Build and query with the numba kernels (:mod:`posekit.registration.compiled_search`;
+        the same arrays and answers); needs the optional extra ``fast``.
 
     Attributes
     ----------
@@ -62,13 +65,13 @@ class BoxingIndex:
     """
 
     def __init__(self, points: np.ndarray, max_distance: float, box_size: float | None = None,
-                 max_boxes: int = 1024) -> None:
+                 max_boxes: int = 1024, compiled: bool = False) -> None:
         pts = np.asarray(points, dtype=np.float64)
         if pts.ndim != 2 or pts.shape[1] not in (2, 3) or len(pts) == 0:
             raise ValueError(f"boxing needs a non-empty (M, 2) or (M, 3) array, got {pts.shape}")
         if not max_distance > 0:
             raise ValueError(f"boxing needs a positive search distance, got {max_distance}")
-        self.dim = pts.shape[1]
+        self.dim = dim = pts.shape[1]
         self.max_distance = float(max_distance)
         self._max_d2 = self.max_distance**2
         lo = pts.min(axis=0)
@@ -79,29 +82,37 @@ class BoxingIndex:
         # Two empty padding boxes on each side: a query in the outer ring is farther than D from
         # every point, and a query in the inner ring has its whole 3x3 block inside the grid.
         self.origin = lo - 2 * size
-        cells = np.floor(extent / size).astype(np.int64) + 1
-        self.shape = tuple(int(c) + 4 for c in cells)
-        self._strides = np.array([int(np.prod(self.shape[i + 1:])) for i in range(self.dim)], dtype=np.int64)
-        # Pass 1: B (counts per box) and I (first index of each box in L2).
-        box = self._box_of(pts)
-        flat = box @ self._strides
-        ncell = int(np.prod(self.shape))
-        counts = np.bincount(flat, minlength=ncell)
-        first = np.zeros(ncell + 1, dtype=np.int64)
-        np.cumsum(counts, out=first[1:])
+        self.shape = tuple(int(c) + 5 for c in np.floor(extent / size).tolist())  # cells + 4
+        strides = [1] * dim
+        for i in range(dim - 2, -1, -1):
+            strides[i] = strides[i + 1] * self.shape[i + 1]
+        self._strides = np.array(strides, dtype=np.int64)
+        ncell = strides[0] * self.shape[0]
+        if compiled:  # the two passes in compiled code (posekit.registration.compiled)
+            from posekit.registration.compiled import kernels
+
+            counts, first, self.order, self.L2 = kernels(required=True).boxing_build(
+                pts, self.origin, size, self._strides, ncell)
+        else:
+            # Pass 1: B (counts per box) and I (first index of each box in L2).
+            flat = self._box_of(pts) @ self._strides
+            counts = np.bincount(flat, minlength=ncell)
+            first = np.zeros(ncell + 1, dtype=np.int64)
+            np.cumsum(counts, out=first[1:])
+            # Pass 2: L2, the points box by box, scan order kept inside a box.
+            self.order = np.argsort(flat, kind="stable")
+            self.L2 = np.ascontiguousarray(pts[self.order])
         self.B = counts.reshape(self.shape)
         self.I = first[:-1].reshape(self.shape)
         self._first = first  # I flattened with a sentinel: end of box k is first[k+1]
-        # Pass 2: L2, the points box by box, scan order kept inside a box.
-        self.order = np.argsort(flat, kind="stable")
-        self.L2 = np.ascontiguousarray(pts[self.order])
         # Row offsets of the 3 (2D) or 9 (3D) rows of three boxes around a box.
-        if self.dim == 2:
-            self._rows = np.array([-1, 0, 1], dtype=np.int64) * self._strides[0]
+        if dim == 2:
+            self._rows = np.array([-strides[0], 0, strides[0]], dtype=np.int64)
         else:
-            di, dj = np.meshgrid([-1, 0, 1], [-1, 0, 1], indexing="ij")
-            self._rows = (di.ravel() * self._strides[0] + dj.ravel() * self._strides[1]).astype(np.int64)
+            self._rows = np.array([i * strides[0] + j * strides[1] for i in (-1, 0, 1) for j in (-1, 0, 1)],
+                                  dtype=np.int64)
         self._hi = np.array(self.shape, dtype=np.int64) - 2  # last box with a full 3x3 block
+        self.compiled = compiled
 
     def _box_of(self, pts: np.ndarray) -> np.ndarray:
         return np.floor((pts - self.origin) / self.box_size).astype(np.int64)
@@ -121,6 +132,10 @@ class BoxingIndex:
         index : (N,) ndarray of int64
             Index into the original target ``points``; ``-1`` when none.
         """
+        if self.compiled:  # the same answers from the numba kernel
+            from posekit.registration.compiled import boxing_query
+
+            return boxing_query(self, queries, -1)
         q = np.asarray(queries, dtype=np.float64)
         n = len(q)
         box = self._box_of(q)
@@ -162,5 +177,7 @@ class BoxingIndex:
         index[rows] = self.order[cand[firsthit]]
         return dist, index
 
-    #: "none" is already ``-1``, which addresses the padding row of ``Target.points_ext``.
-    query_ext = query
+    def query_ext(self, queries: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """As :meth:`query`; "none" is ``-1``, which addresses the padding row of
+        :attr:`~posekit.registration.target.Target.points_ext`."""
+        return self.query(queries)

@@ -14,6 +14,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from posekit.errors import ConfigError, DataError
+from posekit.registration.compiled import normals_2d, use_compiled
 from posekit.registration.config import IcpConfig
 from posekit.registration.preprocess import (
     as_points,
@@ -26,10 +27,16 @@ from posekit.registration.search_boxing import BoxingIndex
 from posekit.registration.search_brute import BruteForceIndex
 from posekit.registration.search_kdtree import KdTreeIndex
 
-__all__ = ["DEFAULT_SEARCH", "Target", "build_target"]
+__all__ = ["DEFAULT_SEARCH", "DEFAULT_SEARCH_COMPILED", "MAX_BOXES_PER_POINT", "Target", "build_target"]
 
-#: The default backend per dimension, chosen from ``bench/icp.py`` on real scans.
+#: The default backend per dimension (numpy engine), chosen from ``bench/icp.py`` on real scans.
 DEFAULT_SEARCH = {2: "kdtree", 3: "kdtree"}
+#: The default with the compiled (numba) engine: its boxing query beats the k-d tree (intel
+#: scans, build + 6 queries: 3-4x; 3D LiDAR pair at 0.1-0.25 m voxels: 1.6-1.9x per query,
+#: ``bench/icp.py``); in 3D only while the grid stays small
+#: (:data:`MAX_BOXES_PER_POINT` boxes per target point), the k-d tree otherwise.
+DEFAULT_SEARCH_COMPILED = {2: "boxing", 3: "boxing"}
+MAX_BOXES_PER_POINT = 16
 
 
 @dataclass
@@ -44,6 +51,9 @@ class Target:
         2 or 3.
     backend : str
         ``boxing``, ``kdtree`` or ``brute``.
+    compiled : bool
+        Use the numba kernels where they apply (boxing build and query, PCA normals); see
+        :mod:`posekit.registration.compiled`.
     max_distance : float
         Search reach (m).
     index
@@ -58,12 +68,14 @@ class Target:
     normal_neighbors: int | None = None
     normal_radius: float | None = None
     workers: int = 1
+    compiled: bool = False
     _tree: cKDTree | None = field(default=None, repr=False)
     _normals_ext: np.ndarray | None = field(default=None, repr=False)
     _normal_ok_ext: np.ndarray | None = field(default=None, repr=False)
     _points_ext: np.ndarray | None = field(default=None, repr=False)
     _found_ext: np.ndarray | None = field(default=None, repr=False)
     _plane_cov_ext: np.ndarray | None = field(default=None, repr=False)
+    _raw_normals_ext: np.ndarray | None = field(default=None, repr=False)
 
     def __len__(self) -> int:
         return len(self.points)
@@ -77,8 +89,15 @@ class Target:
 
     def _ensure_normals(self) -> None:
         if self._normals_ext is None:
-            normals, ok = estimate_normals(self.points, self.normal_neighbors, self.normal_radius,
-                                          tree=self.tree, workers=self.workers)
+            if self.compiled and self.dim == 2 and self.backend == "boxing" and self.normal_radius is None:
+                normals, ok = normals_2d(self.points, self.index, self.normal_neighbors)
+            else:
+                normals, ok = estimate_normals(self.points, self.normal_neighbors, self.normal_radius,
+                                              tree=self.tree, workers=self.workers, compiled=self.compiled,
+                                              keep_all=self.dim == 3)
+                if self.dim == 3:  # the normals of non-planar points serve only GICP's covariances
+                    self._raw_normals_ext = np.vstack([normals, np.zeros((1, 3))])
+                    normals = np.where(ok[:, None], normals, 0.0)
             # One extra row so that index -1 ("no neighbour") reads a zero normal marked unusable.
             self._normals_ext = np.vstack([normals, np.zeros((1, self.dim))])
             self._normal_ok_ext = np.r_[ok, False]
@@ -109,11 +128,15 @@ class Target:
 
     @property
     def plane_covariances_ext(self) -> np.ndarray:
-        """``(M+1, 3, 3)`` GICP covariances ``I - (1-ε) n nᵀ`` (isotropic ``I`` without a normal)."""
+        """``(M+1, 3, 3)`` GICP covariances ``I - (1-ε) n nᵀ`` of every point with ``n`` its PCA
+        normal, planar or not (Segal et al. 2009, as small_gicp); isotropic ``I`` in the padding
+        row and where no normal exists (too few neighbours within ``normal_radius``)."""
         if self._plane_cov_ext is None:
             from posekit.registration.residuals import plane_covariances
 
-            self._plane_cov_ext = plane_covariances(self.normals_ext)
+            self._ensure_normals()
+            raw = self._raw_normals_ext if self._raw_normals_ext is not None else self._normals_ext
+            self._plane_cov_ext = plane_covariances(raw)
         return self._plane_cov_ext
 
     @property
@@ -154,7 +177,8 @@ def build_target(
         ``config.preprocess`` is applied about the frame origin.
     search
         ``"boxing"``, ``"kdtree"``, ``"brute"`` or ``"auto"``/``None`` (``config.search.backend``;
-        ``auto`` picks :data:`DEFAULT_SEARCH`).
+        ``auto`` picks :data:`DEFAULT_SEARCH`, or :data:`DEFAULT_SEARCH_COMPILED` when
+        ``config.engine`` resolves to numba).
     dim
         2 or 3.
     config
@@ -201,12 +225,18 @@ def build_target(
     if not reach > 0:
         raise ConfigError(f"search max_distance must be positive, got {reach}")
     backend = search or cfg.search.backend
+    compiled = use_compiled(cfg.engine)
     if backend == "auto":
-        backend = DEFAULT_SEARCH[dim]
+        backend = (DEFAULT_SEARCH_COMPILED if compiled else DEFAULT_SEARCH)[dim]
+        if backend == "boxing" and dim == 3:
+            side = max(reach, cfg.search.box_size or reach)
+            cells = np.prod(np.floor((pts.max(axis=0) - pts.min(axis=0)) / side) + 5)
+            if cells > MAX_BOXES_PER_POINT * max(len(pts), 4096):
+                backend = "kdtree"
     tree = None
     if backend == "boxing":
         index: Any = BoxingIndex(pts, reach, box_size if box_size is not None else cfg.search.box_size,
-                                 cfg.search.max_boxes)
+                                 cfg.search.max_boxes, compiled=compiled)
     elif backend == "kdtree":
         tree = cKDTree(pts)
         index = KdTreeIndex(pts, reach, workers=cfg.search.workers, tree=tree)
@@ -217,7 +247,7 @@ def build_target(
     target = Target(pts, dim, backend, reach, index,
                     normal_neighbors if normal_neighbors is not None else cfg.preprocess.normal_neighbors,
                     normal_radius if normal_radius is not None else cfg.preprocess.normal_radius,
-                    cfg.search.workers, _tree=tree)
+                    cfg.search.workers, compiled, _tree=tree)
     if normals:
         target._ensure_normals()
     return target
