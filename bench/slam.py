@@ -10,15 +10,22 @@ For intel.clf.bz2, fr079.clf.bz2 and mit-csail.clf.bz2:
   ranges; every pair of matched keyframes within 20 s), next to the published graph-mapping
   figures (Intel 0.031 ± 0.026 m, FR79 0.056 ± 0.042 m, CSAIL 0.004 ± 0.009 m), which used
   hand-verified relations -- the comparison is indicative;
+* the same metric on ICP-verified relations (:func:`posekit.slam.evaluate.icp_verified_relations`:
+  a seeded sample of 4000 of those relations re-measured by ICP of the two raw scans and kept
+  only where ICP converges tightly near GMapping's pose -- closer to Kümmerle's scan-matched,
+  hand-checked relations), with GMapping's own mean shift from ICP there (the reference noise);
 * loop closures: precision (a closure kept by the back-end is correct when it agrees with the
-  reference relative pose within 0.3 m / 0.05 rad) and recall (keyframes with a correct closure
-  / keyframes that revisit a place);
+  reference relative pose within 0.3 m / 0.05 rad), precision after adjudication (closures the
+  raw scans show to be right where the reference is off, see
+  :func:`posekit.slam.evaluate.closure_truth`) and recall (keyframes with a correct closure /
+  keyframes that revisit a place);
 * the results folder with the maps under ``bench/out/slam/<log>/``.
 
 Run::
 
     OMP_NUM_THREADS=1 taskset -c 0 .venv/bin/python -m bench.slam
     .venv/bin/python -m bench.slam --logs intel --limit 3000
+    .venv/bin/python -m bench.slam --icp-engine numpy   # front end on the numpy ICP engine
 """
 
 from __future__ import annotations
@@ -36,7 +43,7 @@ from posekit.io.carmen import read_carmen
 from posekit.odometry import odometry_inputs
 from posekit.results import ResultsDir
 from posekit.slam import SlamConfig, run_slam
-from posekit.slam.evaluate import closure_truth, reference_from_corrected
+from posekit.slam.evaluate import closure_truth, icp_verified_relations, reference_from_corrected
 from posekit.slam.report import write_results
 
 LOGS = {"intel": ("intel.clf.bz2", "intel", (0.031, 0.026)),
@@ -48,8 +55,11 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--logs", default="intel,fr079,mit-csail")
     parser.add_argument("--limit", type=int, default=None, help="first N scans only (quick runs)")
+    parser.add_argument("--icp-engine", choices=("auto", "numba", "numpy"), default=None,
+                        help="ICP engine of the front end (default: the registration default)")
     args = parser.parse_args()
-    table = BenchTable("slam", description="full 2D SLAM on real logs vs GMapping-corrected relations")
+    table = BenchTable("slam" + (f"_{args.icp_engine}" if args.icp_engine else ""),
+                       description="full 2D SLAM on real logs vs GMapping-corrected relations")
     for name in args.logs.split(","):
         raw_name, radish, published = LOGS[name]
         load0 = os.getloadavg()[0]
@@ -60,6 +70,10 @@ def main() -> int:
             inputs = inputs.subset(0, args.limit)
         read_s, read_cpu = time.perf_counter() - t0, time.process_time() - c0
         cfg = SlamConfig()
+        if args.icp_engine:
+            from dataclasses import replace
+
+            cfg = replace(cfg, odometry=replace(cfg.odometry, icp=replace(cfg.odometry.icp, engine=args.icp_engine)))
         t1, c1 = time.perf_counter(), time.process_time()
         result = run_slam(inputs, cfg)
         slam_s, slam_cpu = time.perf_counter() - t1, time.process_time() - c1
@@ -71,13 +85,18 @@ def main() -> int:
                            result.accepted, [], {}, [], {})
         rel_odo = relation_error(odo.trajectory(), ref.relations, max_difference=1e-6, missing="skip")
         closures = closure_truth(result, ref, scans=inputs.scans)
+        verified = icp_verified_relations(ref, inputs.scans)
+        rel_v = relation_error(result.trajectory(), verified.relations, max_difference=1e-6, missing="skip")
         results = ResultsDir.create(OUT_DIR / "slam", name, stamp="run")
         results.write_config(cfg)
         t2 = time.perf_counter()
         metrics = write_results(results, result, inputs.scans, cfg, title=f"{raw_name}: {len(inputs)} scans",
                                 extra_metrics={"evaluation": {"trans_mean": rel.translation.mean,
                                                               "trans_std": rel.translation.std,
-                                                              "relations": len(rel.used), "closures": closures}})
+                                                              "relations": len(rel.used), "closures": closures,
+                                                              "verified_trans_mean": rel_v.translation.mean,
+                                                              "verified_trans_std": rel_v.translation.std,
+                                                              "verified_relations": verified.summary()}})
         results.finish("complete")
         write_s = time.perf_counter() - t2
         peak_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
@@ -91,13 +110,18 @@ def main() -> int:
             kummerle_rot_mean_deg=float(np.degrees(rel.rotation.mean)),
             kummerle_rot_std_deg=float(np.degrees(rel.rotation.std)),
             odometry_trans_mean=rel_odo.translation.mean, odometry_trans_std=rel_odo.translation.std,
+            verified_trans_mean=rel_v.translation.mean, verified_trans_std=rel_v.translation.std,
+            verified_relations=verified.summary(),
             published_graph_mapping=published, closures_in_graph=closures["accepted"],
             closures_correct=closures["accepted_correct"], precision=closures["precision"],
             precision_adjudicated=closures["precision_adjudicated"], reference_disputed=len(closures["disputed"]),
             recall=closures["recall"], revisit_keyframes=closures["revisit_keyframes"],
-            wrong_closures=closures["wrong"], timings=result.timings, map=str(results.file("map.png")))
+            wrong_closures=closures["wrong"], timings=result.timings, icp_engine=cfg.odometry.icp.engine,
+            local_check_uninformative=result.counts.get("local_check_uninformative", 0), map=str(results.file("map.png")))
         row["cpu_passed"] = bool(name != "intel" or args.limit or read_cpu + slam_cpu <= 90.0)
         print(f"{name}: {rel.translation.mean:.3f} ± {rel.translation.std:.3f} m (published {published}), "
+              f"ICP-verified relations {rel_v.translation.mean:.3f} ± {rel_v.translation.std:.3f} m "
+              f"({len(rel_v.used)}; GMapping's shift {verified.summary()['reference_shift_xy_mean']:.3f} m), "
               f"precision {closures['precision']} (adjudicated {closures['precision_adjudicated']}, "
               f"{len(closures['disputed'])} disputed, {len(closures['wrong'])} wrong), recall {closures['recall']:.3f}, slam cpu {slam_cpu:.1f} s "
               f"wall {slam_s:.1f} s, load {load0:.1f}->{load1:.1f}, peak {peak_mib:.0f} MiB, "

@@ -73,3 +73,24 @@ def test_no_pose_above_min_score_is_reported_as_not_found(rng):
 def test_too_few_points_is_a_clear_error(rng):
     with pytest.raises(DataError, match="at least 3 scan points"):
         correlative_match(np.zeros((0, 2)), _room(rng), np.eye(3), window_xy=1, window_theta=0.1, min_score=0.5)
+
+
+def test_likelihood_levels_equal_the_whole_array_computation(rng):
+    # the grid computes its levels on a crop around the points; on the whole padded array (scipy's
+    # exact distance transform, max over the 2^h x 2^h block of each cell) they are the same
+    from scipy import ndimage
+
+    pts = _room(rng)[::3]
+    res, sigma, depth = 0.05, 0.05, 3
+    grid = LikelihoodGrid(pts, resolution=res, sigma=sigma, margin=0.6, depth=depth)
+    occupied = np.zeros(grid.shape, dtype=bool)
+    c = grid.cells(pts)
+    occupied[c[:, 1], c[:, 0]] = True
+    base = np.exp(-0.5 * (ndimage.distance_transform_edt(~occupied) * res / sigma) ** 2)
+    ny, nx = grid.shape
+    for h in range(depth + 1):
+        b = 1 << h
+        padded = np.zeros((ny + b, nx + b))
+        padded[:ny, :nx] = base
+        want = np.max([padded[dy:dy + ny, dx:dx + nx] for dy in range(b) for dx in range(b)], axis=0)
+        np.testing.assert_allclose(grid.levels[h].reshape(grid.shape), want, atol=1e-5)

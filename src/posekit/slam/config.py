@@ -30,6 +30,20 @@ class KeyframeConfig:
         Standard deviation (rad) of its rotation: ``base + per_rad * |dθ| + per_m * distance``.
     max_time_gap
         Consecutive scans further apart than this (s) are reported as a time gap.
+    refine_edges
+        Re-measure each odometry edge by point-to-line ICP of the new keyframe's scan against the
+        scans of the previous ``refine_nodes`` keyframes (current estimates), started from the
+        odometry edge.  The ICP pose replaces the edge's measurement when it converges with an
+        inlier fraction of at least ``refine_min_fitness``, is not degenerate and lies within
+        ``refine_max_shift_xy`` (m) / ``refine_max_shift_theta`` (rad) of the odometry edge.  Off
+        by default: on the whole logs it changed the relation error by -0.003 m (fr079), +0.0001 m
+        (intel) and +0.009 m (CSAIL, though -0.0007 m on ICP-verified relations) for 6 s of CPU
+        on intel; in corridors it also moves edges along the corridor.
+    interpolate_scans
+        Pose of a scan between two keyframes: the keyframe's optimised pose composed with the
+        odometry motion since it *and* a share (by distance travelled) of the correction the
+        back-end applied to the edge to the next keyframe (False: the keyframe pose and the
+        odometry motion only).
     """
 
     translation: float = 0.5
@@ -41,6 +55,12 @@ class KeyframeConfig:
     sigma_theta_per_rad: float = 0.05
     sigma_theta_per_m: float = 0.01
     max_time_gap: float = 5.0
+    refine_edges: bool = False
+    refine_nodes: int = 3
+    refine_min_fitness: float = 0.6
+    refine_max_shift_xy: float = 0.5
+    refine_max_shift_theta: float = 0.35
+    interpolate_scans: bool = True
 
 
 @dataclass(frozen=True)
@@ -122,6 +142,13 @@ class LoopClosureConfig:
         new node's recent submap, in a small window (``reverse_window_xy``, ``reverse_window_theta``)
         around the inverse closure; both must pass and agree within ``reverse_max_xy`` (m) and
         ``reverse_max_theta`` (rad).  Catches matches that only fit one-sided (repetitive rooms).
+    local_check
+        Re-fit an accepted closure by ICP of the same scans against only the candidate's own scan
+        and its ``local_check_nodes`` neighbours on each side, started from the closure; when
+        that converges with an inlier fraction of at least ``local_min_fitness`` more than
+        ``local_max_xy`` (m) / ``local_max_theta`` (rad) away, the closure is rejected (it was
+        fitted to a submap that is itself bent, a compromise between inconsistent scans).  Too
+        little overlap to converge leaves the closure as it is.
     """
 
     enabled: bool = True
@@ -152,6 +179,11 @@ class LoopClosureConfig:
     reverse_window_theta: float = 0.1
     reverse_max_xy: float = 0.1
     reverse_max_theta: float = 0.03
+    local_check: bool = True
+    local_check_nodes: int = 2
+    local_min_fitness: float = 0.5
+    local_max_xy: float = 0.08
+    local_max_theta: float = 0.025
 
 
 @dataclass(frozen=True)

@@ -69,14 +69,19 @@ class LikelihoodGrid:
         ny = int(np.ceil(extent[1] / resolution)) + 1 + 2 * self.pad
         nx = int(np.ceil(extent[0] / resolution)) + 1 + 2 * self.pad
         self.shape = (ny, nx)
-        occupied = np.zeros(self.shape, dtype=bool)
         cells = np.floor((points - self.origin) / resolution).astype(np.int64)
-        occupied[cells[:, 1], cells[:, 0]] = True
-        # the likelihood vanishes (< 1e-6) beyond 5.3 sigma: only a band around the points matters
+        # The float32 likelihood is exactly 0 beyond 15 sigma of the points, and a max-pooled level
+        # h is non-zero only up to 2^h - 1 cells below that band: every level is computed on the
+        # crop holding those cells and embedded in zeros -- the same values as on the whole array.
+        band = int(np.ceil(15.0 * sigma / resolution)) + 1
+        lo = np.maximum(cells.min(axis=0) - band - (1 << depth), 0)
+        hi = np.minimum(cells.max(axis=0) + band + 1, np.array([nx, ny]) - 1)
+        crop = (slice(int(lo[1]), int(hi[1]) + 1), slice(int(lo[0]), int(hi[0]) + 1))
+        occupied = np.zeros((crop[0].stop - crop[0].start, crop[1].stop - crop[1].start), dtype=bool)
+        occupied[cells[:, 1] - lo[1], cells[:, 0] - lo[0]] = True
         distance = _distance_to_occupied(occupied) * resolution
-        base = np.exp(-0.5 * (distance / sigma) ** 2).astype(np.float32)
-        self.levels = [base.ravel()]
-        grid = base
+        grid = np.exp(-0.5 * (distance / sigma) ** 2).astype(np.float32)
+        self.levels = [self._embed(grid, crop)]
         for h in range(1, depth + 1):
             step = 1 << (h - 1)
             pooled = grid.copy()
@@ -84,7 +89,12 @@ class LikelihoodGrid:
             pooled2 = pooled.copy()
             np.maximum(pooled[:-step, :], pooled[step:, :], out=pooled2[:-step, :])
             grid = pooled2
-            self.levels.append(grid.ravel())
+            self.levels.append(self._embed(grid, crop))
+
+    def _embed(self, part: np.ndarray, crop: tuple[slice, slice]) -> np.ndarray:
+        full = np.zeros(self.shape, dtype=np.float32)
+        full[crop] = part
+        return full.ravel()
 
     def cells(self, points: np.ndarray) -> np.ndarray:
         """``(N, 2)`` integer ``(ix, iy)`` cells of world points."""

@@ -10,7 +10,11 @@ so that the SLAM bench, the CLI and the tests share it):
   ``T_ab = P_a⁻¹ P_b`` of the corrected poses, with ``t1``/``t2`` the raw scans' ``ipc_ts``.
 
 Note these are GMapping's poses (pseudo ground truth), not the hand-verified relations of
-Kümmerle et al. (2009).
+Kümmerle et al. (2009).  :func:`icp_verified_relations` comes closer to their protocol (relations
+from scan matching of the two raw scans, kept only where a check confirms them): each relation is
+re-measured by point-to-line ICP of the two raw scans started from GMapping's relative pose and
+kept, with the ICP pose, only where ICP converges tightly near it and is well constrained.  The
+ICP's shift from GMapping's pose on the kept relations measures the reference's own noise.
 """
 
 from __future__ import annotations
@@ -20,9 +24,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from posekit.errors import DataError
-from posekit.geometry.se2 import se2_from_xytheta, xytheta_between, xytheta_compose, xytheta_from_se2
+from posekit.geometry.se2 import (
+    se2_from_xytheta,
+    se2_inverse,
+    xytheta_between,
+    xytheta_compose,
+    xytheta_from_se2,
+)
 
-__all__ = ["ReferencePoses", "closure_truth", "match_keyframes", "reference_from_corrected"]
+__all__ = ["ReferencePoses", "VerifiedRelations", "closure_truth", "icp_verified_relations", "match_keyframes",
+           "reference_from_corrected"]
 
 
 def _range_keys(scans) -> list[bytes]:
@@ -92,6 +103,98 @@ def reference_from_corrected(raw_scans, raw_times: np.ndarray, corrected_log, *,
     return ReferencePoses(idx, truth, t_raw, rels, window)
 
 
+@dataclass(frozen=True)
+class VerifiedRelations:
+    """Relations re-measured by scan matching (:func:`icp_verified_relations`).
+
+    Attributes
+    ----------
+    relations
+        ``(t1, t2, T_1_2)`` triples: the ICP relative pose of the two raw scans.
+    tried
+        Relations registered (a seeded sample of the reference's when it has more).
+    reference_shift_xy, reference_shift_theta
+        ``(K,)`` difference (m, rad) between GMapping's relative pose and the ICP pose of each
+        kept relation (the reference's own error, as far as ICP can tell).
+    """
+
+    relations: list
+    tried: int
+    reference_shift_xy: np.ndarray
+    reference_shift_theta: np.ndarray
+
+    def summary(self) -> dict:
+        """Counts and the reference's mean / RMS shift (JSON-ready)."""
+        n = len(self.relations)
+        return {"tried": self.tried, "kept": n,
+                "reference_shift_xy_mean": float(self.reference_shift_xy.mean()) if n else None,
+                "reference_shift_xy_rms": float(np.sqrt(np.mean(self.reference_shift_xy**2))) if n else None,
+                "reference_shift_theta_mean": float(self.reference_shift_theta.mean()) if n else None}
+
+
+def icp_verified_relations(ref: ReferencePoses, scans, *, max_relations: int = 4000, max_shift_xy: float = 0.15,
+                           max_shift_theta: float = 0.05, max_rmse: float = 0.02, min_fitness: float = 0.7,
+                           rng: np.random.Generator | None = None) -> VerifiedRelations:
+    """Relations of ``ref`` re-measured by ICP of the raw scans (see the module text).
+
+    A relation ``(a, b)`` is kept when point-to-line ICP of scan ``b`` against scan ``a``
+    (:func:`~posekit.slam.loop_closure.refinement_icp_config`), started from GMapping's relative
+    pose, converges with an inlier fraction of at least ``min_fitness``, an RMSE of at most
+    ``max_rmse`` (m), a non-degenerate Hessian, and lands within ``max_shift_xy`` (m) /
+    ``max_shift_theta`` (rad) of the start (larger moves mean a different local minimum, not a
+    correction).  Its relative pose is then the ICP pose.
+
+    Parameters
+    ----------
+    ref
+        Reference from :func:`reference_from_corrected`.
+    scans
+        The raw scans (``ref.raw_index`` indexes them).
+    max_relations
+        At most this many relations are tried (a seeded random sample, in time order).
+    rng
+        Sampling generator (default ``np.random.default_rng(0)``).
+    """
+    from posekit.registration import build_target, icp_2d
+    from posekit.slam.loop_closure import refinement_icp_config
+
+    rng = rng or np.random.default_rng(0)
+    cfg = refinement_icp_config()
+    pairs = []
+    t = ref.times
+    for a in range(len(t)):
+        for b in range(a + 1, len(t)):
+            if t[b] - t[a] > ref.window:
+                break
+            if t[b] > t[a]:
+                pairs.append((a, b))
+    if len(pairs) > max_relations:
+        keep = np.sort(rng.choice(len(pairs), size=max_relations, replace=False))
+        pairs = [pairs[k] for k in keep]
+    targets: dict[int, object] = {}
+    rels, sxy, sth = [], [], []
+    for a, b in pairs:
+        T_ref = se2_from_xytheta(xytheta_between(ref.poses_xytheta[a], ref.poses_xytheta[b]))
+        ia, ib = int(ref.raw_index[a]), int(ref.raw_index[b])
+        try:
+            if ia not in targets:
+                if len(targets) > 64:
+                    targets.clear()
+                targets[ia] = build_target(scans[ia].points(), config=cfg)
+            icp = icp_2d(scans[ib].points(), targets[ia], T_ref, cfg)
+        except DataError:  # too few points in one of the scans
+            continue
+        if not icp or icp.degenerate or icp.fitness < min_fitness or icp.rmse > max_rmse:
+            continue
+        d = xytheta_from_se2(se2_inverse(T_ref) @ icp.T_target_source)
+        if np.hypot(d[0], d[1]) > max_shift_xy or abs(d[2]) > max_shift_theta:
+            continue
+        rels.append((float(t[a]), float(t[b]), icp.T_target_source))
+        sxy.append(float(np.hypot(d[0], d[1])))
+        sth.append(float(abs(d[2])))
+    return VerifiedRelations(rels, len(pairs), np.array(sxy), np.array(sth))
+
+
 def closure_truth(result, ref: ReferencePoses, *, tol_xy: float = 0.3, tol_theta: float = 0.05,
                   revisit_radius: float = 1.5, min_node_gap: int = 20, scans=None) -> dict:
     """Precision and recall of the loop closures of a :class:`~posekit.slam.pipeline.SlamResult`.
@@ -108,7 +211,12 @@ def closure_truth(result, ref: ReferencePoses, *, tol_xy: float = 0.3, tol_theta
     by ICP started from the *reference* relative pose; when ICP converges tightly (RMSE < 3 cm) to
     the SLAM estimate (within the tolerances) and away from the reference, the reference is
     disputed there (GMapping's pose is off), and the closure is listed under ``disputed``
-    instead of ``wrong``; ``precision_adjudicated`` counts disputed closures as correct.
+    instead of ``wrong``.  A closure is disputed too when the keyframes' own scans say so: ICP of
+    the new keyframe's scans (joined with the ``source_nodes`` before it) against the candidate's
+    submap (the keyframes within ``submap_nodes`` of it), all placed by the final poses, started from the measured closure, converges tightly (RMSE < 3 cm) near it, and the
+    scans overlap (fraction of points within 5 cm, no re-fitting) at least 1.5 times better
+    there than at the reference relative pose.  ``precision_adjudicated`` counts disputed
+    closures as correct.
     """
     kf_scan = np.array([k.scan_index for k in result.keyframes])
     nearest = np.clip(np.searchsorted(ref.raw_index, kf_scan), 0, len(ref.raw_index) - 1)
@@ -140,6 +248,10 @@ def closure_truth(result, ref: ReferencePoses, *, tol_xy: float = 0.3, tol_theta
     if scans is not None:
         for v in wrong:
             check = _adjudicate(result, ref, scans, nearest[v["candidate"]], nearest[v["new"]], tol_xy, tol_theta)
+            if not check["reference_disputed"]:
+                check.update(_adjudicate_keyframes(result, v["candidate"], v["new"],
+                                                   xytheta_between(ref_kf[v["candidate"]], ref_kf[v["new"]]),
+                                                   tol_xy, tol_theta))
             v.update(check)
             if check["reference_disputed"]:
                 disputed.append(v)
@@ -180,7 +292,56 @@ def _adjudicate(result, ref: ReferencePoses, scans, ka: int, kb: int, tol_xy: fl
         return bool(np.hypot(d[0], d[1]) <= tol_xy and abs(d[2]) <= tol_theta)
 
     near_slam = close(x, slam) and abs(xytheta_between(x, slam)[2]) < 0.5 * tol_theta
+    disputed = bool(icp.converged and icp.rmse < 0.03 and near_slam and not close(x, gt))
     out.update({"icp_from_reference": x.tolist(), "icp_rmse": icp.rmse, "reference_relative": gt.tolist(),
-                "slam_relative": slam.tolist(),
-                "reference_disputed": bool(icp.converged and icp.rmse < 0.03 and near_slam and not close(x, gt))})
+                "slam_relative": slam.tolist()})
+    out["reference_disputed"] = disputed
     return out
+
+
+def _adjudicate_keyframes(result, i: int, j: int, truth: np.ndarray, tol_xy: float, tol_theta: float, *,
+                          submap_nodes: int = 6, source_nodes: int = 2) -> dict:
+    """Second test of a closure ``(i, j)`` that disagrees with the reference relative pose ``truth``."""
+    from posekit.geometry.se2 import transform_points_2d
+    from posekit.registration import build_target, icp_2d
+    from posekit.slam.loop_closure import refinement_icp_config
+
+    att = [a for a in result.attempts if a.verified and a.candidate == i and a.new == j]
+    if not att or result.graph is None:
+        return {}
+    meas = xytheta_from_se2(att[-1].T_candidate_new)
+    key = xytheta_from_se2(result.graph.poses)
+
+    def joined(frame: int, nodes: range) -> np.ndarray:
+        return np.concatenate([transform_points_2d(se2_from_xytheta(xytheta_between(key[frame], key[n])),
+                                                   result.keyframes[n].points) for n in nodes])
+
+    pts_i = joined(i, range(max(0, i - submap_nodes), min(j - 1, i + submap_nodes) + 1))
+    pts_j = joined(j, range(max(i + submap_nodes + 1, j - source_nodes), j + 1))
+    cfg = refinement_icp_config()
+    try:
+        icp = icp_2d(pts_j, build_target(pts_i, config=cfg), se2_from_xytheta(meas), cfg)
+    except DataError as exc:
+        return {"keyframe_icp": f"failed: {exc}"}
+    x = xytheta_from_se2(icp.T_target_source)
+    d_meas, d_ref = xytheta_between(meas, x), xytheta_between(truth, x)
+    at_meas, at_ref = _overlap(pts_i, pts_j, x), _overlap(pts_i, pts_j, truth)
+    stays = np.hypot(d_meas[0], d_meas[1]) <= 0.5 * tol_xy and abs(d_meas[2]) <= 0.5 * tol_theta
+    away = np.hypot(d_ref[0], d_ref[1]) > tol_xy or abs(d_ref[2]) > tol_theta
+    return {"keyframe_icp": x.tolist(), "keyframe_icp_rmse": icp.rmse, "overlap_at_closure": at_meas,
+            "overlap_at_reference": at_ref,
+            "reference_disputed": bool(icp.converged and icp.rmse < 0.03 and stays and away and at_meas >= 0.3
+                                       and at_meas >= 1.5 * at_ref)}
+
+
+def _overlap(points_a: np.ndarray, points_b: np.ndarray, T_ab_xytheta: np.ndarray, radius: float = 0.05) -> float:
+    """Fraction of ``points_b`` ``(N, 2)`` within ``radius`` (m) of ``points_a`` once moved by ``T_ab``."""
+    from scipy.spatial import cKDTree
+
+    from posekit.geometry.se2 import transform_points_2d
+
+    if len(points_a) == 0 or len(points_b) == 0:
+        return 0.0
+    d, _ = cKDTree(points_a).query(transform_points_2d(se2_from_xytheta(T_ab_xytheta), points_b),
+                                   distance_upper_bound=radius)
+    return float(np.mean(np.isfinite(d)))

@@ -9,12 +9,15 @@ Per scan (in log order):
    joined to the previous node by the odometry edge (:mod:`posekit.slam.keyframes`);
 3. candidates among older nodes are drawn from the graph's relative uncertainty and the
    estimated distance (:mod:`posekit.slam.loop_candidates`), verified by branch-and-bound
-   correlative matching against a submap and refined by ICP (:mod:`posekit.slam.loop_closure`);
+   correlative matching against a submap and refined by ICP (:mod:`posekit.slam.loop_closure`),
+   then re-fitted against the candidate's own neighbourhood only (the *local check*: a closure
+   fitted to a bent submap moves and is rejected);
 4. accepted closures enter the graph and it is re-optimised incrementally (warm start,
    max-mixture kernel on loop edges by default, :class:`~posekit.graph.incremental.IncrementalOptimizer`);
 5. at the end (or when stopped) a final robust optimisation gives the keyframe poses and the
    verdict on each closure; every scan's pose is its keyframe's pose composed with the odometry
-   motion since that keyframe.
+   motion since that keyframe and a share of the correction of the edge to the next keyframe
+   (:func:`~posekit.slam.keyframes.scan_poses`).
 
 :class:`SlamPipeline` is streaming: :meth:`SlamPipeline.process` takes one scan at a time and
 :meth:`SlamPipeline.result` may be called at any moment (e.g. after Ctrl-C) for what was done.
@@ -24,7 +27,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -43,9 +46,9 @@ from posekit.graph.solver import SolverOptions
 from posekit.odometry.local_map import LocalMapOdometry
 from posekit.odometry.pipeline import OdometryInputs
 from posekit.slam.config import SlamConfig
-from posekit.slam.keyframes import Keyframe, KeyframeSelector, odometry_edge_information
+from posekit.slam.keyframes import Keyframe, KeyframeSelector, odometry_edge_information, scan_poses
 from posekit.slam.loop_candidates import edge_variance, find_candidates, path_variances
-from posekit.slam.loop_closure import verify_closure
+from posekit.slam.loop_closure import refinement_icp_config, verify_closure
 from posekit.types.posegraph import PoseGraph
 from posekit.types.scan import LaserScan
 from posekit.util.progress import Progress, report
@@ -53,6 +56,9 @@ from posekit.util.progress import Progress, report
 __all__ = ["ClosureAttempt", "SlamPipeline", "SlamResult", "run_slam"]
 
 log = logging.getLogger(__name__)
+
+_EDGE_ICP = refinement_icp_config()  # point-to-line, 0.3 m reach, Censi covariance (flags corridors)
+_CHECK_ICP = replace(_EDGE_ICP, covariance=replace(_EDGE_ICP.covariance, enabled=False))  # no covariance: cheaper
 
 
 @dataclass(frozen=True)
@@ -222,6 +228,10 @@ class SlamPipeline:
         prev = self.keyframes[node - 1]
         delta = xytheta_between(prev.odometry_pose, pose)
         info = odometry_edge_information(delta, cfg.keyframes)
+        if cfg.keyframes.refine_edges:
+            t0 = time.perf_counter()
+            delta = self._refine_edge(node, delta)
+            self.timings["edge_refinement"] = self.timings.get("edge_refinement", 0.0) + time.perf_counter() - t0
         self.backend.add_node(node)
         self.backend.add_edge(node - 1, node, se2_from_xytheta(delta), info, is_loop=False)
         self.estimates.append(xytheta_compose(self.estimates[-1], delta))
@@ -233,6 +243,28 @@ class SlamPipeline:
             self.timings["loop_closure"] += time.perf_counter() - t0
         if self._pending >= cfg.backend.optimize_every:
             self._optimize()
+
+    def _refine_edge(self, node: int, delta: np.ndarray) -> np.ndarray:
+        """The odometry edge ``(3,)`` into ``node``, re-measured against the previous keyframes' scans."""
+        from posekit.registration import build_target, icp_2d
+
+        cfg = self.config.keyframes
+        prev = node - 1
+        target_pts = self._points_in(prev, range(max(0, prev - cfg.refine_nodes + 1), prev + 1))
+        try:
+            icp = icp_2d(self.keyframes[node].points, build_target(target_pts, config=_EDGE_ICP),
+                         se2_from_xytheta(delta), _EDGE_ICP)
+        except DataError:
+            self.counts["edges_kept"] = self.counts.get("edges_kept", 0) + 1
+            return delta
+        refined = xytheta_from_se2(icp.T_target_source)
+        shift = xytheta_between(delta, refined)
+        if (not icp or icp.degenerate or icp.fitness < cfg.refine_min_fitness
+                or np.hypot(shift[0], shift[1]) > cfg.refine_max_shift_xy or abs(shift[2]) > cfg.refine_max_shift_theta):
+            self.counts["edges_kept"] = self.counts.get("edges_kept", 0) + 1
+            return delta
+        self.counts["edges_refined"] = self.counts.get("edges_refined", 0) + 1
+        return refined
 
     # ------------------------------------------------------------------ loop closure
     def _points_in(self, frame: int, nodes: range) -> np.ndarray:
@@ -269,6 +301,8 @@ class SlamPipeline:
                                  correlative=self.config.correlative)
             if res.accepted and cfg.reverse_check:
                 res = self._reverse_check(j, new, res)
+            if res.accepted and cfg.local_check:
+                res = self._local_check(j, new, src, res)
             self.attempts.append(ClosureAttempt(j, new, res.accepted, res.reason, res.score, res.fitness,
                                                 res.T_candidate_new, res.seconds))
             if res.accepted:
@@ -280,10 +314,30 @@ class SlamPipeline:
                 self._pending += 1
                 self._skip = cfg.skip_after_accept
 
+    def _local_check(self, j: int, new: int, src: np.ndarray, res):
+        """Re-fit the closure against the candidate's own neighbourhood; reject it when that disagrees."""
+        from posekit.registration import build_target, icp_2d
+
+        cfg = self.config.loop
+        k = cfg.local_check_nodes
+        t0 = time.perf_counter()
+        target = self._points_in(j, range(max(0, j - k), min(new - 1, j + k) + 1))
+        try:
+            icp = icp_2d(src, build_target(target, config=_CHECK_ICP), res.T_candidate_new, _CHECK_ICP)
+        except DataError:
+            icp = None
+        seconds = res.seconds + time.perf_counter() - t0
+        if icp is None or not icp or icp.fitness < cfg.local_min_fitness:  # too little overlap to tell
+            self.counts["local_check_uninformative"] = self.counts.get("local_check_uninformative", 0) + 1
+            return replace(res, seconds=seconds)
+        d = xytheta_from_se2(se2_inverse(res.T_candidate_new) @ icp.T_target_source)
+        if np.hypot(d[0], d[1]) > cfg.local_max_xy or abs(d[2]) > cfg.local_max_theta:
+            return replace(res, accepted=False, seconds=seconds,
+                           reason=f"local check moved {np.hypot(d[0], d[1]):.3f} m, {abs(d[2]):.3f} rad")
+        return replace(res, seconds=seconds)
+
     def _reverse_check(self, j: int, new: int, res):
         """Match the candidate's scans into the new node's recent submap; both directions must agree."""
-        from dataclasses import replace
-
         cfg = self.config.loop
         src = self._points_in(j, range(max(0, j - cfg.source_nodes), j + 1))
         sub = self._points_in(new, range(max(0, new - 2 * cfg.submap_nodes), new + 1))
@@ -342,9 +396,7 @@ class SlamPipeline:
         kf_of = np.array(self.scan_keyframe, dtype=np.int64)
         poses = odo.copy()
         if len(self.keyframes):
-            anchor = np.maximum(kf_of, 0)
-            kf_odo = np.array([k.odometry_pose for k in self.keyframes])
-            poses = xytheta_compose(key_poses[anchor], xytheta_between(kf_odo[anchor], odo))
+            poses = scan_poses(odo, kf_of, self.keyframes, key_poses, interpolate=cfg.keyframes.interpolate_scans)
         counts = {**self.counts, "odometry_status": dict(self._status),
                   "closures_in_graph": int(sum(a.in_graph for a in attempts))}
         return SlamResult(np.array(self.times), poses, odo, list(self.keyframes), graph, accepted, attempts,
