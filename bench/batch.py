@@ -2,8 +2,8 @@
 
 * ``train``: the 8 LM-O meshes, each also under 7 scaled copies (0.7 … 1.3), 64 models written
   as PLY files to ``bench/out/batch/models``; ``posekit.batch.train_tasks.train_batch`` with the
-  default views per task (20) and ``--views`` (default ``faces:0``, 20 views per model: the
-  default ``faces:1`` doubles every time);
+  default views per task (20) and ``--views`` (default ``faces:1``: 80 views per model, the
+  training default; four view tasks and one fusion task per model);
 * ``slam``: the 12 Radish corrected logs, the first ``--scans`` scans each, one task per log.
 
 Each case runs on the local process pool with 1 and 2 workers and, when Ray is installed, on a
@@ -128,13 +128,18 @@ def bench_slam(table: BenchTable, scans: int) -> None:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("parts", nargs="*", default=["train", "slam"], choices=["train", "slam"])
-    parser.add_argument("--views", default="faces:0", help="training views per model (default faces:0 = 20)")
+    parser.add_argument("parts", nargs="*", metavar="train|slam", help="cases to run (default both)")
+    parser.add_argument("--views", default="faces:1", help="training views per model (default faces:1 = 80, the training default)")
     parser.add_argument("--scans", type=int, default=400, help="scans per log (default 400)")
     args = parser.parse_args()
-    table = BenchTable("batch", description="batch speed-up on 1 vs 2 workers (local pool, Ray)")
+    bad = sorted(set(args.parts) - {"train", "slam"})
+    if bad:
+        parser.error(f"unknown case(s) {bad}; choose train and/or slam")
+    parts = args.parts or ["train", "slam"]
+    name = "batch" if sorted(parts) == ["slam", "train"] else f"batch_{'_'.join(parts)}"
+    table = BenchTable(name, description="batch speed-up on 1 vs 2 workers (local pool, Ray)")
     load0 = os.getloadavg()[0]
-    for part in args.parts or ["train", "slam"]:
+    for part in parts:
         if part == "train":
             bench_train(table, args.views)
         else:

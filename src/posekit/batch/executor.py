@@ -20,6 +20,7 @@ and single-threaded numerical kernels give bit-identical results everywhere.
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import logging
 import os
@@ -238,6 +239,26 @@ def _init_local_worker() -> None:
         os.environ[k] = v
 
 
+@contextlib.contextmanager
+def _thread_env() -> Iterator[None]:
+    """``THREAD_ENV`` in this process's environment while worker processes are launched.
+
+    A ``spawn`` worker imports the main module (and with it numpy and its BLAS) before any pool
+    initializer runs, so the thread limits must already be in the environment it starts with;
+    without them two workers on two cores run four BLAS threads and go slower than one.
+    """
+    saved = {k: os.environ.get(k) for k in THREAD_ENV}
+    os.environ.update(THREAD_ENV)
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
 class LocalExecutor(Executor):
     """A pool of ``workers`` processes on this machine (``spawn`` start: no state is inherited).
 
@@ -264,7 +285,8 @@ class LocalExecutor(Executor):
 
     def _submit(self, task: Task) -> Any:
         assert self._pool is not None
-        return self._pool.submit(execute_task, task.fn, task.kwargs)
+        with _thread_env():  # the pool starts its processes on demand, inside submit
+            return self._pool.submit(execute_task, task.fn, task.kwargs)
 
     def _wait(self, handles, timeout):
         from concurrent.futures import FIRST_COMPLETED, wait
