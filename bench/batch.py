@@ -103,27 +103,37 @@ def bench_train(table: BenchTable, views: str) -> None:
 
 
 def bench_slam(table: BenchTable, scans: int) -> None:
+    """Input order on 1 and 2 workers, then 2 workers longest-first by the durations the 1-worker
+    run recorded (what :class:`posekit.batch.history.TaskHistory` does between runs)."""
+    import dataclasses as dc
+
     cfg = config_to_dict(SlamConfig())
     logs = [data_file(f"laser/radish_corrected/{n}-corrected.log.gz") for n in RADISH]
     tasks = [Task(f"log-{i:02d}", "posekit.batch.slam_tasks:eval_slam_task",
                   {"log": str(p), "reference": None, "config": cfg, "limit": scans}, label=str(p))
              for i, p in enumerate(logs)]
-    base, ref = None, None
-    for name, make in _executors([1, 2]):
+    base, ref, history = None, None, {}
+    runs = [(name, make, "input order") for name, make in _executors([1, 2])]
+    runs += [(name, make, "longest first (1-worker run's durations)") for name, make in _executors([2])]
+    for name, make, order in runs:
+        batch = tasks if order == "input order" else [dc.replace(t, cost=history[t.key]) for t in tasks]
         with make() as ex:
             t0 = time.perf_counter()
-            rep = run_batch(ex, tasks)
+            rep = run_batch(ex, batch)
             wall = time.perf_counter() - t0
         assert rep.complete, rep.failure_records()
+        if not history:
+            history = {o.task.key: o.seconds for o in rep.outcomes}
         traj = [rep.values[t.key]["poses_xytheta"] for t in tasks]
         same = ref is None or all(np.array_equal(a, b) for a, b in zip(traj, ref))
         ref = ref or traj
         base = base or wall
-        table.add(f"eval-slam 12 logs x {scans} scans", f"posekit {name}", {"median_s": wall, "runs": 1},
+        table.add(f"eval-slam 12 logs x {scans} scans", f"posekit {name}, {order}", {"median_s": wall, "runs": 1},
                   speedup_vs_1_worker=base / wall, identical_to_first=bool(same),
                   log_file_mean_kib=float(np.mean([p.stat().st_size for p in logs]) / 1024),
+                  task_seconds={RADISH[int(o.task.key[4:])]: round(o.seconds, 2) for o in rep.outcomes},
                   **_task_stats(rep.outcomes))
-        print(f"slam {name}: {wall:.1f} s, speed-up {base / wall:.2f}, identical {same}", flush=True)
+        print(f"slam {name} ({order}): {wall:.1f} s, speed-up {base / wall:.2f}, identical {same}", flush=True)
 
 
 def main() -> int:
@@ -147,7 +157,7 @@ def main() -> int:
     for row in table.rows:
         row["load_1min_before"] = load0
         row["load_1min_after"] = os.getloadavg()[0]
-        if row["impl"].endswith("x2"):
+        if " x2" in row["impl"]:
             row["passed"] = bool(row["speedup_vs_1_worker"] >= 1.7)
     table.finish()
     return 0

@@ -109,6 +109,8 @@ def test_eval_slam_local_and_ray_identical(shared_data, ray_cluster, tmp_path):
     assert "trans_mean" not in rows["fhw-corrected.log.gz"]
     assert (tmp_path / "a/eval-slam/latest/intel.clf.bz2.tum").read_text() == \
         (tmp_path / "b/eval-slam/latest/intel.clf.bz2.tum").read_text()
+    seconds = json.loads((tmp_path / "a/eval-slam/task-seconds.json").read_text())
+    assert len(seconds) == 2 and all(v > 0 for v in seconds.values())  # next run: longest first
 
 
 def test_eval_slam_bad_log_reported_with_its_input(shared_data, tmp_path, capsys, monkeypatch):

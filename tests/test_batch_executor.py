@@ -13,6 +13,7 @@ import pytest
 
 from posekit.batch import LocalExecutor, Task, TaskStore, make_executor, run_batch
 from posekit.batch.executor import ExecutorError, InlineExecutor
+from posekit.batch.history import TaskHistory
 from posekit.batch.store import decode_value, encode_value, fingerprint
 from posekit.errors import ConfigError, DataError
 
@@ -171,3 +172,22 @@ def test_unreachable_ray_address_is_a_clear_error():
     assert time.monotonic() - t0 < 5
     with pytest.raises(ExecutorError, match="expected auto, HOST:PORT"):
         check_reachable("nonsense")
+
+
+def test_known_costs_start_longest_first_and_history_round_trips(tmp_path):
+    tasks = [Task(f"m{i}", f"{FN}:moments", {"seed": i}, cost=c) for i, c in enumerate([1.0, 5.0, None, 3.0])]
+    order = [o.task.key for o in InlineExecutor().run(tasks)]
+    assert order == ["m2", "m1", "m3", "m0"]  # unknown cost first, then longest first
+    plain = [o.task.key for o in InlineExecutor().run([Task(t.key, t.fn, t.kwargs) for t in tasks])]
+    assert plain == ["m0", "m1", "m2", "m3"]  # no costs: input order
+    rep = run_batch(InlineExecutor(), [Task(t.key, t.fn, t.kwargs) for t in tasks])
+    assert list(rep.values) == ["m0", "m1", "m2", "m3"]  # values always in task order
+    hist = TaskHistory(tmp_path / "h" / "task-seconds.json", scope="s1")
+    hist.record(rep.outcomes)
+    again = TaskHistory(tmp_path / "h" / "task-seconds.json", scope="s1")
+    costed = again.with_costs(tasks)
+    assert all(c.cost == pytest.approx(o.seconds, abs=1e-4) for c, o in zip(costed, rep.outcomes))
+    assert all(t.cost is None for t in TaskHistory(again.path, scope="other").with_costs(
+        [Task(t.key, t.fn, t.kwargs) for t in tasks]))
+    again.path.write_text("{not json")
+    assert TaskHistory(again.path).seconds == {}  # a damaged history only loses the order

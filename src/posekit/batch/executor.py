@@ -52,13 +52,16 @@ class Task:
     """One unit of work: ``fn(**kwargs)`` where ``fn`` is ``"package.module:function"``.
 
     ``key`` is unique within the batch and safe as a file name (it names the stored result);
-    ``label`` says in messages what the task works on (usually its input file).
+    ``label`` says in messages what the task works on (usually its input file); ``cost`` is
+    the expected run time when known (:mod:`posekit.batch.history`): the executor starts the
+    most expensive tasks first, so a long one does not run alone at the end.
     """
 
     key: str
     fn: str
     kwargs: dict[str, Any] = field(default_factory=dict)
     label: str = ""
+    cost: float | None = None
 
     def __post_init__(self) -> None:
         if not self.key or any(c in self.key for c in "/\\\0") or self.key.startswith("."):
@@ -187,7 +190,11 @@ class Executor(ABC):
             dup = sorted({k for k in keys if keys.count(k) > 1})
             raise ConfigError(f"task keys must be unique; repeated: {dup[:5]}")
         status = BatchStatus(total=len(tasks))
-        queue = list(reversed(tasks))
+        # longest first when costs are known (tasks of unknown cost first of all: they may be
+        # long too); otherwise in the given order.  Outcomes are yielded as they finish anyway.
+        order = sorted(tasks, key=lambda t: -(t.cost if t.cost is not None else float("inf"))) \
+            if any(t.cost is not None for t in tasks) else list(tasks)
+        queue = list(reversed(order))
         attempts: dict[str, int] = {}
         started: dict[str, float] = {}
         inflight: dict[Any, Task] = {}

@@ -56,6 +56,7 @@ def run(args: argparse.Namespace) -> int:
     from rich.table import Table
 
     from posekit.batch import Task, TaskStore, run_batch
+    from posekit.batch.history import TaskHistory
     from posekit.batch.recognition_tasks import load_eval_meshes, read_truth
     from posekit.batch.store import fingerprint
     from posekit.batch.train_tasks import _file_id
@@ -96,8 +97,11 @@ def run(args: argparse.Namespace) -> int:
                    {"db": str(args.db.absolute()), "models": models, "units": args.units,
                     "config": config_to_dict(cfg), "scene": str(c), "truth": str(t)}, label=str(c))
               for k, (c, t) in enumerate(recorded)]
+    history = TaskHistory(args.out / "eval-recognition" / "task-seconds.json")  # longest tasks first next time
     with executor_from_args(args) as executor, BatchProgress(args) as bar:
-        report = run_batch(executor, tasks, store=store, retries=args.retries, on_update=lambda s: bar("scenes", s))
+        report = run_batch(executor, history.with_costs(tasks), store=store, retries=args.retries,
+                           on_update=lambda s: bar("scenes", s))
+        history.record(report.outcomes)
     out = console()
     if not report.complete:
         print_failures(out, report.failure_records(), work)

@@ -50,6 +50,7 @@ def run(args: argparse.Namespace) -> int:
     import shutil
 
     from posekit.batch import Task, TaskStore, run_batch
+    from posekit.batch.history import TaskHistory
     from posekit.batch.slam_tasks import parse_log_spec, summarize
     from posekit.batch.store import fingerprint
     from posekit.batch.train_tasks import _file_id
@@ -79,9 +80,11 @@ def run(args: argparse.Namespace) -> int:
                           {"log": str(log), "reference": None if ref is None else str(ref), **settings},
                           label=str(log)))
     out = console()
+    history = TaskHistory(args.out / "eval-slam" / "task-seconds.json")  # longest tasks first next time
     with executor_from_args(args) as executor, BatchProgress(args) as bar:
-        report = run_batch(executor, tasks, store=store, retries=args.retries,
+        report = run_batch(executor, history.with_costs(tasks), store=store, retries=args.retries,
                            on_update=lambda s: bar("logs", s))
+        history.record(report.outcomes)
         where = f"{executor.name} x{executor.workers}"
     if not report.complete:
         print_failures(out, report.failure_records(), work)

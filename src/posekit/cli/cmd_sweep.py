@@ -53,6 +53,7 @@ def run(args: argparse.Namespace) -> int:
     from rich.table import Table
 
     from posekit.batch import Task, TaskStore, run_batch
+    from posekit.batch.history import TaskHistory
     from posekit.batch.store import fingerprint
     from posekit.batch.sweep import load_sweep, parse_trial, rank_trials, trial_argv, trial_parameters
     from posekit.results import ResultsDir
@@ -71,8 +72,11 @@ def run(args: argparse.Namespace) -> int:
                    "trial_dir": str(work / "trials" / f"trial-{i:04d}")},
                   label=", ".join(f"{k}={v}" for k, v in params.items())) for i, params in enumerate(trials)]
     out = console()
+    history = TaskHistory(args.out / "sweep" / "task-seconds.json", scope=fp)  # longest tasks first next time
     with executor_from_args(args) as executor, BatchProgress(args) as bar:
-        report = run_batch(executor, tasks, store=store, retries=args.retries, on_update=lambda s: bar("trials", s))
+        report = run_batch(executor, history.with_costs(tasks), store=store, retries=args.retries,
+                           on_update=lambda s: bar("trials", s))
+        history.record(report.outcomes)
     done = [{"trial": i, **report.values[t.key]} for i, t in enumerate(tasks) if t.key in report.values]
     ranked = rank_trials(done, spec.goal)
     res = ResultsDir.create(args.out, "sweep")
