@@ -26,7 +26,7 @@ from posekit.errors import ConfigError, DataError
 from posekit.results import to_jsonable
 from posekit.util.atomic import atomic_write_bytes, atomic_write_text
 
-__all__ = ["TaskStore", "fingerprint"]
+__all__ = ["TaskStore", "decode_value", "encode_value", "file_identity", "fingerprint"]
 
 _META = "__json__"
 
@@ -35,6 +35,19 @@ def fingerprint(data: Any) -> str:
     """A stable hash of JSON-able ``data`` (inputs + settings of a batch)."""
     text = json.dumps(to_jsonable(data), sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def file_identity(path: str | os.PathLike[str] | None) -> list | None:
+    """``[absolute path, size, mtime_ns]`` of a file (size and time ``None`` when it is missing):
+    task keys hash it, so a changed input is recomputed on ``--resume``."""
+    if path is None:
+        return None
+    p = Path(path)
+    try:
+        st = p.stat()
+        return [str(p.resolve()), st.st_size, st.st_mtime_ns]
+    except OSError:
+        return [str(p), None, None]
 
 
 def encode_value(value: dict[str, Any]) -> bytes:

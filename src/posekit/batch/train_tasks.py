@@ -18,7 +18,7 @@ import numpy as np
 
 from posekit.batch.executor import BatchStatus, Executor, Task
 from posekit.batch.runner import BatchReport, run_batch
-from posekit.batch.store import TaskStore, fingerprint
+from posekit.batch.store import TaskStore, file_identity, fingerprint
 from posekit.config import config_to_dict, load_config
 from posekit.errors import DataError
 from posekit.recognition.database import ViewDatabase
@@ -134,14 +134,6 @@ class TrainBatch:
         self.failed_models = failed_models
 
 
-def _file_id(p: Path) -> list:
-    try:
-        st = p.stat()
-        return [str(p.resolve()), st.st_size, st.st_mtime_ns]
-    except OSError:
-        return [str(p), None, None]
-
-
 def train_batch(models: Sequence[str | os.PathLike[str]], executor: Executor, config: TrainingConfig | None = None,
                 *, units: str | None = None, views_per_task: int = 20, store_root: str | os.PathLike[str] | None = None,
                 resume: bool = False, retries: int = 2,
@@ -168,7 +160,7 @@ def train_batch(models: Sequence[str | os.PathLike[str]], executor: Executor, co
         # resuming recomputes just the tasks of that file
         fp = fingerprint({"units": units, "config": cdict, "views_per_task": views_per_task})
         store = TaskStore(store_root, command="train", fingerprint=fp, resume=resume)
-    ids = [fingerprint(_file_id(p))[:8] for p in paths]
+    ids = [fingerprint(file_identity(p))[:8] for p in paths]
     batches = [list(range(a, min(a + views_per_task, n_dirs))) for a in range(0, n_dirs, views_per_task)]
     tasks = [Task(f"views-{j:05d}-{ids[j]}-{b:03d}", "posekit.batch.train_tasks:render_task",
                   {"model": str(p), "units": units, "index": j, "config": cdict, "views": vb}, label=str(p))

@@ -58,8 +58,7 @@ def run(args: argparse.Namespace) -> int:
     from posekit.batch import Task, TaskStore, run_batch
     from posekit.batch.history import TaskHistory
     from posekit.batch.recognition_tasks import load_eval_meshes, read_truth
-    from posekit.batch.store import fingerprint
-    from posekit.batch.train_tasks import _file_id
+    from posekit.batch.store import file_identity, fingerprint
     from posekit.config import config_to_dict, load_config
     from posekit.errors import DataError
     from posekit.recognition.database import load_database
@@ -83,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
         read_truth(truth)
         recorded.append((Path(cloud).absolute(), Path(truth).absolute()))
     scenes = [t for t in tilts for _ in range(args.repeats)]
-    settings = {"db": _file_id(args.db), "models": [_file_id(p) for p in args.models], "units": args.units,
+    settings = {"db": file_identity(args.db), "models": [file_identity(p) for p in args.models], "units": args.units,
                 "config": config_to_dict(cfg), "seed": args.seed}
     fp = fingerprint(settings)
     work = args.out / "eval-recognition" / f".tasks-{fp}"
@@ -92,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
                   {"db": str(args.db.absolute()), "models": models, "units": args.units, "config": config_to_dict(cfg),
                    "tilt": float(tilt), "index": k, "seed": args.seed}, label=f"tilt {tilt:g} deg, scene {k}")
              for k, tilt in enumerate(scenes)]
-    tasks += [Task(f"recorded-{k:04d}-{fingerprint([_file_id(c), _file_id(t)])[:8]}",
+    tasks += [Task(f"recorded-{k:04d}-{fingerprint([file_identity(c), file_identity(t)])[:8]}",
                    "posekit.batch.recognition_tasks:eval_recorded_scene_task",
                    {"db": str(args.db.absolute()), "models": models, "units": args.units,
                     "config": config_to_dict(cfg), "scene": str(c), "truth": str(t)}, label=str(c))

@@ -52,8 +52,7 @@ def run(args: argparse.Namespace) -> int:
     from posekit.batch import Task, TaskStore, run_batch
     from posekit.batch.history import TaskHistory
     from posekit.batch.slam_tasks import parse_log_spec, summarize
-    from posekit.batch.store import fingerprint
-    from posekit.batch.train_tasks import _file_id
+    from posekit.batch.store import file_identity, fingerprint
     from posekit.cli.cmd_slam import _settings
     from posekit.config import config_to_dict
     from posekit.errors import DataError
@@ -75,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
     store = TaskStore(work, command="eval-slam", fingerprint=fp, resume=args.resume)
     tasks = []
     for i, (log, ref) in enumerate(specs):
-        key = f"log-{i:04d}-{fingerprint([_file_id(log), _file_id(ref) if ref else None])[:8]}"
+        key = f"log-{i:04d}-{fingerprint([file_identity(log), file_identity(ref)])[:8]}"
         tasks.append(Task(key, "posekit.batch.slam_tasks:eval_slam_task",
                           {"log": str(log), "reference": None if ref is None else str(ref), **settings},
                           label=str(log)))
