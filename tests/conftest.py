@@ -48,3 +48,37 @@ def ray_cluster():
                  runtime_env={"env_vars": {"PYTHONPATH": path, **THREAD_ENV}})
     yield ray
     ray.shutdown()
+
+
+def intel_scan_points(n: int) -> list[np.ndarray]:
+    """Points (N, 2) of the first ``n`` FLASER scans of intel.clf.bz2 (skips without the data)."""
+    from posekit.io.carmen import stream_carmen
+    from posekit.types.laserlog import ScanRecord
+
+    scans = []
+    for rec in stream_carmen(data_path("laser/intel.clf.bz2")):
+        if isinstance(rec, ScanRecord):
+            scans.append(rec.scan.points())
+            if len(scans) >= n:
+                break
+    return scans
+
+
+def intel_prefix(n_scans: int):
+    """Odometry inputs of the first ``n_scans`` scans of intel.clf.bz2 and the reference relations
+    from its GMapping-corrected log (20 s window): ``(inputs, reference)``."""
+    from posekit.io.carmen import read_carmen, stream_carmen
+    from posekit.odometry import odometry_inputs
+    from posekit.slam.evaluate import reference_from_corrected
+    from posekit.types.laserlog import LaserLog, ScanRecord
+
+    raw_path = data_path("laser/intel.clf.bz2")
+    records, scans = [], 0
+    for rec in stream_carmen(raw_path):
+        records.append(rec)
+        scans += isinstance(rec, ScanRecord)
+        if scans >= n_scans:
+            break
+    inputs = odometry_inputs(LaserLog.from_records(records, source=str(raw_path)))
+    corrected = read_carmen(data_path("laser/radish_corrected/intel-corrected.log.gz"))
+    return inputs, reference_from_corrected(inputs.scans, inputs.times, corrected, window=20.0)

@@ -22,18 +22,9 @@ needs_numba = pytest.mark.skipif(numba_missing, reason="numba is not installed (
 @pytest.fixture(scope="module")
 def intel_scans():
     """Points of the first 1,500 FLASER scans of intel.clf.bz2."""
-    from conftest import data_path
+    from conftest import intel_scan_points
 
-    from posekit.io.carmen import stream_carmen
-    from posekit.types.laserlog import ScanRecord
-
-    scans = []
-    for rec in stream_carmen(data_path("laser/intel.clf.bz2")):
-        if isinstance(rec, ScanRecord):
-            scans.append(rec.scan.points())
-            if len(scans) >= 1500:
-                break
-    return scans
+    return intel_scan_points(1500)
 
 
 def _assert_same(a, b, tol=1e-9):

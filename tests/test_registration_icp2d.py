@@ -25,18 +25,9 @@ def _errors(T_est: np.ndarray, T_true: np.ndarray) -> tuple[float, float]:
 @pytest.fixture(scope="module")
 def intel_scans():
     """Points of the first 2,001 FLASER scans of intel.clf.bz2 (posekit.io.carmen)."""
-    from conftest import data_path
+    from conftest import intel_scan_points
 
-    from posekit.io.carmen import stream_carmen
-    from posekit.types.laserlog import ScanRecord
-
-    scans = []
-    for rec in stream_carmen(data_path("laser/intel.clf.bz2")):
-        if isinstance(rec, ScanRecord):
-            scans.append(rec.scan.points())
-            if len(scans) > 2000:
-                break
-    return scans
+    return intel_scan_points(2001)
 
 
 MOVES = [(0.5, 0.0, 0.0), (0.0, 0.5, 0.0), (0.3, -0.4, 15.0), (-0.5, 0.5, -15.0), (0.5, 0.5, 10.0),

@@ -14,36 +14,23 @@ import pytest
 
 from posekit.eval.trajectory_metrics import relation_error
 from posekit.geometry.se2 import se2_from_xytheta, xytheta_between, xytheta_compose, xytheta_from_se2
-from posekit.io.carmen import read_carmen, stream_carmen
-from posekit.odometry import odometry_inputs
 from posekit.slam import SlamConfig, SlamPipeline, run_slam
 from posekit.slam.evaluate import (
     ReferencePoses,
     closure_truth,
     icp_verified_relations,
-    reference_from_corrected,
 )
 from posekit.slam.keyframes import Keyframe, scan_poses
 from posekit.slam.loop_closure import ClosureResult
-from posekit.types.laserlog import LaserLog, ScanRecord
 
 N_SCANS = 2000
 
 
 @pytest.fixture(scope="module")
 def intel():
-    from conftest import data_path
+    from conftest import intel_prefix
 
-    raw_path = data_path("laser/intel.clf.bz2")
-    records, scans = [], 0
-    for rec in stream_carmen(raw_path):
-        records.append(rec)
-        scans += isinstance(rec, ScanRecord)
-        if scans >= N_SCANS:
-            break
-    inputs = odometry_inputs(LaserLog.from_records(records, source=str(raw_path)))
-    corrected = read_carmen(data_path("laser/radish_corrected/intel-corrected.log.gz"))
-    ref = reference_from_corrected(inputs.scans, inputs.times, corrected, window=20.0)
+    inputs, ref = intel_prefix(N_SCANS)
     pipeline = SlamPipeline(SlamConfig())
     result = run_slam(inputs, SlamConfig(), pipeline=pipeline)
     return inputs, ref, pipeline, result

@@ -12,12 +12,8 @@ import pytest
 
 from posekit.errors import DataError
 from posekit.eval.trajectory_metrics import relation_error
-from posekit.io.carmen import read_carmen, stream_carmen
-from posekit.odometry import odometry_inputs
 from posekit.odometry.pipeline import OdometryInputs
 from posekit.slam import SlamConfig, SlamPipeline, run_slam
-from posekit.slam.evaluate import reference_from_corrected
-from posekit.types.laserlog import LaserLog, ScanRecord
 from posekit.types.scan import LaserScan
 
 N_SCANS = 500
@@ -25,19 +21,9 @@ N_SCANS = 500
 
 @pytest.fixture(scope="module")
 def intel():
-    from conftest import data_path
+    from conftest import intel_prefix
 
-    raw_path = data_path("laser/intel.clf.bz2")
-    records, scans = [], 0
-    for rec in stream_carmen(raw_path):
-        records.append(rec)
-        scans += isinstance(rec, ScanRecord)
-        if scans >= N_SCANS:
-            break
-    inputs = odometry_inputs(LaserLog.from_records(records, source=str(raw_path)))
-    corrected = read_carmen(data_path("laser/radish_corrected/intel-corrected.log.gz"))
-    ref = reference_from_corrected(inputs.scans, inputs.times, corrected, window=20.0)
-    return inputs, ref
+    return intel_prefix(N_SCANS)
 
 
 @pytest.fixture(scope="module")
