@@ -126,8 +126,13 @@ def load_sweep(path: str | os.PathLike[str]) -> SweepSpec:
         if not cpath.is_absolute():
             cpath = p.parent / cpath
         base = read_yaml_mapping(cpath, "settings file") or {}
-    spec = SweepSpec(command, args, mfile, mkey, goal, search, int(data.get("samples", 10)), int(data.get("seed", 0)),
-                     dict(params), base, str(p))
+    try:
+        samples, seed = int(data.get("samples", 10)), int(data.get("seed", 0))
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{p}: samples and seed must be integers ({exc})") from exc
+    if samples < 1:
+        raise ConfigError(f"{p}: samples must be >= 1, got {samples}")
+    spec = SweepSpec(command, args, mfile, mkey, goal, search, samples, seed, dict(params), base, str(p))
     _check_parameters(spec, sub)
     return spec
 
