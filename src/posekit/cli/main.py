@@ -33,6 +33,7 @@ examples:
   posekit demo                                   run the built-in scenario, no data needed
   posekit info ../shared/data/laser/intel.clf.bz2
   posekit convert intel.clf.bz2 odom.tum         odometry of a CARMEN log as a TUM trajectory
+  posekit eval-slam logs/*.clf --executor ray    batch work on a process pool or a Ray cluster
   posekit <command> -h                           help and examples for one command
 """
 
