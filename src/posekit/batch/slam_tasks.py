@@ -13,10 +13,10 @@ import numpy as np
 from posekit.config import load_config
 from posekit.errors import DataError
 from posekit.geometry.se2 import xytheta_from_se2
+from posekit.odometry.log_inputs import read_odometry_inputs
 from posekit.slam import SlamConfig, run_slam
-from posekit.util.progress import Progress
 
-__all__ = ["eval_slam_task", "load_log_inputs", "parse_log_spec", "score_slam", "summarize"]
+__all__ = ["eval_slam_task", "parse_log_spec", "score_slam", "summarize"]
 
 
 def parse_log_spec(spec: str) -> tuple[Path, Path | None]:
@@ -25,27 +25,6 @@ def parse_log_spec(spec: str) -> tuple[Path, Path | None]:
     if sep and not ref:
         raise DataError(f"{spec!r}: expected LOG or LOG=REFERENCE_LOG")
     return Path(log), (Path(ref) if ref else None)
-
-
-def load_log_inputs(path: str | os.PathLike[str], *, fmt: str | None = None, odometry: str = "auto",
-                    first: int = 0, limit: int | None = None, progress: Progress | None = None):
-    """Read a laser log of any registered format into odometry inputs cut to ``first``/``limit``;
-    returns ``(format spec, laserlog, inputs)``."""
-    from posekit.io.registry import detect, get_format
-    from posekit.odometry import odometry_inputs
-
-    p = Path(path)
-    if not p.is_file():
-        raise DataError(f"{p}: log file not found")
-    spec = get_format(fmt) if fmt else detect(p, kind="laserlog")
-    if "laserlog" not in spec.readers:
-        raise DataError(f"{p}: format {spec.name} holds no laser scans")
-    laserlog = spec.readers["laserlog"](p, progress=progress)
-    inputs = odometry_inputs(laserlog, odometry=odometry)
-    inputs = inputs.subset(first, None if limit is None else first + limit)
-    if len(inputs) == 0:
-        raise DataError(f"{p}: no scans left after first {first}, limit {limit}")
-    return spec, laserlog, inputs
 
 
 def score_slam(inputs, result, reference: str | os.PathLike[str], *, window: float = 20.0) -> dict[str, Any]:
@@ -72,7 +51,7 @@ def eval_slam_task(log: str, reference: str | None, config: dict[str, Any], odom
     if reference is not None and not Path(reference).is_file():
         raise DataError(f"{reference}: reference log not found (given for {log})")
     t0, c0 = time.perf_counter(), time.process_time()
-    spec, _, inputs = load_log_inputs(log, odometry=odometry, first=first, limit=limit)
+    spec, _, inputs = read_odometry_inputs(log, odometry=odometry, first=first, limit=limit)
     result = run_slam(inputs, cfg)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     traj = result.trajectory()

@@ -53,14 +53,16 @@ def run(args: argparse.Namespace) -> int:
     from posekit.batch.history import TaskHistory
     from posekit.batch.slam_tasks import parse_log_spec, summarize
     from posekit.batch.store import file_identity, fingerprint
-    from posekit.cli.cmd_slam import _settings
+    from posekit.cli.common import load_settings
     from posekit.config import config_to_dict
     from posekit.errors import DataError
     from posekit.io.tum import write_tum
     from posekit.results import ResultsDir
+    from posekit.slam import SlamConfig
     from posekit.types.trajectory import Trajectory
 
-    cfg = config_to_dict(_settings(args))
+    settings_cfg = load_settings(SlamConfig, args)
+    cfg = config_to_dict(settings_cfg)
     specs = [(log.absolute(), None if ref is None else ref.absolute())  # workers may run elsewhere
              for log, ref in map(parse_log_spec, args.logs)]
     names = [p.name for p, _ in specs]
@@ -92,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
     values = [report.values[t.key] for t in tasks]
     summary = summarize(values)
     res = ResultsDir.create(args.out, "eval-slam")
-    res.write_config(_settings(args))
+    res.write_config(settings_cfg)
     for (log, _), v in zip(specs, values):
         write_tum(Trajectory.from_xytheta(v["times"], v["poses_xytheta"]), res.file(f"{log.name}.tum"))
     res.write_json("summary.json", {"executor": where, "resumed": report.resumed, **summary})

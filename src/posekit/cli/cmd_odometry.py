@@ -6,7 +6,7 @@ import argparse
 import time
 from pathlib import Path
 
-from posekit.cli.common import add_subcommand, console, progress_bar, read_laser_inputs
+from posekit.cli.common import add_subcommand, console, load_settings, progress_bar, read_laser_inputs
 
 EXAMPLES = """\
   posekit odometry ../shared/data/laser/intel.clf.bz2
@@ -51,13 +51,8 @@ def register(subparsers) -> None:
 
 
 def _settings(args: argparse.Namespace):
-    import yaml
-
-    from posekit.config import load_config, override
-    from posekit.errors import ConfigError
     from posekit.odometry import OdometryConfig
 
-    cfg = load_config(OdometryConfig, args.config)
     dotted = {}
     if args.mode:
         dotted["mode"] = args.mode.replace("-", "_")
@@ -67,12 +62,7 @@ def _settings(args: argparse.Namespace):
         dotted["icp.search.backend"] = args.search
     if args.fusion:
         dotted["fusion"] = args.fusion
-    for item in args.set:
-        key, sep, value = item.partition("=")
-        if not sep:
-            raise ConfigError(f"--set {item!r}: expected KEY=VALUE")
-        dotted[key.strip()] = yaml.safe_load(value)
-    return override(cfg, dotted) if dotted else cfg
+    return load_settings(OdometryConfig, args, dotted)
 
 
 def _plot(path: Path, result, inputs, max_scans: int, title: str) -> None:

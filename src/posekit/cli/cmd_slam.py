@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from posekit.cli.common import add_subcommand, console, progress_bar, read_laser_inputs
+from posekit.cli.common import add_subcommand, console, load_settings, progress_bar, read_laser_inputs
 
 EXAMPLES = """\
   posekit slam ../shared/data/laser/intel.clf.bz2
@@ -45,20 +45,9 @@ def register(subparsers) -> None:
 
 
 def _settings(args: argparse.Namespace):
-    import yaml
-
-    from posekit.config import load_config, override
-    from posekit.errors import ConfigError
     from posekit.slam import SlamConfig
 
-    cfg = load_config(SlamConfig, args.config)
-    dotted = {}
-    for item in args.set:
-        key, sep, value = item.partition("=")
-        if not sep:
-            raise ConfigError(f"--set {item!r}: expected KEY=VALUE")
-        dotted[key.strip()] = yaml.safe_load(value)
-    return override(cfg, dotted) if dotted else cfg
+    return load_settings(SlamConfig, args)
 
 
 def run(args: argparse.Namespace) -> int:

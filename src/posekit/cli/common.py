@@ -7,7 +7,7 @@ import sys
 
 from posekit.util.progress import RichProgress
 
-__all__ = ["add_subcommand", "console", "progress_bar", "read_laser_inputs"]
+__all__ = ["add_subcommand", "console", "load_settings", "progress_bar", "read_laser_inputs"]
 
 
 def progress_bar(args: argparse.Namespace, description: str, unit: str = "") -> RichProgress:
@@ -35,24 +35,29 @@ def console():
 
 
 def read_laser_inputs(args: argparse.Namespace):
-    """Read ``args.log`` (any laser-log format, or ``args.fmt``) into odometry inputs.
+    """Read ``args.log`` (any laser-log format, or ``args.fmt``) into odometry inputs with a
+    progress bar, cut to ``args.first`` / ``args.limit`` (``posekit odometry``, ``posekit slam``);
+    see :func:`posekit.odometry.log_inputs.read_odometry_inputs`."""
+    from posekit.odometry.log_inputs import read_odometry_inputs
 
-    Shared by ``posekit odometry`` and ``posekit slam``: detects the format, reads the log with a
-    progress bar, builds :func:`posekit.odometry.odometry_inputs` with ``args.odometry`` and cuts
-    it to ``args.first`` / ``args.limit``.  Returns ``(format spec, laserlog, inputs)``.
-    """
-    from posekit.errors import DataError
-    from posekit.io.registry import detect, get_format
-    from posekit.odometry import odometry_inputs
-
-    spec = get_format(args.fmt) if args.fmt else detect(args.log, kind="laserlog")
-    if "laserlog" not in spec.readers:
-        raise DataError(f"{args.log}: format {spec.name} holds no laser scans")
     with progress_bar(args, f"reading {args.log.name}", unit="B") as bar:
-        laserlog = spec.readers["laserlog"](args.log, progress=bar)
-    inputs = odometry_inputs(laserlog, odometry=args.odometry)
-    stop = None if args.limit is None else args.first + args.limit
-    inputs = inputs.subset(args.first, stop)
-    if len(inputs) == 0:
-        raise DataError(f"{args.log}: no scans left after --first {args.first} --limit {args.limit}")
-    return spec, laserlog, inputs
+        return read_odometry_inputs(args.log, fmt=args.fmt, odometry=args.odometry, first=args.first,
+                                    limit=args.limit, progress=bar)
+
+
+def load_settings(cls, args: argparse.Namespace, dotted: dict | None = None):
+    """The command's settings: defaults of ``cls``, then ``--config`` (``args.config``), then the
+    command's own options (``dotted``), then each ``--set KEY=VALUE`` (YAML value)."""
+    import yaml
+
+    from posekit.config import load_config, override
+    from posekit.errors import ConfigError
+
+    cfg = load_config(cls, args.config)
+    dotted = dict(dotted or {})
+    for item in getattr(args, "set", []):
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise ConfigError(f"--set {item!r}: expected KEY=VALUE")
+        dotted[key.strip()] = yaml.safe_load(value)
+    return override(cfg, dotted) if dotted else cfg
