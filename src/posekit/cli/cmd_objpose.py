@@ -10,6 +10,7 @@ import argparse
 from pathlib import Path
 
 from posekit.cli.common import add_subcommand, console
+from posekit.util.figures import save_figure
 
 EXAMPLES = """\
   posekit objpose rgb.png depth.png --camera kinect.yaml --model box:0.19x0.26x0.075 --class-model yellow.npz
@@ -104,8 +105,7 @@ def _overlay(path: Path, rgb, mask, model, pose, camera) -> None:
     ax.set_xlim(0, w)
     ax.set_ylim(h, 0)
     ax.set_axis_off()
-    fig.savefig(path, bbox_inches="tight")
-    plt.close(fig)
+    save_figure(fig, path, bbox_inches="tight")
 
 
 def _load_rgbd(rgb_path: Path, depth_path: Path, depth_scale: float):
@@ -205,8 +205,7 @@ def _map_plot(path: Path, result) -> None:
                     xytext=(4, 4), textcoords="offset points")
     ax.set_xlabel("x world (m)")
     ax.set_ylabel("y world (m)")
-    fig.savefig(path, bbox_inches="tight")
-    plt.close(fig)
+    save_figure(fig, path, bbox_inches="tight")
 
 
 def _run_views(args: argparse.Namespace, model, colours) -> int:

@@ -7,6 +7,7 @@ import time
 from pathlib import Path
 
 from posekit.cli.common import add_subcommand, console, load_settings, progress_bar, read_laser_inputs
+from posekit.util.figures import save_figure
 
 EXAMPLES = """\
   posekit odometry ../shared/data/laser/intel.clf.bz2
@@ -95,14 +96,7 @@ def _plot(path: Path, result, inputs, max_scans: int, title: str) -> None:
     ax.legend(loc="best", fontsize=8)
     ax.set_title(title)
     fig.tight_layout()
-    import io
-
-    from posekit.util.atomic import atomic_write_bytes
-
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png")
-    plt.close(fig)
-    atomic_write_bytes(path, buffer.getvalue())
+    save_figure(fig, path)
 
 
 def _csv(result) -> str:

@@ -7,6 +7,7 @@ import logging
 from pathlib import Path
 
 from posekit.cli.common import add_subcommand, console, progress_bar
+from posekit.util.figures import save_figure
 
 log = logging.getLogger(__name__)
 
@@ -146,8 +147,4 @@ def _plot(before, after, graph, accepted, path: Path) -> None:
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")
     fig.tight_layout()
-    from posekit.util.atomic import atomic_write
-
-    with atomic_write(path, "wb") as handle:
-        fig.savefig(handle, format="png", dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from posekit.cli.common import add_subcommand, console, progress_bar
+from posekit.util.figures import save_figure
 
 EXAMPLES = """\
   posekit recognize milk_cartoon_all_small_clorox.pcd --db milk.db.npz
@@ -73,8 +74,7 @@ def _overlay(path: Path, cloud, result, db) -> None:
     ax.set_axis_off()
     if result.detections:
         ax.legend(loc="upper right", fontsize=7)
-    fig.savefig(path, bbox_inches="tight")
-    plt.close(fig)
+    save_figure(fig, path, bbox_inches="tight")
 
 
 def run(args: argparse.Namespace) -> int:

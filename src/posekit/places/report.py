@@ -11,6 +11,7 @@ from posekit.places.evaluate import precision_recall
 from posekit.places.pipeline import PlacesConfig, PlacesResult
 from posekit.results import ResultsDir
 from posekit.util.atomic import atomic_write
+from posekit.util.figures import save_figure
 
 __all__ = ["write_places_results"]
 
@@ -69,8 +70,7 @@ def write_places_results(results: ResultsDir, result: PlacesResult, method: str,
         axes[1].legend(fontsize=8)
         axes[1].set_title("precision-recall")
     fig.tight_layout()
-    fig.savefig(results.file("probabilities.png"), dpi=100)
-    plt.close(fig)
+    save_figure(fig, results.file("probabilities.png"), dpi=100)
     results.write_json("metrics.json", summary)
     results.write_config(config)
     return summary

@@ -28,7 +28,7 @@ import numpy as np
 
 from posekit.results import ResultsDir
 from posekit.slam.pipeline import SlamResult
-from posekit.util.atomic import atomic_write_bytes
+from posekit.util.figures import save_figure
 
 __all__ = ["render_map", "slam_metrics", "write_results"]
 
@@ -81,10 +81,7 @@ def _plot_trajectory(path: Path, result: SlamResult, title: str) -> None:
     ax.legend(loc="best", fontsize=8)
     ax.set_title(title)
     fig.tight_layout()
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png")
-    plt.close(fig)
-    atomic_write_bytes(path, buffer.getvalue())
+    save_figure(fig, path)
 
 
 def _closures_csv(result: SlamResult) -> str:

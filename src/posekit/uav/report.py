@@ -12,6 +12,7 @@ from posekit.mapping.occupancy_grid import OccupancyGridConfig
 from posekit.results import ResultsDir
 from posekit.uav.evaluate import FlightErrors, aligned_estimate
 from posekit.uav.pipeline import EstimatorResult
+from posekit.util.figures import save_figure
 
 __all__ = ["build_level_grids", "write_flight_results"]
 
@@ -57,8 +58,7 @@ def _plots(result: EstimatorResult, truth, results: ResultsDir, grids: MultiLeve
     ax.legend()
     ax.set_title("3D trajectory")
     fig.tight_layout()
-    fig.savefig(results.file("trajectory_3d.png"), dpi=110)
-    plt.close(fig)
+    save_figure(fig, results.file("trajectory_3d.png"), dpi=110)
     names.append("trajectory_3d.png")
 
     fig, axes = plt.subplots(3, 1, figsize=(11, 8), sharex=True)
@@ -90,8 +90,7 @@ def _plots(result: EstimatorResult, truth, results: ResultsDir, grids: MultiLeve
     ax.set_ylabel("error")
     ax.legend(loc="upper left", fontsize=8)
     fig.tight_layout()
-    fig.savefig(results.file("altitude_and_errors.png"), dpi=110)
-    plt.close(fig)
+    save_figure(fig, results.file("altitude_and_errors.png"), dpi=110)
     names.append("altitude_and_errors.png")
 
     est_xy = result.trajectory.positions
@@ -107,8 +106,7 @@ def _plots(result: EstimatorResult, truth, results: ResultsDir, grids: MultiLeve
         ax.set_ylabel("y [m]")
         fig.tight_layout()
         name = f"map_level{level.index}.png"
-        fig.savefig(results.file(name), dpi=110)
-        plt.close(fig)
+        save_figure(fig, results.file(name), dpi=110)
         names.append(name)
     return names
 
