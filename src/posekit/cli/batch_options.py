@@ -8,7 +8,8 @@ import os
 import sys
 from pathlib import Path
 
-__all__ = ["BatchProgress", "add_executor_arguments", "executor_from_args", "print_failures"]
+__all__ = ["BatchProgress", "add_executor_arguments", "executor_from_args", "print_failures", "run_command_tasks",
+           "work_folder"]
 
 
 def add_executor_arguments(parser: argparse.ArgumentParser) -> None:
@@ -80,3 +81,31 @@ def print_failures(out, failures: list[dict], work_dir: Path | None) -> None:
     if work_dir is not None:
         out.print(f"finished tasks are kept in {work_dir}{os.sep}; fix the inputs and run the same command "
                   "with --resume to compute only what is missing")
+
+
+def work_folder(args: argparse.Namespace, command: str, fingerprint: str) -> Path:
+    """Where a batch command keeps its finished tasks until the results are written:
+    ``DIR/<command>/.tasks-<fingerprint of the settings>`` (absolute: trials run elsewhere)."""
+    return (args.out / command / f".tasks-{fingerprint}").absolute()
+
+
+def run_command_tasks(args: argparse.Namespace, command: str, tasks: list, *, fingerprint: str, stage: str,
+                      store_dir: Path | None = None, history_scope: str = ""):
+    """Run a batch command's ``tasks`` the shared way: the executor chosen by the options, the
+    resumable store in :func:`work_folder` (or ``store_dir``), longest tasks first from
+    ``DIR/<command>/task-seconds.json``, a progress bar named ``stage``.
+
+    Returns ``(report, where)``: the :class:`~posekit.batch.BatchReport` and ``"local x2"``-style
+    text naming the executor.
+    """
+    from posekit.batch import TaskStore, run_batch
+    from posekit.batch.history import TaskHistory
+
+    store = TaskStore(store_dir or work_folder(args, command, fingerprint), command=command,
+                      fingerprint=fingerprint, resume=args.resume)
+    history = TaskHistory(args.out / command / "task-seconds.json", scope=history_scope)
+    with executor_from_args(args) as executor, BatchProgress(args) as bar:
+        report = run_batch(executor, history.with_costs(tasks), store=store, retries=args.retries,
+                           on_update=lambda s: bar(stage, s))
+        history.record(report.outcomes)
+        return report, f"{executor.name} x{executor.workers}"

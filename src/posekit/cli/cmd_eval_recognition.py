@@ -5,12 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from posekit.cli.batch_options import (
-    BatchProgress,
-    add_executor_arguments,
-    executor_from_args,
-    print_failures,
-)
+from posekit.cli.batch_options import add_executor_arguments, print_failures, run_command_tasks, work_folder
 from posekit.cli.common import add_subcommand, console
 
 EXAMPLES = """\
@@ -55,8 +50,7 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
     from rich.table import Table
 
-    from posekit.batch import Task, TaskStore, run_batch
-    from posekit.batch.history import TaskHistory
+    from posekit.batch import Task
     from posekit.batch.recognition_tasks import load_eval_meshes, read_truth
     from posekit.batch.store import file_identity, fingerprint
     from posekit.config import config_to_dict, load_config
@@ -85,8 +79,7 @@ def run(args: argparse.Namespace) -> int:
     settings = {"db": file_identity(args.db), "models": [file_identity(p) for p in args.models], "units": args.units,
                 "config": config_to_dict(cfg), "seed": args.seed}
     fp = fingerprint(settings)
-    work = args.out / "eval-recognition" / f".tasks-{fp}"
-    store = TaskStore(work, command="eval-recognition", fingerprint=fp, resume=args.resume)
+    work = work_folder(args, "eval-recognition", fp)
     tasks = [Task(f"scene-{k:04d}-tilt{tilt:+.1f}", "posekit.batch.recognition_tasks:eval_scene_task",
                   {"db": str(args.db.absolute()), "models": models, "units": args.units, "config": config_to_dict(cfg),
                    "tilt": float(tilt), "index": k, "seed": args.seed}, label=f"tilt {tilt:g} deg, scene {k}")
@@ -96,11 +89,7 @@ def run(args: argparse.Namespace) -> int:
                    {"db": str(args.db.absolute()), "models": models, "units": args.units,
                     "config": config_to_dict(cfg), "scene": str(c), "truth": str(t)}, label=str(c))
               for k, (c, t) in enumerate(recorded)]
-    history = TaskHistory(args.out / "eval-recognition" / "task-seconds.json")  # longest tasks first next time
-    with executor_from_args(args) as executor, BatchProgress(args) as bar:
-        report = run_batch(executor, history.with_costs(tasks), store=store, retries=args.retries,
-                           on_update=lambda s: bar("scenes", s))
-        history.record(report.outcomes)
+    report, _ = run_command_tasks(args, "eval-recognition", tasks, fingerprint=fp, stage="scenes")
     out = console()
     if not report.complete:
         print_failures(out, report.failure_records(), work)

@@ -5,12 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from posekit.cli.batch_options import (
-    BatchProgress,
-    add_executor_arguments,
-    executor_from_args,
-    print_failures,
-)
+from posekit.cli.batch_options import add_executor_arguments, print_failures, run_command_tasks, work_folder
 from posekit.cli.common import add_subcommand, console
 
 EXAMPLES = """\
@@ -49,8 +44,7 @@ def register(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     import shutil
 
-    from posekit.batch import Task, TaskStore, run_batch
-    from posekit.batch.history import TaskHistory
+    from posekit.batch import Task
     from posekit.batch.slam_tasks import parse_log_spec, summarize
     from posekit.batch.store import file_identity, fingerprint
     from posekit.cli.common import load_settings
@@ -72,8 +66,7 @@ def run(args: argparse.Namespace) -> int:
     settings = {"config": cfg, "odometry": args.odometry, "first": args.first, "limit": args.limit,
                 "window": args.window}
     fp = fingerprint(settings)
-    work = args.out / "eval-slam" / f".tasks-{fp}"
-    store = TaskStore(work, command="eval-slam", fingerprint=fp, resume=args.resume)
+    work = work_folder(args, "eval-slam", fp)
     tasks = []
     for i, (log, ref) in enumerate(specs):
         key = f"log-{i:04d}-{fingerprint([file_identity(log), file_identity(ref)])[:8]}"
@@ -81,12 +74,7 @@ def run(args: argparse.Namespace) -> int:
                           {"log": str(log), "reference": None if ref is None else str(ref), **settings},
                           label=str(log)))
     out = console()
-    history = TaskHistory(args.out / "eval-slam" / "task-seconds.json")  # longest tasks first next time
-    with executor_from_args(args) as executor, BatchProgress(args) as bar:
-        report = run_batch(executor, history.with_costs(tasks), store=store, retries=args.retries,
-                           on_update=lambda s: bar("logs", s))
-        history.record(report.outcomes)
-        where = f"{executor.name} x{executor.workers}"
+    report, where = run_command_tasks(args, "eval-slam", tasks, fingerprint=fp, stage="logs")
     if not report.complete:
         print_failures(out, report.failure_records(), work)
         out.print(f"[bold red]{len(report.failures)} of {len(tasks)} log(s) failed; no summary written")

@@ -5,12 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from posekit.cli.batch_options import (
-    BatchProgress,
-    add_executor_arguments,
-    executor_from_args,
-    print_failures,
-)
+from posekit.cli.batch_options import add_executor_arguments, print_failures, run_command_tasks, work_folder
 from posekit.cli.common import add_subcommand, console
 
 EXAMPLES = """\
@@ -52,8 +47,7 @@ def run(args: argparse.Namespace) -> int:
 
     from rich.table import Table
 
-    from posekit.batch import Task, TaskStore, run_batch
-    from posekit.batch.history import TaskHistory
+    from posekit.batch import Task
     from posekit.batch.store import fingerprint
     from posekit.batch.sweep import load_sweep, parse_trial, rank_trials, trial_argv, trial_parameters
     from posekit.results import ResultsDir
@@ -62,21 +56,18 @@ def run(args: argparse.Namespace) -> int:
     trials = trial_parameters(spec)
     fp = fingerprint({"command": spec.command, "args": spec.args, "config": spec.config,
                       "metric": [spec.metric_file, spec.metric_key], "trials": trials})
-    work = (args.out / "sweep" / f".tasks-{fp}").resolve()
+    work = work_folder(args, "sweep", fp)
     for i, params in enumerate(trials):  # every trial's command line parses before any runs
         parse_trial(trial_argv(spec.command, spec.args, spec.config, params, work / "trials" / f"trial-{i:04d}")[0])
-    store = TaskStore(work / "tasks", command="sweep", fingerprint=fp, resume=args.resume)
     tasks = [Task(f"trial-{i:04d}", "posekit.batch.sweep:sweep_trial_task",
                   {"command": spec.command, "args": spec.args, "config": spec.config, "params": params,
                    "metric_file": spec.metric_file, "metric_key": spec.metric_key,
                    "trial_dir": str(work / "trials" / f"trial-{i:04d}")},
                   label=", ".join(f"{k}={v}" for k, v in params.items())) for i, params in enumerate(trials)]
     out = console()
-    history = TaskHistory(args.out / "sweep" / "task-seconds.json", scope=fp)  # longest tasks first next time
-    with executor_from_args(args) as executor, BatchProgress(args) as bar:
-        report = run_batch(executor, history.with_costs(tasks), store=store, retries=args.retries,
-                           on_update=lambda s: bar("trials", s))
-        history.record(report.outcomes)
+    # a sweep's trial numbers mean something else in another sweep: its durations are scoped by it
+    report, _ = run_command_tasks(args, "sweep", tasks, fingerprint=fp, stage="trials", store_dir=work / "tasks",
+                                  history_scope=fp)
     done = [{"trial": i, **report.values[t.key]} for i, t in enumerate(tasks) if t.key in report.values]
     ranked = rank_trials(done, spec.goal)
     res = ResultsDir.create(args.out, "sweep")
