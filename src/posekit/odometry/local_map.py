@@ -145,12 +145,6 @@ class LocalMapOdometry:
                 self.map.insert(points, self.pose)
                 inserted = True
                 self.failures_in_a_row = 0
-        return StepDiagnostics(
-            index, time_s, outcome.status, outcome.reason, *self.pose, n_valid,
-            fitness=result.fitness if result is not None else float("nan"),
-            rmse=result.rmse if result is not None else float("nan"),
-            n_pairs=result.n_pairs if result is not None else 0,
-            iterations=result.iterations if result is not None else 0,
-            correction_translation=outcome.correction_translation,
-            correction_rotation=outcome.correction_rotation, omega=outcome.omega,
-            map_points=self.map.n_points, map_scans=len(self.map), inserted=inserted, icp_seconds=seconds)
+        return StepDiagnostics.of_step(index, time_s, outcome, self.pose, n_valid, result,
+                                       map_points=self.map.n_points, map_scans=len(self.map), inserted=inserted,
+                                       icp_seconds=seconds)

@@ -67,6 +67,20 @@ class StepDiagnostics:
     icp_seconds: float = 0.0
 
     @classmethod
+    def of_step(cls, index: int, time_s: float, outcome, pose, n_valid: int, result, *, map_points: int,
+                map_scans: int, inserted: bool, icp_seconds: float) -> StepDiagnostics:
+        """The record of one odometry step: the matching ``outcome`` (status, reason, corrections,
+        CI weight), the new ``pose`` ``[x, y, θ]`` and the registration ``result`` (or ``None``)."""
+        return cls(index, time_s, outcome.status, outcome.reason, *pose, n_valid,
+                   fitness=result.fitness if result is not None else float("nan"),
+                   rmse=result.rmse if result is not None else float("nan"),
+                   n_pairs=result.n_pairs if result is not None else 0,
+                   iterations=result.iterations if result is not None else 0,
+                   correction_translation=outcome.correction_translation,
+                   correction_rotation=outcome.correction_rotation, omega=outcome.omega,
+                   map_points=map_points, map_scans=map_scans, inserted=inserted, icp_seconds=icp_seconds)
+
+    @classmethod
     def columns(cls) -> list[str]:
         return [f.name for f in fields(cls)]
 

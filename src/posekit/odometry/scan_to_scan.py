@@ -76,13 +76,7 @@ class ScanToScanOdometry:
         inserted = False
         if n_valid >= cfg.min_valid_points:
             inserted = self._set_reference(points)
-        return StepDiagnostics(
-            index, time_s, outcome.status, outcome.reason, *self.pose, n_valid,
-            fitness=result.fitness if result is not None else float("nan"),
-            rmse=result.rmse if result is not None else float("nan"),
-            n_pairs=result.n_pairs if result is not None else 0,
-            iterations=result.iterations if result is not None else 0,
-            correction_translation=outcome.correction_translation,
-            correction_rotation=outcome.correction_rotation, omega=outcome.omega,
-            map_points=self._reference_points, map_scans=int(self._reference is not None),
-            inserted=inserted, icp_seconds=seconds)
+        return StepDiagnostics.of_step(index, time_s, outcome, self.pose, n_valid, result,
+                                       map_points=self._reference_points,
+                                       map_scans=int(self._reference is not None), inserted=inserted,
+                                       icp_seconds=seconds)
