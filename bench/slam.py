@@ -12,13 +12,16 @@ For intel.clf.bz2, fr079.clf.bz2 and mit-csail.clf.bz2:
   hand-verified relations -- the comparison is indicative;
 * the same metric on ICP-verified relations (:func:`posekit.slam.evaluate.icp_verified_relations`:
   a seeded sample of 4000 of those relations re-measured by ICP of the two raw scans and kept
-  only where ICP converges tightly near GMapping's pose -- closer to Kümmerle's scan-matched,
-  hand-checked relations), with GMapping's own mean shift from ICP there (the reference noise);
+  only where ICP converges tightly near GMapping's pose, and to the same pose from two starts
+  0.1 m / 0.03 rad away -- closer to Kümmerle's scan-matched, hand-checked relations), with
+  GMapping's own mean shift from ICP there (the reference noise);
 * loop closures: precision (a closure kept by the back-end is correct when it agrees with the
   reference relative pose within 0.3 m / 0.05 rad), precision after adjudication (closures the
   raw scans show to be right where the reference is off, see
   :func:`posekit.slam.evaluate.closure_truth`) and recall (keyframes with a correct closure /
-  keyframes that revisit a place);
+  keyframes that revisit a place), the percentiles of the closures' disagreement with the
+  reference, and ``closures_off_reference.png``: the raw scans around every closure that
+  disagrees, placed by GMapping and by the SLAM (:mod:`posekit.slam.closure_evidence`);
 * the results folder with the maps under ``bench/out/slam/<log>/``.
 
 Run::
@@ -43,6 +46,7 @@ from posekit.io.carmen import read_carmen
 from posekit.odometry import odometry_inputs
 from posekit.results import ResultsDir
 from posekit.slam import SlamConfig, run_slam
+from posekit.slam.closure_evidence import plot_closure_checks
 from posekit.slam.evaluate import closure_truth, icp_verified_relations, reference_from_corrected
 from posekit.slam.report import write_results
 
@@ -97,6 +101,9 @@ def main() -> int:
                                                               "verified_trans_mean": rel_v.translation.mean,
                                                               "verified_trans_std": rel_v.translation.std,
                                                               "verified_relations": verified.summary()}})
+        off = closures["wrong"] + closures["disputed"]
+        if off:
+            plot_closure_checks(result, ref, inputs.scans, off, results.file("closures_off_reference.png"))
         results.finish("complete")
         write_s = time.perf_counter() - t2
         peak_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
@@ -116,6 +123,7 @@ def main() -> int:
             closures_correct=closures["accepted_correct"], precision=closures["precision"],
             precision_adjudicated=closures["precision_adjudicated"], reference_disputed=len(closures["disputed"]),
             recall=closures["recall"], revisit_keyframes=closures["revisit_keyframes"],
+            closure_error_percentiles=closures["error_percentiles"],
             wrong_closures=closures["wrong"], timings=result.timings, icp_engine=cfg.odometry.icp.engine,
             local_check_uninformative=result.counts.get("local_check_uninformative", 0), map=str(results.file("map.png")))
         row["cpu_passed"] = bool(name != "intel" or args.limit or read_cpu + slam_cpu <= 90.0)

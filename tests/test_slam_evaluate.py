@@ -40,7 +40,12 @@ def test_icp_verified_relations_expose_the_reference_noise(intel):
     inputs, ref, _, result = intel
     verified = icp_verified_relations(ref, inputs.scans)
     summary = verified.summary()
-    assert summary["tried"] == len(ref.relations) and summary["kept"] >= 80, summary
+    # measured: 636 tried, 73 kept, 40 more dropped because ICP from a start 0.1 m / 0.03 rad
+    # away ends elsewhere (the scans do not pin the pose down)
+    assert summary["tried"] == len(ref.relations) and summary["kept"] >= 60, summary
+    assert summary["ambiguous"] >= 20, summary
+    loose = icp_verified_relations(ref, inputs.scans, basin_xy=0.0).summary()
+    assert loose["ambiguous"] == 0 and loose["kept"] == summary["kept"] + summary["ambiguous"], loose
     # GMapping's relative poses are off the scans' ICP by 2.6 cm on average (measured 0.0264 m)
     assert 0.01 < summary["reference_shift_xy_mean"] < 0.05, summary
     on_gmapping = relation_error(result.trajectory(), ref.relations, max_difference=1e-6, missing="skip")
@@ -119,3 +124,36 @@ def test_scan_poses_share_the_edge_correction_by_distance():
     np.testing.assert_allclose(poses[5], xytheta_compose(opt[1], xytheta_between(odo[4], odo[5])), atol=1e-12)
     rigid = scan_poses(odo, scan_kf, keyframes, opt, interpolate=False)
     np.testing.assert_allclose(rigid[2], odo[2], atol=1e-12)
+
+
+def test_raw_scan_placement_sides_with_the_closure_only_where_the_scans_do(intel):
+    from posekit.slam.closure_evidence import placement_verdict
+
+    inputs, ref, _, result = intel
+    good = result.loop_closures[len(result.loop_closures) // 2]
+    kw = {"tol_xy": 0.3, "tol_theta": 0.05}
+    fair = placement_verdict(result, ref, inputs.scans, good.candidate, good.new, **kw)
+    assert fair["trajectory_follows_closure"] and not fair["reference_disputed"], fair
+    # the reference turned by 0.1 rad at the closure's new place: its placement doubles the walls
+    kb = int(np.argmin(np.abs(ref.raw_index - result.keyframes[good.new].scan_index)))
+    turned = placement_verdict(result, _perturbed_reference(ref, np.array([kb]), 0.1), inputs.scans,
+                               good.candidate, good.new, **kw)
+    assert turned["reference_disputed"], turned
+    assert turned["raw_overlap_slam"] > 2 * turned["raw_overlap_reference"], turned
+    # a measurement the trajectory does not follow is not judged by that trajectory
+    fake = replace(good, T_candidate_new=good.T_candidate_new @ se2_from_xytheta([0.25, -0.15, 0.12]))
+    faked = replace(result, attempts=[fake if a is good else a for a in result.attempts])
+    verdict = placement_verdict(faked, ref, inputs.scans, good.candidate, good.new, **kw)
+    assert not verdict["trajectory_follows_closure"] and not verdict["reference_disputed"], verdict
+
+
+def test_closure_figure_draws_one_row_per_closure(intel, tmp_path):
+    from posekit.slam.closure_evidence import plot_closure_checks
+
+    inputs, ref, _, result = intel
+    rows = [{"candidate": a.candidate, "new": a.new, "error_xy": 0.0, "error_theta": 0.0}
+            for a in result.loop_closures[:2]]
+    assert plot_closure_checks(result, ref, inputs.scans, rows, tmp_path / "closures.png") == 2
+    assert (tmp_path / "closures.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert plot_closure_checks(result, ref, inputs.scans, [], tmp_path / "none.png") == 0
+    assert not (tmp_path / "none.png").exists()

@@ -31,6 +31,7 @@ from posekit.geometry.se2 import (
     xytheta_compose,
     xytheta_from_se2,
 )
+from posekit.slam.closure_evidence import placement_verdict
 
 __all__ = ["ReferencePoses", "VerifiedRelations", "closure_truth", "icp_verified_relations", "match_keyframes",
            "reference_from_corrected"]
@@ -116,17 +117,21 @@ class VerifiedRelations:
     reference_shift_xy, reference_shift_theta
         ``(K,)`` difference (m, rad) between GMapping's relative pose and the ICP pose of each
         kept relation (the reference's own error, as far as ICP can tell).
+    ambiguous
+        Relations that passed every other test but that ICP from a nearby start put elsewhere
+        (dropped: the scans do not fix the pose).
     """
 
     relations: list
     tried: int
     reference_shift_xy: np.ndarray
     reference_shift_theta: np.ndarray
+    ambiguous: int = 0
 
     def summary(self) -> dict:
         """Counts and the reference's mean / RMS shift (JSON-ready)."""
         n = len(self.relations)
-        return {"tried": self.tried, "kept": n,
+        return {"tried": self.tried, "kept": n, "ambiguous": self.ambiguous,
                 "reference_shift_xy_mean": float(self.reference_shift_xy.mean()) if n else None,
                 "reference_shift_xy_rms": float(np.sqrt(np.mean(self.reference_shift_xy**2))) if n else None,
                 "reference_shift_theta_mean": float(self.reference_shift_theta.mean()) if n else None}
@@ -134,7 +139,8 @@ class VerifiedRelations:
 
 def icp_verified_relations(ref: ReferencePoses, scans, *, max_relations: int = 4000, max_shift_xy: float = 0.15,
                            max_shift_theta: float = 0.05, max_rmse: float = 0.02, min_fitness: float = 0.7,
-                           rng: np.random.Generator | None = None) -> VerifiedRelations:
+                           basin_xy: float = 0.1, basin_theta: float = 0.03, basin_tol_xy: float = 0.01,
+                           basin_tol_theta: float = 0.003, rng: np.random.Generator | None = None) -> VerifiedRelations:
     """Relations of ``ref`` re-measured by ICP of the raw scans (see the module text).
 
     A relation ``(a, b)`` is kept when point-to-line ICP of scan ``b`` against scan ``a``
@@ -142,7 +148,11 @@ def icp_verified_relations(ref: ReferencePoses, scans, *, max_relations: int = 4
     pose, converges with an inlier fraction of at least ``min_fitness``, an RMSE of at most
     ``max_rmse`` (m), a non-degenerate Hessian, and lands within ``max_shift_xy`` (m) /
     ``max_shift_theta`` (rad) of the start (larger moves mean a different local minimum, not a
-    correction).  Its relative pose is then the ICP pose.
+    correction).  The scans must pin the pose down: ICP started from two more poses, GMapping's
+    moved by ``±(basin_xy, basin_xy, basin_theta)``, must come back within ``basin_tol_xy`` (m) /
+    ``basin_tol_theta`` (rad) of the first result -- in a corridor ICP stays wherever it starts
+    along it, and such a "verification" would only copy GMapping's guess (``basin_xy=0`` turns the
+    test off).  Its relative pose is then the ICP pose.
 
     Parameters
     ----------
@@ -173,6 +183,7 @@ def icp_verified_relations(ref: ReferencePoses, scans, *, max_relations: int = 4
         pairs = [pairs[k] for k in keep]
     targets: dict[int, object] = {}
     rels, sxy, sth = [], [], []
+    ambiguous = 0
     for a, b in pairs:
         T_ref = se2_from_xytheta(xytheta_between(ref.poses_xytheta[a], ref.poses_xytheta[b]))
         ia, ib = int(ref.raw_index[a]), int(ref.raw_index[b])
@@ -189,10 +200,29 @@ def icp_verified_relations(ref: ReferencePoses, scans, *, max_relations: int = 4
         d = xytheta_from_se2(se2_inverse(T_ref) @ icp.T_target_source)
         if np.hypot(d[0], d[1]) > max_shift_xy or abs(d[2]) > max_shift_theta:
             continue
+        if basin_xy > 0 and not _same_basin(scans[ib].points(), targets[ia], T_ref, icp.T_target_source, cfg,
+                                            (basin_xy, basin_theta), (basin_tol_xy, basin_tol_theta)):
+            ambiguous += 1
+            continue
         rels.append((float(t[a]), float(t[b]), icp.T_target_source))
         sxy.append(float(np.hypot(d[0], d[1])))
         sth.append(float(abs(d[2])))
-    return VerifiedRelations(rels, len(pairs), np.array(sxy), np.array(sth))
+    return VerifiedRelations(rels, len(pairs), np.array(sxy), np.array(sth), ambiguous)
+
+
+def _same_basin(points: np.ndarray, target, T_ref: np.ndarray, T_found: np.ndarray, cfg, offset: tuple[float, float],
+                tol: tuple[float, float]) -> bool:
+    """ICP from ``T_ref`` moved by ``+offset`` and by ``-offset`` both end within ``tol`` of ``T_found``."""
+    from posekit.registration import icp_2d
+
+    dxy, dth = offset
+    for sign in (1.0, -1.0):
+        start = T_ref @ se2_from_xytheta([sign * dxy, sign * dxy, sign * dth])
+        icp = icp_2d(points, target, start, cfg)
+        d = xytheta_from_se2(se2_inverse(T_found) @ icp.T_target_source)
+        if not icp or np.hypot(d[0], d[1]) > tol[0] or abs(d[2]) > tol[1]:
+            return False
+    return True
 
 
 def closure_truth(result, ref: ReferencePoses, *, tol_xy: float = 0.3, tol_theta: float = 0.05,
@@ -215,8 +245,11 @@ def closure_truth(result, ref: ReferencePoses, *, tol_xy: float = 0.3, tol_theta
     the new keyframe's scans (joined with the ``source_nodes`` before it) against the candidate's
     submap (the keyframes within ``submap_nodes`` of it), all placed by the final poses, started from the measured closure, converges tightly (RMSE < 3 cm) near it, and the
     scans overlap (fraction of points within 5 cm, no re-fitting) at least 1.5 times better
-    there than at the reference relative pose.  ``precision_adjudicated`` counts disputed
-    closures as correct.
+    there than at the reference relative pose.  Third, the raw scans around the two places, placed
+    by the final trajectory where it follows the closure, overlap at least 1.5 times better than
+    placed by the reference (:func:`~posekit.slam.closure_evidence.placement_verdict`; the same
+    placements are drawn by :func:`~posekit.slam.closure_evidence.plot_closure_checks`).
+    ``precision_adjudicated`` counts disputed closures as correct.
     """
     kf_scan = np.array([k.scan_index for k in result.keyframes])
     nearest = np.clip(np.searchsorted(ref.raw_index, kf_scan), 0, len(ref.raw_index) - 1)
@@ -252,6 +285,9 @@ def closure_truth(result, ref: ReferencePoses, *, tol_xy: float = 0.3, tol_theta
                 check.update(_adjudicate_keyframes(result, v["candidate"], v["new"],
                                                    xytheta_between(ref_kf[v["candidate"]], ref_kf[v["new"]]),
                                                    tol_xy, tol_theta))
+            if not check["reference_disputed"]:
+                check.update(placement_verdict(result, ref, scans, v["candidate"], v["new"], tol_xy=tol_xy,
+                                               tol_theta=tol_theta))
             v.update(check)
             if check["reference_disputed"]:
                 disputed.append(v)
@@ -266,7 +302,20 @@ def closure_truth(result, ref: ReferencePoses, *, tol_xy: float = 0.3, tol_theta
         "precision_adjudicated": ((sum(v["correct"] for v in in_graph) + len(disputed)) / len(in_graph)
                                   if in_graph and scans is not None else None),
         "tolerance": {"xy_m": tol_xy, "theta_rad": tol_theta, "revisit_radius_m": revisit_radius},
+        "error_percentiles": _error_percentiles(in_graph),
     }
+
+
+def _error_percentiles(verdicts: list[dict]) -> dict | None:
+    """50th / 95th / 99th percentile and maximum of the closures' disagreement with the reference."""
+    if not verdicts:
+        return None
+    out = {}
+    for key in ("error_xy", "error_theta"):
+        e = np.array([v[key] for v in verdicts])
+        out[key] = {"p50": float(np.median(e)), "p95": float(np.percentile(e, 95)),
+                    "p99": float(np.percentile(e, 99)), "max": float(e.max())}
+    return out
 
 
 

@@ -1,0 +1,121 @@
+"""Raw-scan evidence on loop closures that disagree with the reference, as a test and a figure.
+
+For a closure, the raw scans around its two places (the reference keyframes nearest the
+closure's nodes, ``± span`` scans) are drawn twice in the frame of the first place: placed by the
+GMapping reference (its keyframe pose composed with the SLAM's local odometry to the neighbouring
+scans) and placed by the SLAM's final scan poses.  Where one of the two shows doubled walls and
+the other single ones, the scans side with the latter.  The title of each panel gives the
+fraction of the second place's points within 3 cm of the first place's (a number to go with the
+picture).  :func:`placement_verdict` turns it into the third test of
+:func:`~posekit.slam.evaluate.closure_truth`: the reference is disputed when the final trajectory
+follows the closure and, placed by it, the scans overlap clearly better than placed by GMapping.
+"""
+
+from __future__ import annotations
+
+from os import PathLike
+
+import numpy as np
+
+from posekit.geometry.se2 import (
+    se2_from_xytheta,
+    se2_inverse,
+    transform_points_2d,
+    xytheta_between,
+    xytheta_compose,
+)
+
+__all__ = ["closure_placements", "placement_verdict", "plot_closure_checks"]
+
+
+def closure_placements(result, ref, scans, scan_a: int, scan_b: int, *, span: int = 6,
+                       step: int = 2) -> dict[str, tuple[np.ndarray, np.ndarray, float]]:
+    """Raw-scan points around ``scan_a`` and ``scan_b`` in ``scan_a``'s frame, per placement.
+
+    Returns ``{"reference": (A, B, overlap), "slam": (A, B, overlap)}`` with ``A``, ``B``
+    ``(N, 2)`` points (m) and ``overlap`` the fraction of ``B`` within 3 cm of ``A``.
+    """
+    from scipy.spatial import cKDTree
+
+    odo, slam = result.odometry_xytheta, result.poses_xytheta
+    n = len(slam)
+    ka = int(np.argmin(np.abs(ref.raw_index - scan_a)))
+    kb = int(np.argmin(np.abs(ref.raw_index - scan_b)))
+
+    def window(k: int, pose_of) -> np.ndarray:
+        s0 = int(ref.raw_index[k])
+        return np.concatenate([transform_points_2d(se2_from_xytheta(pose_of(k, s)), scans[s].points())
+                               for s in range(max(0, s0 - span), min(n - 1, s0 + span) + 1, step)])
+
+    def by_reference(k: int, s: int) -> np.ndarray:
+        return xytheta_compose(ref.poses_xytheta[k], xytheta_between(odo[int(ref.raw_index[k])], odo[s]))
+
+    def by_slam(k: int, s: int) -> np.ndarray:
+        return slam[s]
+
+    out = {}
+    for name, pose_of in (("reference", by_reference), ("slam", by_slam)):
+        T_a = se2_inverse(se2_from_xytheta(pose_of(ka, int(ref.raw_index[ka]))))
+        A = transform_points_2d(T_a, window(ka, pose_of))
+        B = transform_points_2d(T_a, window(kb, pose_of))
+        d, _ = cKDTree(A).query(B, distance_upper_bound=0.03)
+        out[name] = (A, B, float(np.mean(np.isfinite(d))))
+    return out
+
+
+def placement_verdict(result, ref, scans, candidate: int, new: int, *, tol_xy: float, tol_theta: float,
+                      min_overlap: float = 0.15, min_ratio: float = 1.5) -> dict:
+    """Does the raw data side with closure ``(candidate, new)`` against the reference?
+
+    Yes (``reference_disputed``) when the final trajectory follows the closure's measurement
+    (its relative pose of the two keyframes within half of ``tol_xy`` / ``tol_theta`` of it, so a
+    closure the back-end ignored is not judged by poses it did not shape) and, placed by the
+    final scan poses, the raw scans around the two places (:func:`closure_placements`) overlap at
+    least ``min_overlap`` and ``min_ratio`` times as much as placed by the reference.
+    """
+    from posekit.geometry.se2 import xytheta_from_se2
+
+    att = [a for a in result.attempts if a.verified and a.candidate == candidate and a.new == new]
+    if not att or result.graph is None:
+        return {}
+    key = xytheta_from_se2(result.graph.poses)
+    d = xytheta_between(xytheta_from_se2(att[-1].T_candidate_new), xytheta_between(key[candidate], key[new]))
+    follows = bool(np.hypot(d[0], d[1]) <= 0.5 * tol_xy and abs(d[2]) <= 0.5 * tol_theta)
+    kf = result.keyframes
+    placed = closure_placements(result, ref, scans, kf[candidate].scan_index, kf[new].scan_index)
+    o_ref, o_slam = placed["reference"][2], placed["slam"][2]
+    return {"trajectory_follows_closure": follows, "raw_overlap_reference": o_ref, "raw_overlap_slam": o_slam,
+            "reference_disputed": bool(follows and o_slam >= min_overlap and o_slam >= min_ratio * o_ref)}
+
+
+def plot_closure_checks(result, ref, scans, verdicts: list[dict], path: str | PathLike[str], *,
+                        max_closures: int = 6, half_width: float = 5.0) -> int:
+    """Write a PNG with one row per closure in ``verdicts`` (as in :func:`~.evaluate.closure_truth`'s
+    ``"wrong"`` / ``"disputed"``, at most ``max_closures``); returns the number of rows drawn."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from posekit.util.figures import save_figure
+
+    kf_scan = [k.scan_index for k in result.keyframes]
+    rows = verdicts[:max_closures]
+    if not rows:
+        return 0
+    fig, axes = plt.subplots(len(rows), 2, figsize=(10, 5 * len(rows)), squeeze=False)
+    for r, v in enumerate(rows):
+        placed = closure_placements(result, ref, scans, kf_scan[v["candidate"]], kf_scan[v["new"]])
+        for c, (name, (A, B, overlap)) in enumerate(placed.items()):
+            ax = axes[r, c]
+            ax.plot(A[:, 0], A[:, 1], ".", ms=1, color="tab:blue")
+            ax.plot(B[:, 0], B[:, 1], ".", ms=1, color="tab:red")
+            ax.set_xlim(-half_width, half_width)
+            ax.set_ylim(-half_width, half_width)
+            ax.set_aspect("equal")
+            ax.set_title(f"closure {v['candidate']}-{v['new']} placed by {name}\n"
+                         f"{100 * overlap:.0f}% of red within 3 cm of blue; closure off the reference by "
+                         f"{v['error_xy']:.3f} m, {v['error_theta']:.3f} rad", fontsize=8)
+    fig.tight_layout()
+    save_figure(fig, path, dpi=90)
+    return len(rows)
