@@ -2,6 +2,8 @@
 
 Writers open a temporary file beside the target and rename it into place only when the
 ``with`` block ends without an exception, so an error or Ctrl-C never leaves a partial file.
+The file gets the permissions a plain ``open`` would give it (``0o666`` less the umask), or
+keeps those of the file it replaces -- not the owner-only mode of the temporary file.
 """
 
 from __future__ import annotations
@@ -14,6 +16,21 @@ from pathlib import Path
 from typing import IO, Any
 
 __all__ = ["atomic_write", "atomic_write_bytes", "atomic_write_text"]
+
+_UMASK: int | None = None
+
+
+def _file_mode(target: Path) -> int:
+    """Permission bits for ``target``: those of the existing file, else ``0o666`` less the umask."""
+    global _UMASK
+    try:
+        return target.stat().st_mode & 0o7777
+    except FileNotFoundError:
+        pass
+    if _UMASK is None:  # reading the umask means setting it; done once
+        _UMASK = os.umask(0o022)
+        os.umask(_UMASK)
+    return 0o666 & ~_UMASK
 
 
 @contextlib.contextmanager
@@ -38,6 +55,7 @@ def atomic_write(path: str | os.PathLike[str], mode: str = "w", **open_kwargs: A
             open_kwargs.setdefault("newline", "\n")
         with os.fdopen(fd, mode, **open_kwargs) as handle:
             yield handle
+        os.chmod(tmp_name, _file_mode(target))
         os.replace(tmp_name, target)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
