@@ -65,6 +65,11 @@ class FailureConfig:
         A registration that hit the iteration limit while alternating between poses closer
         than this (m, rad) counts as converged (see :func:`posekit.odometry.step.register`);
         0 turns the check off.
+    compare_translation, compare_rotation
+        When the constant-velocity guess lies farther than this (m, rad) from the odometry
+        guess, both are registered and the accepted match with the higher fitness is kept,
+        even when the odometry guess's match passed (wheels that report the wrong motion lead
+        ICP into a false minimum inside the gate); ``inf`` turns it off.
     """
 
     max_correction_translation: float = 0.5
@@ -74,6 +79,8 @@ class FailureConfig:
     retry_guesses: bool = True
     cycle_translation: float = 0.002
     cycle_rotation: float = 0.002
+    compare_translation: float = 0.1
+    compare_rotation: float = 0.1
 
 
 def _default_icp() -> IcpConfig:

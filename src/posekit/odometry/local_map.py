@@ -29,7 +29,7 @@ from posekit.errors import DataError
 from posekit.geometry.se2 import se2_from_xytheta, transform_points_2d, xytheta_between
 from posekit.odometry.config import OdometryConfig
 from posekit.odometry.result import StepDiagnostics
-from posekit.odometry.step import match_with_fallbacks, register
+from posekit.odometry.step import ConstantVelocity, match_with_fallbacks, register
 from posekit.registration import Target, build_target
 
 __all__ = ["LocalMap", "LocalMapOdometry"]
@@ -85,7 +85,7 @@ class LocalMapOdometry:
         self.map = LocalMap(self.config)
         self.pose: np.ndarray | None = None
         self.failures_in_a_row = 0
-        self.last_motion: np.ndarray | None = None
+        self.velocity = ConstantVelocity(self.config.failure.reset_after)
 
     def step(self, index: int, time_s: float, points: np.ndarray, increment: np.ndarray) -> StepDiagnostics:
         """Process one scan.
@@ -107,6 +107,7 @@ class LocalMapOdometry:
             if n_valid >= cfg.min_valid_points:
                 self.map.insert(points, self.pose)
                 inserted = True
+            self.velocity.update(None, self.pose, inserted)
             return StepDiagnostics(index, time_s, "first", "" if inserted else
                                    f"too few valid points: {n_valid} < {cfg.min_valid_points}",
                                    *self.pose, n_valid, map_points=self.map.n_points,
@@ -126,10 +127,10 @@ class LocalMapOdometry:
                 return None, f"registration error: {exc}", None
             return res, None, res.T_target_source
 
-        outcome, result = match_with_fallbacks(prev, increment, self.last_motion, attempt, T_prev, cfg)
+        outcome, result = match_with_fallbacks(prev, increment, self.velocity.increment(prev), attempt, T_prev, cfg)
         seconds = time.perf_counter() - t0
         self.pose = outcome.pose
-        self.last_motion = xytheta_between(prev, self.pose)
+        self.velocity.update(prev, self.pose, outcome.accepted)
         inserted = False
         if outcome.accepted:
             self.failures_in_a_row = 0

@@ -34,7 +34,7 @@ from posekit.odometry.motion_model import odometry_increment_covariance
 from posekit.registration import Target, icp_2d
 from posekit.registration.result import IcpResult
 
-__all__ = ["StepOutcome", "decide", "match_with_fallbacks", "register"]
+__all__ = ["ConstantVelocity", "StepOutcome", "decide", "match_with_fallbacks", "register"]
 
 
 @dataclass(frozen=True)
@@ -132,6 +132,43 @@ def decide(
 Attempt = Callable[[np.ndarray], tuple[IcpResult | None, str | None, np.ndarray | None]]
 
 
+class ConstantVelocity:
+    """The constant-velocity guess, remembered from *matched* scans only.
+
+    A rejected scan takes the odometry prediction; had its motion become the next constant-velocity
+    guess, one bad odometry stretch (FR079 reports forward motion for scans 1404-1425 while the
+    scans show the robot backing up) would spoil the fallback as well and every later scan would
+    start further off.  Instead the motion of the last matched scan is kept and, for the local
+    map, extrapolated from the last matched *pose* over the scans since (at most ``max_gap``).
+    """
+
+    def __init__(self, max_gap: int = 10) -> None:
+        self.max_gap = max_gap
+        self.motion: np.ndarray | None = None  # (3,) per-scan motion of the last matched scans
+        self._pose: np.ndarray | None = None  # last matched pose
+        self._since = 0  # scans since it
+
+    def increment(self, prev_pose: np.ndarray) -> np.ndarray | None:
+        """The guessed motion from ``prev_pose`` (3,) to the current scan, or ``None``."""
+        if self.motion is None or self._pose is None or self._since > self.max_gap:
+            return None
+        p = self._pose
+        for _ in range(self._since + 1):
+            p = xytheta_compose(p, self.motion)
+        return xytheta_between(prev_pose, p)
+
+    def update(self, prev_pose: np.ndarray | None, pose: np.ndarray, matched: bool) -> None:
+        """Record the scan's outcome (``prev_pose`` ``None`` for the first scan)."""
+        if not matched:
+            self._since += 1
+            return
+        if prev_pose is not None and self._pose is not None:
+            # after a gap, the mean motion per scan since the last match (small-motion average)
+            self.motion = xytheta_between(self._pose, pose) / (self._since + 1)
+        self._pose = np.array(pose, dtype=np.float64)
+        self._since = 0
+
+
 def match_with_fallbacks(prev_pose: np.ndarray, increment_odom: np.ndarray, last_motion: np.ndarray | None,
                          attempt: Attempt, T_target_prev: np.ndarray | None,
                          config: OdometryConfig) -> tuple[StepOutcome, IcpResult | None]:
@@ -143,7 +180,7 @@ def match_with_fallbacks(prev_pose: np.ndarray, increment_odom: np.ndarray, last
         ``attempt(increment) -> (result, error, T_world_pose)``: one registration from the
         guess ``prev_pose ⊕ increment``.
     last_motion
-        The previous estimated motion (constant-velocity guess), or ``None``.
+        The constant-velocity guess of the motion from ``prev_pose`` (:class:`ConstantVelocity`), or ``None``.
 
     Returns
     -------
@@ -157,18 +194,31 @@ def match_with_fallbacks(prev_pose: np.ndarray, increment_odom: np.ndarray, last
                 continue
             if all(np.hypot(*(g - other)[:2]) > 0.01 or abs(g[2] - other[2]) > 0.01 for _, other in guesses):
                 guesses.append((name, np.asarray(g, dtype=np.float64)))
+    fail = config.failure
+    compare = len(guesses) > 1 and (np.hypot(*(guesses[1][1] - guesses[0][1])[:2]) > fail.compare_translation
+                                    or abs(guesses[1][1][2] - guesses[0][1][2]) > fail.compare_rotation)
     first: tuple[StepOutcome, IcpResult | None] | None = None
+    best: tuple[StepOutcome, IcpResult | None] | None = None
     for name, inc in guesses:
         result, error, T_world = attempt(inc)
         outcome = decide(prev_pose, inc, result, error, T_world, T_target_prev, config)
         if outcome.accepted:
-            if first is not None:
+            if first is not None and not first[0].accepted:
                 outcome = replace(outcome, reason=f"matched from the {name} guess; the odometry guess failed "
                                                   f"({first[0].reason})")
-            return outcome, result
+            elif first is not None and result is not None and first[1] is not None:
+                if result.fitness <= first[1].fitness:
+                    return first
+                outcome = replace(outcome, reason=f"matched from the {name} guess (fitness {result.fitness:.2f} "
+                                                  f"against {first[1].fitness:.2f} from the odometry guess)")
+            if not compare or name != "odometry":
+                return outcome, result
+            best = (outcome, result)
         if first is None:
             first = (outcome, result)
         if result is None:  # nothing to register (too few points, no map): no guess helps
             break
+    if best is not None:
+        return best
     assert first is not None
     return first
