@@ -14,10 +14,10 @@ import time
 import numpy as np
 
 from posekit.errors import DataError
-from posekit.geometry.se2 import se2_from_xytheta, xytheta_between
+from posekit.geometry.se2 import se2_from_xytheta
 from posekit.odometry.config import OdometryConfig
 from posekit.odometry.result import StepDiagnostics
-from posekit.odometry.step import match_with_fallbacks, register
+from posekit.odometry.step import ConstantVelocity, match_with_fallbacks, register
 from posekit.registration import Target, build_target
 
 __all__ = ["ScanToScanOdometry"]
@@ -31,7 +31,7 @@ class ScanToScanOdometry:
         self.pose: np.ndarray | None = None
         self._reference: Target | None = None
         self._reference_points = 0
-        self.last_motion: np.ndarray | None = None
+        self.velocity = ConstantVelocity(self.config.failure.reset_after)
 
     def _set_reference(self, points: np.ndarray) -> bool:
         try:
@@ -69,10 +69,11 @@ class ScanToScanOdometry:
                 return None, f"registration error: {exc}", None
             return res, None, T_prev @ res.T_target_source
 
-        outcome, result = match_with_fallbacks(prev, increment, self.last_motion, attempt, None, cfg)
+        # the reference is the previous scan, so the guess is the last matched motion itself
+        outcome, result = match_with_fallbacks(prev, increment, self.velocity.motion, attempt, None, cfg)
         seconds = time.perf_counter() - t0
         self.pose = outcome.pose
-        self.last_motion = xytheta_between(prev, self.pose)
+        self.velocity.update(prev, self.pose, outcome.accepted)
         inserted = False
         if n_valid >= cfg.min_valid_points:
             inserted = self._set_reference(points)
