@@ -25,7 +25,7 @@ from posekit.geometry.se2 import (
     xytheta_compose,
 )
 
-__all__ = ["closure_placements", "placement_verdict", "plot_closure_checks"]
+__all__ = ["closure_placements", "pair_verdict", "placement_verdict", "plot_closure_checks"]
 
 
 def closure_placements(result, ref, scans, scan_a: int, scan_b: int, *, span: int = 6,
@@ -86,6 +86,45 @@ def placement_verdict(result, ref, scans, candidate: int, new: int, *, tol_xy: f
     o_ref, o_slam = placed["reference"][2], placed["slam"][2]
     return {"trajectory_follows_closure": follows, "raw_overlap_reference": o_ref, "raw_overlap_slam": o_slam,
             "reference_disputed": bool(follows and o_slam >= min_overlap and o_slam >= min_ratio * o_ref)}
+
+
+def pair_verdict(result, candidate: int, new: int, truth: np.ndarray, *, tol_xy: float, tol_theta: float,
+                 max_rmse: float = 0.03, agree_xy: float = 0.01, agree_theta: float = 0.005) -> dict:
+    """Re-measure closure ``(candidate, new)`` on the two keyframes' own raw scans.
+
+    Point-to-line ICP of the new keyframe's scan against the candidate's, once from the
+    reference relative pose ``truth`` (3,) and once from the closure's measurement.  When both
+    converge (RMSE below ``max_rmse``) to the same pose (within ``agree_xy`` / ``agree_theta``),
+    the scans pin the relative pose down -- the test of
+    :func:`~posekit.slam.evaluate.icp_verified_relations` -- and that pose, not the reference,
+    judges the closure: its verdict is overturned (``reference_disputed``) when the measurement
+    lies within ``tol_xy`` / ``tol_theta`` of it (the closure and the reference may then each be
+    off by less than the tolerance, yet disagree by more).
+    """
+    from posekit.errors import DataError
+    from posekit.geometry.se2 import xytheta_from_se2
+    from posekit.registration import build_target, icp_2d
+    from posekit.slam.loop_closure import refinement_icp_config
+
+    att = [a for a in result.attempts if a.verified and a.candidate == candidate and a.new == new]
+    if not att:
+        return {}
+    meas = xytheta_from_se2(att[-1].T_candidate_new)
+    cfg = refinement_icp_config()
+    kf = result.keyframes
+    try:
+        target = build_target(kf[candidate].points, config=cfg)
+        runs = [icp_2d(kf[new].points, target, se2_from_xytheta(start), cfg) for start in (truth, meas)]
+    except DataError as exc:
+        return {"pair_icp": f"failed: {exc}"}
+    poses = [xytheta_from_se2(r.T_target_source) for r in runs]
+    d = xytheta_between(poses[0], poses[1])
+    pinned = bool(all(r.converged and r.rmse < max_rmse for r in runs)
+                  and np.hypot(d[0], d[1]) <= agree_xy and abs(d[2]) <= agree_theta)
+
+    e = xytheta_between(poses[0], meas)
+    within = bool(np.hypot(e[0], e[1]) <= tol_xy and abs(e[2]) <= tol_theta)
+    return {"pair_icp": poses[0].tolist(), "pair_icp_pinned": pinned, "reference_disputed": pinned and within}
 
 
 def plot_closure_checks(result, ref, scans, verdicts: list[dict], path: str | PathLike[str], *,

@@ -31,7 +31,7 @@ from posekit.geometry.se2 import (
     xytheta_compose,
     xytheta_from_se2,
 )
-from posekit.slam.closure_evidence import placement_verdict
+from posekit.slam.closure_evidence import pair_verdict, placement_verdict
 
 __all__ = ["ReferencePoses", "VerifiedRelations", "closure_truth", "icp_verified_relations", "match_keyframes",
            "reference_from_corrected"]
@@ -248,8 +248,11 @@ def closure_truth(result, ref: ReferencePoses, *, tol_xy: float = 0.3, tol_theta
     there than at the reference relative pose.  Third, the raw scans around the two places, placed
     by the final trajectory where it follows the closure, overlap at least 1.5 times better than
     placed by the reference (:func:`~posekit.slam.closure_evidence.placement_verdict`; the same
-    placements are drawn by :func:`~posekit.slam.closure_evidence.plot_closure_checks`).
-    ``precision_adjudicated`` counts disputed closures as correct.
+    placements are drawn by :func:`~posekit.slam.closure_evidence.plot_closure_checks`).  Fourth,
+    ICP of the two keyframes' own scans from the reference and from the measurement lands on one
+    pose, and the measurement is within the tolerances of it
+    (:func:`~posekit.slam.closure_evidence.pair_verdict`).  ``precision_adjudicated`` counts
+    disputed closures as correct.
     """
     kf_scan = np.array([k.scan_index for k in result.keyframes])
     nearest = np.clip(np.searchsorted(ref.raw_index, kf_scan), 0, len(ref.raw_index) - 1)
@@ -288,6 +291,10 @@ def closure_truth(result, ref: ReferencePoses, *, tol_xy: float = 0.3, tol_theta
             if not check["reference_disputed"]:
                 check.update(placement_verdict(result, ref, scans, v["candidate"], v["new"], tol_xy=tol_xy,
                                                tol_theta=tol_theta))
+            if not check["reference_disputed"]:
+                check.update(pair_verdict(result, v["candidate"], v["new"],
+                                          xytheta_between(ref_kf[v["candidate"]], ref_kf[v["new"]]),
+                                          tol_xy=tol_xy, tol_theta=tol_theta))
             v.update(check)
             if check["reference_disputed"]:
                 disputed.append(v)
