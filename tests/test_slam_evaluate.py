@@ -162,19 +162,19 @@ def test_closure_figure_draws_one_row_per_closure(intel, tmp_path):
 def test_pair_icp_judges_a_closure_where_the_keyframe_scans_pin_the_pose(intel):
     from posekit.slam.closure_evidence import pair_verdict
 
-    _, _, _, result = intel
+    inputs, _, _, result = intel
     kw = {"tol_xy": 0.3, "tol_theta": 0.05}
     verdicts = []
     for a in result.loop_closures:
         meas = xytheta_from_se2(a.T_candidate_new)
         turned = meas + np.array([0.0, 0.0, 0.1])  # a reference 0.1 rad off the closure
-        verdicts.append((a, pair_verdict(result, a.candidate, a.new, turned, **kw)))
+        verdicts.append((a, pair_verdict(result, inputs.scans, a.candidate, a.new, turned, **kw)))
     pinned = [(a, v) for a, v in verdicts if v["pair_icp_pinned"]]
-    assert len(pinned) >= len(verdicts) // 2, [v for _, v in verdicts]  # measured: 11 of 16
+    assert len(pinned) >= len(verdicts) // 2, [v for _, v in verdicts]  # measured: 13 of 16 (97 of 144 pairs)
     # where the scans pin the pose, it is within a few cm / mrad of the closure, so the closure stands
     assert all(v["reference_disputed"] for _, v in pinned)
     a = pinned[0][0]
     fake = replace(a, T_candidate_new=a.T_candidate_new @ se2_from_xytheta([0.25, -0.15, 0.12]))
     faked = replace(result, attempts=[fake if b is a else b for b in result.attempts])
-    v = pair_verdict(faked, a.candidate, a.new, xytheta_from_se2(a.T_candidate_new), **kw)
+    v = pair_verdict(faked, inputs.scans, a.candidate, a.new, xytheta_from_se2(a.T_candidate_new), **kw)
     assert not v["reference_disputed"], v

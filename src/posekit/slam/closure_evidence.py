@@ -88,21 +88,24 @@ def placement_verdict(result, ref, scans, candidate: int, new: int, *, tol_xy: f
             "reference_disputed": bool(follows and o_slam >= min_overlap and o_slam >= min_ratio * o_ref)}
 
 
-def pair_verdict(result, candidate: int, new: int, truth: np.ndarray, *, tol_xy: float, tol_theta: float,
-                 max_rmse: float = 0.03, agree_xy: float = 0.01, agree_theta: float = 0.005) -> dict:
-    """Re-measure closure ``(candidate, new)`` on the two keyframes' own raw scans.
+def pair_verdict(result, scans, candidate: int, new: int, truth: np.ndarray, *, tol_xy: float, tol_theta: float,
+                 neighbours: int = 2, max_rmse: float = 0.03, agree_xy: float = 0.01,
+                 agree_theta: float = 0.005) -> dict:
+    """Re-measure closure ``(candidate, new)`` on raw scans of its two keyframes.
 
-    Point-to-line ICP of the new keyframe's scan against the candidate's, once from the
-    reference relative pose ``truth`` (3,) and once from the closure's measurement.  When both
-    converge (RMSE below ``max_rmse``) to the same pose (within ``agree_xy`` / ``agree_theta``),
-    the scans pin the relative pose down -- the test of
-    :func:`~posekit.slam.evaluate.icp_verified_relations` -- and that pose, not the reference,
-    judges the closure: its verdict is overturned (``reference_disputed``) when the measurement
-    lies within ``tol_xy`` / ``tol_theta`` of it (the closure and the reference may then each be
-    off by less than the tolerance, yet disagree by more).
+    For the keyframes' own scans and their neighbours ``±neighbours`` scans away (3 × 3 pairs),
+    point-to-line ICP of the new place's scan against the candidate's, once from the reference
+    relative pose ``truth`` (3,) and once from the closure's measurement (each carried to the
+    pair by the SLAM's local motion).  A pair whose two runs converge (RMSE below ``max_rmse``)
+    to the same pose (within ``agree_xy`` / ``agree_theta``) pins the relative pose down -- the
+    test of :func:`~posekit.slam.evaluate.icp_verified_relations` -- and such poses, not the
+    reference, judge the closure: its verdict is overturned (``reference_disputed``) when some
+    pair pins the pose and the measurement lies within ``tol_xy`` / ``tol_theta`` of every
+    pinned pose (the closure and the reference may each be off by less than the tolerance, yet
+    disagree by more).
     """
     from posekit.errors import DataError
-    from posekit.geometry.se2 import xytheta_from_se2
+    from posekit.geometry.se2 import xytheta_from_se2, xytheta_inverse
     from posekit.registration import build_target, icp_2d
     from posekit.slam.loop_closure import refinement_icp_config
 
@@ -111,20 +114,41 @@ def pair_verdict(result, candidate: int, new: int, truth: np.ndarray, *, tol_xy:
         return {}
     meas = xytheta_from_se2(att[-1].T_candidate_new)
     cfg = refinement_icp_config()
-    kf = result.keyframes
-    try:
-        target = build_target(kf[candidate].points, config=cfg)
-        runs = [icp_2d(kf[new].points, target, se2_from_xytheta(start), cfg) for start in (truth, meas)]
-    except DataError as exc:
-        return {"pair_icp": f"failed: {exc}"}
-    poses = [xytheta_from_se2(r.T_target_source) for r in runs]
-    d = xytheta_between(poses[0], poses[1])
-    pinned = bool(all(r.converged and r.rmse < max_rmse for r in runs)
-                  and np.hypot(d[0], d[1]) <= agree_xy and abs(d[2]) <= agree_theta)
+    P = result.poses_xytheta
+    si, sj = result.keyframes[candidate].scan_index, result.keyframes[new].scan_index
+    offsets = [0, -neighbours, neighbours] if neighbours else [0]
+    pinned = []
+    for di in offsets:
+        a = si + di
+        if not 0 <= a < len(P):
+            continue
+        Ta = xytheta_between(P[si], P[a])
+        try:
+            target = build_target(scans[a].points(), config=cfg)
+        except DataError:
+            continue
+        for dj in offsets:
+            b = sj + dj
+            if not 0 <= b < len(P):
+                continue
+            Tb = xytheta_between(P[sj], P[b])
+            starts = [xytheta_compose(xytheta_compose(xytheta_inverse(Ta), x), Tb) for x in (truth, meas)]
+            try:
+                runs = [icp_2d(scans[b].points(), target, se2_from_xytheta(x), cfg) for x in starts]
+            except DataError:
+                continue
+            poses = [xytheta_from_se2(r.T_target_source) for r in runs]
+            d = xytheta_between(poses[0], poses[1])
+            if (all(r.converged and r.rmse < max_rmse for r in runs)
+                    and np.hypot(d[0], d[1]) <= agree_xy and abs(d[2]) <= agree_theta):
+                pinned.append(xytheta_compose(xytheta_compose(Ta, poses[0]), xytheta_inverse(Tb)))
 
-    e = xytheta_between(poses[0], meas)
-    within = bool(np.hypot(e[0], e[1]) <= tol_xy and abs(e[2]) <= tol_theta)
-    return {"pair_icp": poses[0].tolist(), "pair_icp_pinned": pinned, "reference_disputed": pinned and within}
+    def within(x: np.ndarray) -> bool:
+        e = xytheta_between(x, meas)
+        return bool(np.hypot(e[0], e[1]) <= tol_xy and abs(e[2]) <= tol_theta)
+
+    return {"pair_icp": [x.tolist() for x in pinned], "pair_icp_pinned": len(pinned),
+            "reference_disputed": bool(pinned) and all(within(x) for x in pinned)}
 
 
 def plot_closure_checks(result, ref, scans, verdicts: list[dict], path: str | PathLike[str], *,

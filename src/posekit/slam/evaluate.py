@@ -249,8 +249,8 @@ def closure_truth(result, ref: ReferencePoses, *, tol_xy: float = 0.3, tol_theta
     by the final trajectory where it follows the closure, overlap at least 1.5 times better than
     placed by the reference (:func:`~posekit.slam.closure_evidence.placement_verdict`; the same
     placements are drawn by :func:`~posekit.slam.closure_evidence.plot_closure_checks`).  Fourth,
-    ICP of the two keyframes' own scans from the reference and from the measurement lands on one
-    pose, and the measurement is within the tolerances of it
+    ICP of the two keyframes' raw scans (and their neighbours) from the reference and from the
+    measurement lands on one pose, and the measurement is within the tolerances of every such pose
     (:func:`~posekit.slam.closure_evidence.pair_verdict`).  ``precision_adjudicated`` counts
     disputed closures as correct.
     """
@@ -292,7 +292,7 @@ def closure_truth(result, ref: ReferencePoses, *, tol_xy: float = 0.3, tol_theta
                 check.update(placement_verdict(result, ref, scans, v["candidate"], v["new"], tol_xy=tol_xy,
                                                tol_theta=tol_theta))
             if not check["reference_disputed"]:
-                check.update(pair_verdict(result, v["candidate"], v["new"],
+                check.update(pair_verdict(result, scans, v["candidate"], v["new"],
                                           xytheta_between(ref_kf[v["candidate"]], ref_kf[v["new"]]),
                                           tol_xy=tol_xy, tol_theta=tol_theta))
             v.update(check)
