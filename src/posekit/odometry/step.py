@@ -15,8 +15,11 @@ Every rejection is reported with its reason in :class:`~posekit.odometry.result.
 Wheel odometry sometimes stalls and then jumps (the MIT CSAIL log repeats the same odometry pose
 for several scans while the robot turns, then reports 85° at once).  When the match from the
 odometry guess is rejected, :func:`match_with_fallbacks` tries the constant-velocity guess (the
-last estimated motion), gated against its own prediction; a recovered match says so in its
-reason.  (A standstill guess was tried too and dropped: on CSAIL it accepted false minima
+last matched motion, :class:`ConstantVelocity`), gated against its own prediction; a recovered
+match says so in its reason.  Wheels can also report the wrong motion outright (FR079, scans
+1404-1425: forward while the scans show the robot backing up), and ICP from that guess may
+settle in a false minimum inside the gate; so when the two guesses are more than
+``failure.compare_*`` apart both are registered and the fitter match is kept.  (A standstill guess was tried too and dropped: on CSAIL it accepted false minima
 within the gate during fast turns.)
 """
 
