@@ -135,7 +135,9 @@ def bench_lmo(table: BenchTable) -> None:
     it), ADD / ADI below 0.1 × the database diameter (``evaluate_tilts``), and ``add_s_bop``:
     BOP's rule — ADI for the objects models_info.json marks symmetric (eggbox, glue), ADD for
     the others, below 0.1 × BOP's diameter (the largest vertex distance). Times per scene: wall
-    and CPU (process time) of ``recognize`` alone, with the load average."""
+    and CPU (process time) of ``recognize`` alone, with the load average. Then the same
+    tilts on two held-out layouts (:func:`_other_layout`), a check that the settings were
+    not fitted to the five scenes above."""
     import posekit.recognition.evaluate as ev_mod
     from posekit.recognition.model_files import read_model
 
@@ -146,6 +148,13 @@ def bench_lmo(table: BenchTable) -> None:
     table.add("train 8 LM-O objects x 80 views", "posekit", {"median_s": time.perf_counter() - t0, "runs": 1},
               target_s=60.0, n_views=db.n_views, cpu_s=round(time.process_time() - c0, 1),
               load_avg=f"{load0:.2f}/{os.getloadavg()[0]:.2f}")
+    # what training left on the heap is frozen out of the garbage collector, so that the
+    # recognition times below are those of a process that loaded the database (posekit
+    # recognize), not of one whose every collection also walks the training's leftovers
+    import gc
+
+    gc.collect()
+    gc.freeze()
     from posekit.types.cloud import TriangleMesh
 
     meshes = {m.name: TriangleMesh(m.geometry.vertices * 0.001, m.geometry.faces) for m in models}
@@ -159,6 +168,7 @@ def bench_lmo(table: BenchTable) -> None:
         cpu.append(time.process_time() - c)
         return out
 
+    held_out = _held_out_scenes(meshes)
     ev_mod.recognize = timed
     try:
         for desc in ("esf", "vfh", "cvfh"):
@@ -177,15 +187,67 @@ def bench_lmo(table: BenchTable) -> None:
                 add_s += sum(e < 0.1 * info[name]["diameter"] * 1e-3 for e in errs)
             table.add(f"LM-O synthetic 5 tilts ({desc})", "posekit",
                       {"median_s": float(np.median(ev.times)), "runs": len(ev.times)}, target_s=0.5,
-                      cpu_s=round(float(np.median(cpu)), 3), load_avg=f"{load0:.2f}/{os.getloadavg()[0]:.2f}",
+                      cpu_s=round(float(np.median(cpu)), 3), cpu_per_scene_s=[round(c, 3) for c in cpu],
+                      load_avg=f"{load0:.2f}/{os.getloadavg()[0]:.2f}",
                       correct=f"{ev.n_correct}/{ev.n_scenes_objects}",
                       add_01d=f"{ev.n_add_ok}/{ev.n_scenes_objects}",
                       adi_01d=f"{ev.n_adi_ok}/{ev.n_scenes_objects}",
                       add_s_bop=f"{add_s}/{ev.n_scenes_objects}",
                       mean_add_mm={n: round(1e3 * float(np.mean(v)), 2) for n, v in ev.add.items() if v},
                       confusion=ev.confusion)
+            _lmo_other_layouts(table, held_out, meshes, db, cfg, desc, info)
     finally:
         ev_mod.recognize = plain
+
+
+def _other_layout(meshes: dict, variant: int) -> list:
+    """A held-out arrangement of the same objects (not the one the pipeline was developed
+    on): another order on a 0.28 m grid, other yaws (1.1 rad × index + 0.3 × variant)."""
+    from posekit.recognition.scene_gen import SceneObject
+
+    names = list(meshes)[::-1] if variant == 1 else list(meshes)[3:] + list(meshes)[:3]
+    out = []
+    for i, name in enumerate(names):
+        a = 1.1 * i + 0.3 * variant
+        T = np.eye(4)
+        T[:3, :3] = [[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]]
+        T[:3, 3] = [(i % 4 - 1.5) * 0.28, (0.5 - i // 4) * 0.28, -np.asarray(meshes[name].vertices)[:, 2].min()]
+        out.append(SceneObject(name, meshes[name], T))
+    return out
+
+
+def _held_out_scenes(meshes: dict) -> list:
+    """The held-out scenes: both layouts at the five tilts (noise seeds ``(7 + variant, k)``)."""
+    from posekit.recognition.scene_gen import render_scene, tilted_camera
+
+    return [render_scene(_other_layout(meshes, variant), tilted_camera(tilt, distance=0.9),
+                         rng=np.random.default_rng([7 + variant, k]))
+            for variant in (1, 2) for k, tilt in enumerate((-45, -30, -15, 0, 15))]
+
+
+def _lmo_other_layouts(table: BenchTable, scenes: list, meshes: dict, db, cfg, desc: str, info: dict) -> None:
+    """Recognise the held-out scenes: correct / ADD / ADD(-S) as for the main scenes."""
+    import posekit.recognition.evaluate as ev_mod
+
+    verts = {n: np.asarray(m.vertices) for n, m in meshes.items()}
+    diam = {o["name"]: o["diameter_m"] for o in db.objects}
+    n = correct = add = add_s = 0
+    cpu = []
+    for sc in scenes:
+        c0 = time.process_time()
+        r = recognize(sc.points, db, cfg)
+        cpu.append(time.process_time() - c0)
+        for name, e in ev_mod.score_detections(r.detections, sc.T_camera_object, verts, diam).items():
+            n += 1
+            if e["predicted"] != name:
+                continue
+            correct += 1
+            add += int(e["add_ok"])
+            sym = any(key.startswith("symmetries") for key in info[name])
+            add_s += int((e["adi_m"] if sym else e["add_m"]) < 0.1 * info[name]["diameter"] * 1e-3)
+    table.add(f"LM-O held-out layouts, 10 scenes ({desc})", "posekit",
+              {"median_s": float(np.median(cpu)), "runs": len(cpu)}, cpu_s=round(float(np.median(cpu)), 3),
+              correct=f"{correct}/{n}", add_01d=f"{add}/{n}", add_s_bop=f"{add_s}/{n}")
 
 
 def main(argv: list[str]) -> None:

@@ -170,9 +170,9 @@ def esf(points: np.ndarray, *, n_samples: int = 20000, rng: np.random.Generator 
     if len(tri) < n_samples:
         raise DataError("esf: the points are (nearly) collinear; no valid triangles")
     m = len(tri)
-    ends = [(1, 2), (0, 2), (0, 1)]
-    va = np.concatenate([vox[tri[:, i]] for i, _ in ends])
-    vb = np.concatenate([vox[tri[:, j]] for _, j in ends])
+    # the three edges (1, 2), (0, 2), (0, 1), edge after edge: one gather each end
+    va = vox[tri[:, [1, 0, 0]].T.ravel()]
+    vb = vox[tri[:, [2, 2, 1]].T.ravel()]
     hits, tot = line_counts(occ, va, vb, engine=engine)
     occ_cnt, tot_cnt = hits.reshape(3, m).T, tot.reshape(3, m).T
     cls = np.where(occ_cnt >= tot_cnt - 1, 0, np.where(occ_cnt <= 7, 1, 2))  # 0 in, 1 out, 2 mix

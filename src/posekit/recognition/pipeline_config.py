@@ -8,7 +8,7 @@ order of execution")::
       - {kind: voxel_grid, leaf: 0.005, mode: centroid}
       - {kind: statistical_outlier, mean_k: 20, std_mul: 2.0}
     segmentation: {plane_threshold: 0.01, cluster_tolerance: 0.02, min_cluster_size: 100}
-    matching: {descriptor: esf, metric: l1, k: 5}
+    matching: {descriptor: esf, metric: l1, sweep_objects: 3}   # sweep_objects: 0 -> k-NN views (k: 5)
 
 Load with ``posekit.config.load_config(RecognitionConfig, "pipeline.yaml")``.
 """
@@ -82,7 +82,16 @@ class MatchingConfig:
     """Descriptor and k-NN view retrieval. ``backend`` brute|kdtree (k-d tree: L1/L2 only).
     ``per_object``: besides the ``k`` nearest views, the ``per_object`` nearest views of every
     object (brute force) give hypotheses too, so an object whose views all rank behind
-    another object's still gets verified (0: off, the design's plain k-NN)."""
+    another object's still gets verified (0: off, the design's plain k-NN).
+    ``sweep_objects``: when > 0, the view sweep (:mod:`~posekit.recognition.hypotheses`)
+    replaces the k nearest views: the ``sweep_objects`` objects whose nearest view is nearest
+    get hypotheses from **every** one of their views, ranked per object by the prescore; the
+    descriptor then picks the objects and their order, the geometry the viewpoint (0: the
+    design's k-NN views, with ``k`` and ``per_object``). ``sweep_fallback_score``: when no
+    hypothesis of those objects passes verification with at least this score, the remaining
+    objects are swept too and the better fit kept (the descriptor ranked the glue of one
+    LM-O scene last of 8; correct detections there scored ≥ 0.9, wrong ones ≤ 0.4; 0: only
+    when none passes, above 1: always every object)."""
 
     descriptor: Literal["vfh", "esf", "cvfh"] = "esf"
     cvfh_tolerance: float = 0.015
@@ -91,16 +100,28 @@ class MatchingConfig:
     per_object: int = 1
     backend: Literal["brute", "kdtree"] = "brute"
     esf_samples: int = 20000
+    sweep_objects: int = 3
+    sweep_fallback_score: float = 0.8
 
 
 @dataclass(frozen=True)
 class PoseConfig:
-    """Initial poses: centroid + axis alignment + CRH roll peaks."""
+    """Initial poses: centroid + axis alignment + CRH roll peaks (``max_roll_peaks`` per k-NN
+    view; ``sweep_rolls`` per view in the view sweep). ``prescore_cell`` (m): the cell of the
+    distance grids the view sweep's prescore reads. ``align_hypotheses``: per object, that
+    many of the sweep's best (by the initial prescore) get ``align_iterations`` batched
+    point-to-point ICP iterations on ``align_points`` of their probe points (an even stride)
+    and are ranked again (0: off)."""
 
     roll_axis: Literal["view_ray", "mean_normal"] = "view_ray"
     max_roll_peaks: int = 5
     roll_peak_ratio: float = 0.8
     phase_only: bool = False
+    sweep_rolls: int = 3
+    prescore_cell: float = 0.005
+    align_hypotheses: int = 32
+    align_iterations: int = 3
+    align_points: int = 64
 
 
 @dataclass(frozen=True)
@@ -119,13 +140,19 @@ class IcpStageConfig:
     stage ends early when an update moves less than ``tolerance`` (m and rad).
     ``max_hypotheses``: per cluster, only the hypotheses whose initial pose puts
     ``prescore_points`` view points closest to the cluster (mean distance, truncated at
-    ``max_distance``) are refined.
-    The winner gets a final stage on the full-resolution scene points within
-    ``fine_max_distance``, with at most ``fine_max_points`` visible model points (an even
-    stride, so they stay exact model points)."""
+    ``max_distance``) are refined — with the k-NN views; the view sweep refines
+    ``per_object_hypotheses`` per candidate object instead, in rounds.
+    The winner gets a final stage: at most ``fine_max_points`` of the full-resolution scene
+    points around it (an even stride) registered point-to-plane onto the fused model (object
+    frame; pairs within ``fine_max_distance``, ``fine_iterations``) — scene to model, so a
+    partial cluster (cut by the image border, occluded) does not pull the pose;
+    a hypothesis that verifies with a score from ``polish_min_score`` up to the acceptance
+    score gets the same stage on its cluster's points before it is judged (above 1: never).
+    """
 
     enabled: bool = True
     max_hypotheses: int = 6
+    per_object_hypotheses: int = 4
     probe_iterations: int = 8
     probe_metric: Literal["point_to_point", "point_to_plane"] = "point_to_point"
     metric: Literal["point_to_point", "point_to_plane"] = "point_to_point"
@@ -138,6 +165,7 @@ class IcpStageConfig:
     fine_max_distance: float = 0.005
     fine_iterations: int = 15
     fine_max_points: int = 1000
+    polish_min_score: float = 0.4
 
 
 @dataclass(frozen=True)
@@ -154,7 +182,9 @@ class VerificationConfig:
     (:func:`~posekit.recognition.pose.verify`). ``select``: among the hypotheses that pass,
     keep the highest ``score`` (inlier × explained fraction, ties by MSE) or, as the design,
     the minimum ``mse``. ``accept_score``: a cluster's remaining hypotheses are skipped once
-    one passes with at least this score (above 1: refine them all)."""
+    one passes with at least this score (above 1: refine them all; 0.95 rather than 0.9:
+    on one LM-O scene the can turned by 180° about its axis verified at 0.93, its true pose,
+    found by a later hypothesis, at 0.99)."""
 
     enabled: bool = True
     inlier_distance: float = 0.005
@@ -162,7 +192,7 @@ class VerificationConfig:
     min_explained_fraction: float = 0.6
     occlusion_aware: bool = True
     min_visible_fraction: float = 0.3
-    accept_score: float = 0.9
+    accept_score: float = 0.95
     select: Literal["score", "mse"] = "score"
 
 

@@ -114,7 +114,7 @@ def verify(model_points_camera: np.ndarray, scene_points: np.ndarray, inlier_dis
 def verify_visible(model_points_object: np.ndarray, T_camera_object: np.ndarray, cluster_points: np.ndarray,
                    inlier_distance: float, cluster_tree: cKDTree, model_tree_object: cKDTree, *,
                    pixel: float, occluders: OccluderDepth | None = None,
-                   occlusion_margin: float | None = None) -> Verification:
+                   occlusion_margin: float | None = None, unclustered_tree: cKDTree | None = None) -> Verification:
     """Occlusion-aware verification (see the module notes).
 
     Parameters
@@ -132,6 +132,13 @@ def verify_visible(model_points_object: np.ndarray, T_camera_object: np.ndarray,
     occluders, occlusion_margin
         Depth of the other clusters and how far (m, default 2 × ``inlier_distance``) behind
         it a model point counts as hidden.
+    unclustered_tree
+        k-d tree over the object points that no cluster kept (fragments below the minimum
+        cluster size, camera frame): a model point off the cluster but within
+        ``inlier_distance`` of one of them is neither inlier nor outlier (the scene saw
+        something there, the segmentation cut it off — e.g. a handle 3.5 cm from the body of
+        the LM-O can, split off by the missing pixels between them), so it is left out like a
+        hidden point.
     """
     vis = visible_model_points(model_points_object, T_camera_object, pixel=pixel)
     pc = transform(T_camera_object, vis)
@@ -142,6 +149,11 @@ def verify_visible(model_points_object: np.ndarray, T_camera_object: np.ndarray,
         seen = pc
     d, _ = cluster_tree.query(seen, k=1, distance_upper_bound=inlier_distance)
     inl = np.isfinite(d)
+    if unclustered_tree is not None and not inl.all():
+        du, _ = unclustered_tree.query(seen[~inl], k=1, distance_upper_bound=inlier_distance)
+        keep = np.ones(len(seen), dtype=bool)
+        keep[np.flatnonzero(~inl)[np.isfinite(du)]] = False
+        seen, d, inl = seen[keep], d[keep], inl[keep]
     q = transform(np.linalg.inv(T_camera_object), cluster_points)
     ds, _ = model_tree_object.query(q, k=1, distance_upper_bound=inlier_distance)
     mse = float(np.mean(d[inl] ** 2)) if inl.any() else float("inf")

@@ -1,24 +1,36 @@
 """The recognition orchestrator (design Fig. 4.6): filters → plane → clusters → descriptor →
-k nearest views → CRH roll hypotheses → ICP → verification → one pose per cluster, refined
+candidate views → CRH roll hypotheses → ICP → verification → one pose per cluster, refined
 once more on the full-resolution scene points.
 
 Per cluster:
 
-1. candidates: the ``matching.k`` nearest views, plus the ``matching.per_object`` nearest
-   views of every object (so each object is verified even when another object's views rank
-   first);
-2. hypotheses: each candidate's CRH roll peaks give initial poses, ranked by a cheap
-   prescore (mean truncated distances between a few view and cluster points, both ways);
-3. the best ``icp.max_hypotheses`` are refined coarse to fine (:mod:`.refine`; reach 20 →
+1. candidates — the view sweep (default, :mod:`.hypotheses`): the descriptor ranks the
+   objects by their nearest view, and each of the ``matching.sweep_objects`` first objects
+   gets hypotheses from **every** one of its views (``pose.sweep_rolls`` CRH roll peaks
+   each), ranked within the object by a prescore read from distance grids; the descriptor
+   picks the objects, the geometry the viewpoint (on the LM-O scenes the true object's
+   nearest view by descriptor was often 60–100° off, while ICP converges from 30–40°).
+   With ``sweep_objects: 0``, the design's candidates instead: the ``matching.k`` nearest
+   views plus the ``matching.per_object`` nearest of every object, ranked by a k-d tree
+   prescore, the best ``icp.max_hypotheses`` kept;
+2. the hypotheses are refined in rounds (every candidate object's best, then its second
+   best, …; ``icp.per_object_hypotheses`` each) coarse to fine (:mod:`.refine`; reach 20 →
    10 → 5 mm on the view's points, k-d tree of the cluster shared); a hypothesis whose probe
-   stage leaves too few close points is dropped there (early rejection);
-4. verification (:func:`~.pose.verify_visible`): the fused model's points visible at that
-   pose, less those hidden behind scene objects (:mod:`.occlusion`), must lie on the
+   stage leaves too few close points is dropped there (early rejection); one that verifies
+   close but short of acceptance (``icp.polish_min_score``) gets the cluster's own points
+   registered onto the fused model (point-to-plane), which a partial cluster — cut by the
+   image border, occluded — does not pull astray, and the better of the two is kept;
+3. verification (:func:`~.pose.verify_visible`): the fused model's points visible at that
+   pose, less those hidden behind scene objects (:mod:`.occlusion`) and those lying on
+   object points that no cluster kept (a fragment the segmentation cut off), must lie on the
    cluster, and the cluster must be explained by the model; among those that pass the
    highest score is kept (``verification.select: mse`` keeps the design's minimum MSE), and
    a cluster stops early once a hypothesis reaches ``verification.accept_score``;
-5. the winner is polished by point-to-plane :func:`posekit.registration.icp_3d` on the
-   full-resolution scene points around the cluster.
+4. when no hypothesis of the first objects reaches ``matching.sweep_fallback_score``, the
+   remaining objects are swept the same way and the better fit kept (the descriptor can
+   rank the true object last);
+5. the winner is polished point-to-plane: the full-resolution scene points around it onto
+   the fused model.
 
 A cluster can end without a detection; the reason is in :attr:`ClusterReport.reason`
 ("larger than any model", "no hypothesis passed verification", …) — never a silent guess.
@@ -28,6 +40,7 @@ from __future__ import annotations
 
 import time
 import weakref
+from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -35,22 +48,15 @@ from scipy.spatial import cKDTree
 
 from posekit.config import load_config
 from posekit.errors import ConfigError, DataError, PosekitError
-from posekit.recognition.crh import roll_hypotheses
+from posekit.recognition.candidates import SweepHypotheses, all_view_distances, knn_hypotheses, view_sources
 from posekit.recognition.database import ViewDatabase
 from posekit.recognition.describe import axis_rotation, describe
-from posekit.recognition.filters import voxel_grid
-from posekit.recognition.matching import DescriptorIndex, histogram_distances
+from posekit.recognition.filters import finite_rows, voxel_grid
+from posekit.recognition.matching import DescriptorIndex
 from posekit.recognition.normals import estimate_normals
 from posekit.recognition.occlusion import OccluderDepth
 from posekit.recognition.pipeline_config import RecognitionConfig
-from posekit.recognition.pose import (
-    Verification,
-    initial_pose,
-    transform,
-    verify,
-    verify_visible,
-    visible_model_points,
-)
+from posekit.recognition.pose import Verification, transform, verify, verify_visible
 from posekit.recognition.refine import refine_point_to_point
 from posekit.recognition.segment import Segmentation, apply_filters, segment_scene
 from posekit.registration import IcpConfig, build_target, icp_3d
@@ -187,76 +193,31 @@ def _model_structures(db: ViewDatabase, leaf: float) -> tuple[list, list, list]:
     return _MODEL_CACHE[key]
 
 
+_POLISH_CACHE: dict[tuple, list] = {}
+
+
+def _polish_targets(db: ViewDatabase, config: IcpConfig) -> list:
+    """Per object, the fused model as a registration target (object frame, with normals) for
+    the point-to-plane polish, built once per database and settings (cached while ``db``
+    lives): the scene is registered to the model, so no normals are estimated per cluster."""
+    key = (id(db), config.search.max_distance, config.preprocess.normal_neighbors)
+    if key not in _POLISH_CACHE:
+        _POLISH_CACHE[key] = [build_target(db.model_cloud(j)[0], "kdtree", dim=3, config=config)
+                              for j in range(len(db.objects))]
+        weakref.finalize(db, _POLISH_CACHE.pop, key, None)
+    return _POLISH_CACHE[key]
+
+
 def _scene_leaf(cfg: RecognitionConfig) -> float:
     """The scene's voxel leaf (m): the last voxel filter's, else the training default 5 mm."""
     leaves = [f.leaf for f in cfg.filters if f.kind == "voxel_grid"]
     return float(leaves[-1]) if leaves else 0.005
 
 
-def _view_sources(db: ViewDatabase, v: int, cfg: RecognitionConfig) -> tuple:
-    """View ``v``'s ICP source (≤ ``icp.source_points`` points, object frame), its prescore
-    points (≤ ``icp.prescore_points``), its centroid and mean normal (view frame) and a k-d
-    tree over the source."""
-    vp, vn = db.view_cloud(v)
-    src = transform(np.linalg.inv(db.T_view_model[v]), vp)
-    sub = src[:: max(1, int(np.ceil(len(src) / max(cfg.icp.source_points, 1))))]
-    probe = src[:: max(1, int(np.ceil(len(src) / max(cfg.icp.prescore_points, 1))))]
-    mnv = vn[np.isfinite(vn).all(axis=1)].mean(axis=0)
-    return sub, probe, vp.mean(axis=0), mnv / np.linalg.norm(mnv), cKDTree(sub)
-
-
 def _normals(points: np.ndarray, cfg: RecognitionConfig) -> tuple[np.ndarray, np.ndarray]:
     if cfg.normals.radius is not None:
         return estimate_normals(points, radius=cfg.normals.radius)
     return estimate_normals(points, k=cfg.normals.k)
-
-
-def _query(index: DescriptorIndex, desc, name: str, k: int, cvfh_view: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    if name != "cvfh":
-        return index.query(desc.vfh if name == "vfh" else desc.esf, k)
-    best: dict[int, float] = {}
-    for row in desc.cvfh:  # each region votes for the views of its nearest region rows
-        rows, dists = index.query(row, k)
-        for r, d in zip(rows, dists):
-            v = int(cvfh_view[r])
-            best[v] = min(best.get(v, np.inf), float(d))
-    order = sorted(best, key=best.get)[:k]
-    return np.array(order, dtype=np.int64), np.array([best[v] for v in order])
-
-
-def _all_view_distances(desc, mcfg, db: ViewDatabase) -> np.ndarray:
-    """``(V,)`` descriptor distance of every view (CVFH: the nearest pair of region rows)."""
-    if mcfg.descriptor != "cvfh":
-        return histogram_distances(desc.vfh if mcfg.descriptor == "vfh" else desc.esf,
-                                   db.descriptors(mcfg.descriptor), mcfg.metric)
-    rows = np.min([histogram_distances(r, db.desc_cvfh, mcfg.metric) for r in desc.cvfh], axis=0)
-    out = np.full(db.n_views, np.inf)
-    np.minimum.at(out, db.cvfh_view, rows)
-    return out
-
-
-def _candidates(index: DescriptorIndex, desc, mcfg, db: ViewDatabase) -> tuple[np.ndarray, np.ndarray]:
-    """The ``k`` nearest views, then the ``per_object`` nearest views of every object not
-    among them (so every object gets a hypothesis whatever the other objects' views score)."""
-    if mcfg.per_object <= 0:
-        return _query(index, desc, mcfg.descriptor, mcfg.k, db.cvfh_view)
-    all_d = _all_view_distances(desc, mcfg, db)
-    if mcfg.descriptor != "cvfh" and mcfg.backend == "brute":  # the same k nearest, from all_d
-        views = np.argsort(all_d, kind="stable")[: min(mcfg.k, len(all_d))]
-        dists = all_d[views]
-    else:
-        views, dists = _query(index, desc, mcfg.descriptor, mcfg.k, db.cvfh_view)
-    chosen = {int(v) for v in views}
-    extra = []
-    for j in range(len(db.objects)):
-        sel = np.flatnonzero(db.view_object == j)
-        for v in sel[np.argsort(all_d[sel], kind="stable")][: mcfg.per_object]:
-            if int(v) not in chosen:
-                extra.append(int(v))
-    if not extra:
-        return views, dists
-    ex = np.array(extra, dtype=np.int64)
-    return np.concatenate([views, ex]), np.concatenate([dists, all_d[ex]])
 
 
 def recognize(scene_points: np.ndarray, db: ViewDatabase, config: RecognitionConfig | None = None,
@@ -281,10 +242,11 @@ def recognize(scene_points: np.ndarray, db: ViewDatabase, config: RecognitionCon
     raw = np.asarray(scene_points, dtype=np.float64)
     if raw.ndim != 2 or raw.shape[1] != 3:
         raise DataError(f"scene points must have shape (N, 3), got {raw.shape}")
-    raw = raw[np.isfinite(raw).all(axis=1)]
+    raw = np.compress(finite_rows(raw), raw, axis=0)
     if len(raw) == 0:
         raise DataError("scene has no finite points")
-    median_range = float(np.median(np.linalg.norm(raw, axis=1)))
+    # the units check: the median range of an even sample of about 20 000 points
+    median_range = float(np.median(np.linalg.norm(raw[:: max(1, len(raw) // 20000)], axis=1)))
     if median_range > cfg.max_median_range:
         raise DataError(f"scene points have a median range of {median_range:.1f} m (> {cfg.max_median_range} m): "
                         "the scene looks like millimetres; convert it to metres (×0.001)")
@@ -301,21 +263,29 @@ def recognize(scene_points: np.ndarray, db: ViewDatabase, config: RecognitionCon
     max_diam = max(o["diameter_m"] for o in db.objects)
     vc = cfg.verification
     stages = _icp_stages(cfg)
-    icp_fine = _icp_config(cfg.icp.fine_max_distance, cfg.icp.fine_iterations, vc.inlier_distance)
     detections, reports = [], []
     leaf = _scene_leaf(cfg)
-    model_clouds, model_trees, model_vox = _model_structures(db, leaf)
+    _, model_trees, model_vox = _model_structures(db, leaf)
+    polish_cfg = _icp_config(cfg.icp.fine_max_distance, cfg.icp.fine_iterations, vc.inlier_distance,
+                             tol=cfg.icp.tolerance)
+    polish_targets = _polish_targets(db, polish_cfg)
     # the full-resolution points off the plane: the fine stage's targets and the occluders
     fine_pool = raw
     if seg.plane is not None and seg.plane:
-        fine_pool = raw[seg.plane.distances(raw) > max(cfg.segmentation.plane_threshold,
-                                                        cfg.segmentation.plane_margin)]
+        fine_pool = np.compress(seg.plane.distances(raw) > max(cfg.segmentation.plane_threshold,
+                                                                cfg.segmentation.plane_margin), raw, axis=0)
     occluders = None
     if vc.occlusion_aware and len(seg.object_points):
         z_med = float(np.median(seg.object_points[:, 2]))
         cell = leaf / max(z_med, 1e-3)
         occluders = OccluderDepth(fine_pool, cell=cell,
                                   field_of_view=OccluderDepth.field_of_view_of(raw, inset=cell))
+    unclustered = None  # object points no cluster kept (verification leaves model points on them out)
+    if seg.clusters and len(seg.object_points):
+        in_cluster = np.zeros(len(seg.object_points), dtype=bool)
+        in_cluster[np.concatenate(seg.clusters)] = True
+        if not in_cluster.all():
+            unclustered = cKDTree(seg.object_points[~in_cluster])
     view_cache: dict[int, tuple] = {}
     for ci, idx in enumerate(seg.clusters):
         report(progress, ci, len(seg.clusters))
@@ -340,61 +310,91 @@ def recognize(scene_points: np.ndarray, db: ViewDatabase, config: RecognitionCon
             done(0, False, f"no descriptor: {exc}")
             continue
         t = tm.add("descriptors", t)
-        views, dists = _candidates(index, desc, mcfg, db)
         R_s = axis_rotation(desc.centroid, desc.mean_normal, cfg.pose.roll_axis)
         h_s = desc.crh_view_ray if cfg.pose.roll_axis == "view_ray" else desc.crh_mean_normal
-        t = tm.add("matching", t)
         target = build_target(cpts, "kdtree", dim=3, config=stages[0])
         tree = target.tree
-        hyps = []  # (prescore (m, lower is better), obj, view, dist, T0)
-        cluster_probe = cpts[:: max(1, int(np.ceil(len(cpts) / max(cfg.icp.prescore_points, 1))))]
-        for v, dist in zip(views, dists):
-            v = int(v)
-            if v not in view_cache:
-                view_cache[v] = _view_sources(db, v, cfg)
-            src, probe_pts, cv, mnv = view_cache[v][:4]
-            view_tree = view_cache[v][4]
-            R_v = axis_rotation(cv, mnv, cfg.pose.roll_axis)
-            rolls = roll_hypotheses(h_s, crh_db[v], max_peaks=cfg.pose.max_roll_peaks,
-                                    peak_ratio=cfg.pose.roll_peak_ratio, phase_only=cfg.pose.phase_only)
-            for roll in rolls:
-                T0 = initial_pose(c, R_s, cv, R_v, float(roll), db.T_view_model[v])
-                # prescore: mean distances view -> cluster and cluster -> view of a few probe
-                # points, truncated at the ICP reach (lower is better)
-                reach = cfg.icp.max_distance
-                d0, _ = tree.query(transform(T0, probe_pts), k=1, distance_upper_bound=reach)
-                d1, _ = view_tree.query(transform(np.linalg.inv(T0), cluster_probe), k=1, distance_upper_bound=reach)
-                pre = 0.5 * float(np.minimum(d0, reach).mean() + np.minimum(d1, reach).mean())
-                hyps.append((pre, int(db.view_object[v]), v, float(dist), T0))
-        n_hyp = len(hyps)
-        hyps.sort(key=lambda h: h[0])
+        sweep = mcfg.sweep_objects > 0
+        if sweep:
+            all_d = all_view_distances(desc, mcfg, db)
+            t = tm.add("matching", t)
+            to_refine = SweepHypotheses(desc, cpts, tree, all_d, db, cfg, h_s, R_s, (0, mcfg.sweep_objects))
+        else:
+            to_refine, n_hyp = knn_hypotheses(index, desc, mcfg, db, cfg, cpts, tree, view_cache, crh_db,
+                                               h_s, R_s, c)
+            t = tm.add("matching", t)
 
         def check(obj: int, T: np.ndarray, src: np.ndarray, occluders=occluders, cpts=cpts, tree=tree
                   ) -> Verification:
             if vc.occlusion_aware:
                 return verify_visible(model_vox[obj], T, cpts, vc.inlier_distance, tree, model_trees[obj],
-                                      pixel=leaf, occluders=occluders, occlusion_margin=vc.inlier_distance)
+                                      pixel=leaf, occluders=occluders, occlusion_margin=vc.inlier_distance,
+                                      unclustered_tree=unclustered)
             return verify(transform(T, src), cpts, vc.inlier_distance, tree, model_trees[obj], T)
 
-        t = tm.add("hypotheses", t)
-        best: tuple[float, int, int, np.ndarray, Verification, float] | None = None
-        for _, obj, v, dist, T0 in hyps[: cfg.icp.max_hypotheses]:
-            src = view_cache[v][0]
-            T = T0
-            if cfg.icp.enabled:
-                T = _refine(src, target, T0, stages, tree, cfg)
-                t = tm.add("icp", t)
-                if T is None:  # rejected after the probe stage
+        def _polish(points: np.ndarray, obj: int, T: np.ndarray) -> np.ndarray | None:
+            """Point-to-plane :func:`~posekit.registration.icp_3d` of scene ``points`` (camera
+            frame) onto the fused model of ``obj`` (object frame, its target built once per
+            database) from ``T`` (within ``icp.fine_max_distance``); ``None`` if it failed."""
+            if len(points) > cfg.icp.fine_max_points:
+                points = points[:: int(np.ceil(len(points) / cfg.icp.fine_max_points))]
+            if len(points) < 10:
+                return None
+            try:
+                r = icp_3d(points, polish_targets[obj], np.linalg.inv(T), polish_cfg)
+            except PosekitError:
+                return None
+            return np.linalg.inv(r.T_target_source) if r.n_pairs >= polish_cfg.preprocess.min_points else None
+
+        def refine_and_verify(hyps: Iterable, t: float, target=target, tree=tree, check=check, cpts=cpts,
+                              _polish=_polish) -> tuple:
+            """Refine ``hyps`` ``(object, view, distance, T0)`` in order; the best that passes
+            verification (or ``None``) and the timer mark."""
+            best = None
+            for obj, v, dist, T0 in hyps:  # a lazy sweep computes an object's hypotheses here
+                t = tm.add("hypotheses", t)
+                if v not in view_cache:
+                    view_cache[v] = view_sources(db, v, cfg)
+                src = view_cache[v][0]
+                T = T0
+                if cfg.icp.enabled:
+                    T = _refine(src, target, T0, stages, tree, cfg)
+                    t = tm.add("icp", t)
+                    if T is None:  # rejected after the probe stage
+                        continue
+                ver = check(obj, T, src)
+                t = tm.add("verification", t)
+                if cfg.icp.enabled and cfg.icp.polish_min_score <= ver.score < vc.accept_score:
+                    # close but not there (a partial cluster pulls the view's points astray):
+                    # the cluster's own points onto the fused model, point-to-plane
+                    T_p = _polish(cpts, obj, T)
+                    t = tm.add("icp", t)
+                    if T_p is not None:
+                        ver_p = check(obj, T_p, src)
+                        t = tm.add("verification", t)
+                        if ver_p.score > ver.score:
+                            T, ver = T_p, ver_p
+                if vc.enabled and not ver.passes(vc.min_inlier_fraction, vc.min_explained_fraction,
+                                                 vc.min_visible_fraction if vc.occlusion_aware else 0.0):
                     continue
-            ver = check(obj, T, src)
-            t = tm.add("verification", t)
-            if vc.enabled and not ver.passes(vc.min_inlier_fraction, vc.min_explained_fraction,
-                                             vc.min_visible_fraction if vc.occlusion_aware else 0.0):
-                continue
-            if best is None or _better(ver, best[4], vc.select):
-                best = (ver.mse, obj, v, T, ver, dist)
-            if ver.score >= vc.accept_score:  # good enough: leave the other hypotheses
-                break
+                if best is None or _better(ver, best[4], vc.select):
+                    best = (ver.mse, obj, v, T, ver, dist)
+                if ver.score >= vc.accept_score:  # good enough: leave the other hypotheses
+                    break
+            return best, t
+
+        t = tm.add("hypotheses", t)
+        best, t = refine_and_verify(to_refine, t)
+        if sweep:
+            n_hyp = to_refine.n_scored
+        if (sweep and mcfg.sweep_objects < len(db.objects)
+                and (best is None or best[4].score < mcfg.sweep_fallback_score)):
+            # no convincing fit among the descriptor's first objects: sweep the others too
+            more = SweepHypotheses(desc, cpts, tree, all_d, db, cfg, h_s, R_s, (mcfg.sweep_objects, len(db.objects)))
+            other, t = refine_and_verify(more, t)
+            n_hyp += more.n_scored
+            if other is not None and (best is None or _better(other[4], best[4], vc.select)):
+                best = other
         if best is None:
             done(n_hyp, False, f"no hypothesis of {n_hyp} passed verification "
                                f"(inlier >= {vc.min_inlier_fraction}, explained >= {vc.min_explained_fraction})")
@@ -402,22 +402,20 @@ def recognize(scene_points: np.ndarray, db: ViewDatabase, config: RecognitionCon
         _, obj, v, T, ver, dist = best
         if cfg.icp.enabled and cfg.icp.fine_iterations > 0:
             t = time.perf_counter()
-            vis = visible_model_points(model_clouds[obj], T, pixel=max(cfg.verification.inlier_distance / 2, 1e-3))
-            # the scene points around the cluster and the posed model, within the fine reach
-            both = np.vstack([cpts, transform(T, vis)]) if len(vis) else cpts
+            # the full-resolution scene points around the cluster and the posed model, registered
+            # to the fused model (object frame; its k-d tree and normals are per database)
+            both = np.vstack([cpts, transform(T, model_vox[obj])])
             lo = both.min(axis=0) - 2 * cfg.icp.fine_max_distance
             hi = both.max(axis=0) + 2 * cfg.icp.fine_max_distance
-            crop = fine_pool[np.all((fine_pool >= lo) & (fine_pool <= hi), axis=1)]
-            if len(vis) > cfg.icp.fine_max_points:
-                vis = vis[:: int(np.ceil(len(vis) / cfg.icp.fine_max_points))]
-            if len(crop) >= 10 and len(vis) >= 10:
-                try:
-                    T_f = icp_3d(vis, crop, T, icp_fine).T_target_source
-                    ver_f = check(obj, T_f, view_cache[v][0])
-                    if ver_f.inlier_fraction >= ver.inlier_fraction - 0.05:
-                        T, ver = T_f, ver_f
-                except PosekitError:
-                    pass
+            inside = np.ones(len(fine_pool), dtype=bool)
+            for a in range(3):
+                inside &= (fine_pool[:, a] >= lo[a]) & (fine_pool[:, a] <= hi[a])
+            crop = np.compress(inside, fine_pool, axis=0)
+            T_f = _polish(crop, obj, T)
+            if T_f is not None:
+                ver_f = check(obj, T_f, view_cache[v][0])
+                if ver_f.inlier_fraction >= ver.inlier_fraction - 0.05:
+                    T, ver = T_f, ver_f
             t = tm.add("fine_icp", t)
         detections.append(Detection(db.objects[obj]["name"], obj, ci, T, ver.score, ver.mse, ver.inlier_fraction,
                                     ver.explained_fraction, v, dist))

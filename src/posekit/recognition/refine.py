@@ -10,8 +10,10 @@ the closed-form (Kabsch/Umeyama, no scale) rigid step; the reach shrinks stage b
 Point-to-point rather than point-to-plane: from the 20–40° errors a coarse view match leaves,
 a point-to-plane Gauss–Newton step overshoots (we measured jumps of 9 cm on a 13 cm object),
 while the closed-form step only ever moves to the best rigid fit of the current pairs. The
-winner of a cluster is then polished by :func:`posekit.registration.icp_3d` (point-to-plane)
-on the full-resolution scene.
+winner of a cluster is then polished point-to-plane by :func:`posekit.registration.icp_3d`: the
+full-resolution scene points around it registered to the fused model in the object frame,
+whose target (k-d tree and normals) is built once per database — no per-cluster normal
+estimation, the cost that dominated the polish when the scene was the target.
 """
 
 from __future__ import annotations
@@ -26,16 +28,25 @@ __all__ = ["StageResult", "kabsch", "refine_point_to_point"]
 
 def kabsch(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``(4, 4)`` rigid transform minimising ``Σ |T a_i − b_i|²`` over ``(N, 3)`` pairs."""
-    ca, cb = a.mean(axis=0), b.mean(axis=0)
-    H = (a - ca).T @ (b - cb)
-    U, _, Vt = np.linalg.svd(H)
-    D = np.eye(3)
-    D[2, 2] = np.sign(np.linalg.det(Vt.T @ U.T)) or 1.0
-    R = Vt.T @ D @ U.T
+    R, t = _kabsch_rt(a, b)
     T = np.eye(4)
     T[:3, :3] = R
-    T[:3, 3] = cb - R @ ca
+    T[:3, 3] = t
     return T
+
+
+def _kabsch_rt(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rotation ``(3, 3)`` and translation ``(3,)`` of :func:`kabsch` (no 4 × 4 assembled: the
+    ICP loop calls it thousands of times per scene)."""
+    n = len(a)
+    ca, cb = a.sum(axis=0) / n, b.sum(axis=0) / n
+    H = a.T @ b - n * np.outer(ca, cb)
+    U, _, Vt = np.linalg.svd(H)
+    R = Vt.T @ U.T
+    if np.linalg.det(R) < 0:  # a reflection: flip the axis of the smallest singular value
+        Vt[2] = -Vt[2]
+        R = Vt.T @ U.T
+    return R, cb - R @ ca
 
 
 @dataclass(frozen=True)
@@ -58,20 +69,24 @@ def refine_point_to_point(source: np.ndarray, tree: cKDTree, T_init: np.ndarray,
     A stage ends early when an update moves less than ``tolerance`` (m and rad). The result
     is not ``ok`` when fewer than ``min_pairs`` pairs lie within a stage's reach."""
     T = np.array(T_init, dtype=np.float64)
+    R, t = T[:3, :3].copy(), T[:3, 3].copy()
     target = tree.data
     src = np.asarray(source, dtype=np.float64)
+    cos_tol = np.cos(tolerance)
     n_pairs = 0
     for reach, iterations in stages:
         for _ in range(int(iterations)):
-            p = src @ T[:3, :3].T + T[:3, 3]
+            p = src @ R.T + t
             d, j = tree.query(p, k=1, distance_upper_bound=reach)
-            ok = np.isfinite(d)
-            n_pairs = int(ok.sum())
+            ok = d < reach
+            n_pairs = int(np.count_nonzero(ok))
             if n_pairs < min_pairs:
+                T[:3, :3], T[:3, 3] = R, t
                 return StageResult(T, n_pairs, 0.0, False)
-            step = kabsch(p[ok], target[j[ok]])
-            T = step @ T
-            ang = np.arccos(np.clip((np.trace(step[:3, :3]) - 1) / 2, -1.0, 1.0))
-            if np.linalg.norm(step[:3, 3]) < tolerance and ang < tolerance:
+            dR, dt = _kabsch_rt(p[ok], target[j[ok]])
+            R, t = dR @ R, dR @ t + dt
+            # converged: the step moves less than ``tolerance`` (m) and turns less than it (rad)
+            if dt @ dt < tolerance * tolerance and (np.trace(dR) - 1) / 2 > cos_tol:
                 break
+    T[:3, :3], T[:3, 3] = R, t
     return StageResult(T, n_pairs, float("nan"), True)

@@ -9,6 +9,7 @@ import numpy as np
 
 from posekit.recognition.clustering import euclidean_clusters
 from posekit.recognition.filters import (
+    finite_rows,
     pass_through,
     radius_outlier_removal,
     statistical_outlier_removal,
@@ -23,7 +24,9 @@ __all__ = ["Segmentation", "apply_filters", "segment_scene"]
 def apply_filters(points: np.ndarray, steps: tuple[FilterStep, ...]) -> np.ndarray:
     """Run the filter steps in order on ``(N, 3)`` points; returns the filtered points."""
     pts = np.asarray(points, dtype=np.float64)
-    pts = pts[np.isfinite(pts).all(axis=1)]
+    finite = finite_rows(pts)
+    if not finite.all():
+        pts = np.compress(finite, pts, axis=0)
     for s in steps:
         if s.kind == "voxel_grid":
             pts, _ = voxel_grid(pts, s.leaf, mode=s.mode)
