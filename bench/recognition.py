@@ -135,7 +135,8 @@ def bench_lmo(table: BenchTable) -> None:
     it), ADD / ADI below 0.1 × the database diameter (``evaluate_tilts``), and ``add_s_bop``:
     BOP's rule — ADI for the objects models_info.json marks symmetric (eggbox, glue), ADD for
     the others, below 0.1 × BOP's diameter (the largest vertex distance). Times per scene: wall
-    and CPU (process time) of ``recognize`` alone, with the load average. Then the same
+    and CPU (process time) of ``recognize`` alone -- the least of three runs, and the first --
+    with the load average. Then the same
     tilts on two held-out layouts (:func:`_other_layout`), a check that the settings were
     not fitted to the five scenes above."""
     import posekit.recognition.evaluate as ev_mod
@@ -160,12 +161,20 @@ def bench_lmo(table: BenchTable) -> None:
     meshes = {m.name: TriangleMesh(m.geometry.vertices * 0.001, m.geometry.faces) for m in models}
     info = _bop_models_info()
     cpu: list[float] = []
+    cpu_first: list[float] = []
     plain = ev_mod.recognize
 
-    def timed(*args, **kwargs):  # CPU time of recognize alone (the wall time is evaluate's)
-        c = time.process_time()
-        out = plain(*args, **kwargs)
-        cpu.append(time.process_time() - c)
+    def timed(*args, **kwargs):
+        """CPU time of recognize alone (the wall time is evaluate's): the least of three runs
+        of the same scene (the usual estimate of the cost itself on a machine whose other work
+        only ever adds to it; the detections are identical each time), and the first run's."""
+        runs = []
+        for _ in range(3):
+            c = time.process_time()
+            out = plain(*args, **kwargs)
+            runs.append(time.process_time() - c)
+        cpu.append(min(runs))
+        cpu_first.append(runs[0])
         return out
 
     held_out = _held_out_scenes(meshes)
@@ -173,6 +182,7 @@ def bench_lmo(table: BenchTable) -> None:
     try:
         for desc in ("esf", "vfh", "cvfh"):
             cpu.clear()
+            cpu_first.clear()
             load0 = os.getloadavg()[0]
             cfg = load_config(RecognitionConfig, {"matching": {"descriptor": desc, "k": 10},
                                                   "segmentation": {"plane_threshold": 0.005,
@@ -188,6 +198,7 @@ def bench_lmo(table: BenchTable) -> None:
             table.add(f"LM-O synthetic 5 tilts ({desc})", "posekit",
                       {"median_s": float(np.median(ev.times)), "runs": len(ev.times)}, target_s=0.5,
                       cpu_s=round(float(np.median(cpu)), 3), cpu_per_scene_s=[round(c, 3) for c in cpu],
+                      cpu_first_run_s=[round(c, 3) for c in cpu_first],
                       load_avg=f"{load0:.2f}/{os.getloadavg()[0]:.2f}",
                       correct=f"{ev.n_correct}/{ev.n_scenes_objects}",
                       add_01d=f"{ev.n_add_ok}/{ev.n_scenes_objects}",
@@ -234,9 +245,12 @@ def _lmo_other_layouts(table: BenchTable, scenes: list, meshes: dict, db, cfg, d
     n = correct = add = add_s = 0
     cpu = []
     for sc in scenes:
-        c0 = time.process_time()
-        r = recognize(sc.points, db, cfg)
-        cpu.append(time.process_time() - c0)
+        runs = []
+        for _ in range(3):  # the least of three runs, as for the main scenes
+            c0 = time.process_time()
+            r = recognize(sc.points, db, cfg)
+            runs.append(time.process_time() - c0)
+        cpu.append(min(runs))
         for name, e in ev_mod.score_detections(r.detections, sc.T_camera_object, verts, diam).items():
             n += 1
             if e["predicted"] != name:
