@@ -121,9 +121,11 @@ def test_esf_engines_agree(rng):
     h2, t2 = line_counts(occ, a, b, engine="numba")
     np.testing.assert_array_equal(h1, h2)
     np.testing.assert_array_equal(t1, t2)
-    pts = rng.normal(size=(400, 3)) * [0.05, 0.03, 0.01]
-    np.testing.assert_array_equal(esf(pts, rng=np.random.default_rng(3), engine="numpy"),
-                                  esf(pts, rng=np.random.default_rng(3), engine="numba"))
+    # the whole descriptor (numba traces, classes and bins in one pass): identical histograms
+    box = trimesh.creation.box([0.12, 0.05, 0.2])
+    for pts in (rng.normal(size=(400, 3)) * [0.05, 0.03, 0.01], np.asarray(box.sample(3000, seed=1))):
+        np.testing.assert_array_equal(esf(pts, rng=np.random.default_rng(3), engine="numpy"),
+                                      esf(pts, rng=np.random.default_rng(3), engine="numba"))
 
 
 def test_two_lmo_objects_on_a_table_are_found_with_their_poses(shared_data):

@@ -53,18 +53,19 @@ def _occupancy(vox: np.ndarray) -> np.ndarray:
 _KERNELS: dict[str, object] = {}
 
 
-def _kernel():
-    """The numba line kernel, or ``None`` without numba (the numpy code runs instead)."""
-    if "k" not in _KERNELS:
+def _kernel(name: str = "line_counts"):
+    """A numba kernel of :mod:`._esf_kernels` (``line_counts`` or ``esf_histogram``), or
+    ``None`` without numba (the numpy code runs instead)."""
+    if name not in _KERNELS:
         try:
             require("numba", extra="fast", purpose="the compiled ESF line tracing")
         except DependencyError:
-            _KERNELS["k"] = None
+            _KERNELS[name] = None
         else:
-            from posekit.recognition._esf_kernels import line_counts as k
+            from posekit.recognition import _esf_kernels
 
-            _KERNELS["k"] = k
-    return _KERNELS["k"]
+            _KERNELS[name] = getattr(_esf_kernels, name)
+    return _KERNELS[name]
 
 
 def line_counts(occ: np.ndarray, a: np.ndarray, b: np.ndarray, *, engine: str = "auto",
@@ -126,8 +127,8 @@ def esf(points: np.ndarray, *, n_samples: int = 20000, rng: np.random.Generator 
     rng
         Random generator (default ``np.random.default_rng(0)``): same seed, same histogram.
     engine
-        Line tracing: ``"auto"`` (numba when installed, extra ``fast``), ``"numpy"`` or
-        ``"numba"``; the histogram is the same with either.
+        Line tracing and binning: ``"auto"`` (numba when installed, extra ``fast``),
+        ``"numpy"`` or ``"numba"``; the histogram is the same with either.
 
     Returns
     -------
@@ -170,6 +171,15 @@ def esf(points: np.ndarray, *, n_samples: int = 20000, rng: np.random.Generator 
     if len(tri) < n_samples:
         raise DataError("esf: the points are (nearly) collinear; no valid triangles")
     m = len(tri)
+    weights = np.array([1, 1, 1, 0.5, 0.5, 1.0, 0.5, 2.0, 2.0, 1.0])
+    hist_kernel = _kernel("esf_histogram") if engine in ("auto", "numba") else None
+    if engine == "numba" and hist_kernel is None:
+        require("numba", extra="fast", purpose="the compiled ESF line tracing")
+    if hist_kernel is not None:  # lines, classes and bins in one compiled pass (same counts)
+        counts = np.zeros(ESF_SIZE, dtype=np.int64)
+        hist_kernel(np.ascontiguousarray(occ).ravel(), vox, tri, np.ascontiguousarray(length), heron, _G, counts)
+        out = (counts.reshape(10, 64).astype(np.float64) * weights[:, None]).ravel()
+        return out / out.sum()
     # the three edges (1, 2), (0, 2), (0, 1), edge after edge: one gather each end
     va = vox[tri[:, [1, 0, 0]].T.ravel()]
     vb = vox[tri[:, [2, 2, 1]].T.ravel()]
@@ -197,6 +207,5 @@ def esf(points: np.ndarray, *, n_samples: int = 20000, rng: np.random.Generator 
     mix = cls.ravel() == 2
     rows.append(9 * 64 + b64(ratio.ravel()[mix], 1.0))
     h = np.bincount(np.concatenate(rows), minlength=640).astype(np.float64).reshape(10, 64)
-    weights = np.array([1, 1, 1, 0.5, 0.5, 1.0, 0.5, 2.0, 2.0, 1.0])
     out = (h * weights[:, None]).ravel()
     return out / out.sum()
