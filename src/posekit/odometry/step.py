@@ -19,8 +19,9 @@ last matched motion, :class:`ConstantVelocity`), gated against its own predictio
 match says so in its reason.  Wheels can also report the wrong motion outright (FR079, scans
 1404-1425: forward while the scans show the robot backing up), and ICP from that guess may
 settle in a false minimum inside the gate; so when the two guesses are more than
-``failure.compare_*`` apart both are registered and the fitter match is kept.  (A standstill guess was tried too and dropped: on CSAIL it accepted false minima
-within the gate during fast turns.)
+``failure.compare_*`` apart both are registered and the fitter match is kept.  (A standstill
+guess was tried too and dropped: on CSAIL it accepted false minima within the gate during fast
+turns.)
 """
 
 from __future__ import annotations
@@ -172,7 +173,7 @@ class ConstantVelocity:
         self._since = 0
 
 
-def match_with_fallbacks(prev_pose: np.ndarray, increment_odom: np.ndarray, last_motion: np.ndarray | None,
+def match_with_fallbacks(prev_pose: np.ndarray, increment_odom: np.ndarray, increment_cv: np.ndarray | None,
                          attempt: Attempt, T_target_prev: np.ndarray | None,
                          config: OdometryConfig) -> tuple[StepOutcome, IcpResult | None]:
     """Register from the odometry guess, then (if rejected) from the constant-velocity guess.
@@ -182,8 +183,9 @@ def match_with_fallbacks(prev_pose: np.ndarray, increment_odom: np.ndarray, last
     attempt
         ``attempt(increment) -> (result, error, T_world_pose)``: one registration from the
         guess ``prev_pose ⊕ increment``.
-    last_motion
-        The constant-velocity guess of the motion from ``prev_pose`` (:class:`ConstantVelocity`), or ``None``.
+    increment_cv
+        The constant-velocity guess of the motion from ``prev_pose`` (:class:`ConstantVelocity`),
+        or ``None``.
 
     Returns
     -------
@@ -192,7 +194,7 @@ def match_with_fallbacks(prev_pose: np.ndarray, increment_odom: np.ndarray, last
     """
     guesses = [("odometry", np.asarray(increment_odom, dtype=np.float64))]
     if config.failure.retry_guesses:
-        for name, g in (("constant-velocity", last_motion),):
+        for name, g in (("constant-velocity", increment_cv),):
             if g is None:
                 continue
             if all(np.hypot(*(g - other)[:2]) > 0.01 or abs(g[2] - other[2]) > 0.01 for _, other in guesses):
