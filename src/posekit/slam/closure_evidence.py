@@ -58,6 +58,9 @@ def closure_placements(result, ref, scans, scan_a: int, scan_b: int, *, span: in
         T_a = se2_inverse(se2_from_xytheta(pose_of(ka, int(ref.raw_index[ka]))))
         A = transform_points_2d(T_a, window(ka, pose_of))
         B = transform_points_2d(T_a, window(kb, pose_of))
+        if len(A) == 0 or len(B) == 0:  # windows of empty scans: nothing overlaps
+            out[name] = (A, B, 0.0)
+            continue
         d, _ = cKDTree(A).query(B, distance_upper_bound=0.03)
         out[name] = (A, B, float(np.mean(np.isfinite(d))))
     return out
