@@ -25,7 +25,16 @@ from posekit.geometry.se2 import (
     xytheta_compose,
 )
 
-__all__ = ["closure_placements", "pair_verdict", "placement_verdict", "plot_closure_checks"]
+__all__ = ["closure_measurement", "closure_placements", "pair_verdict", "placement_verdict", "plot_closure_checks"]
+
+
+def closure_measurement(result, candidate: int, new: int) -> np.ndarray | None:
+    """``(3,)`` measured relative pose of verified closure ``(candidate, new)`` (its last
+    attempt), or ``None`` when there is no such closure."""
+    from posekit.geometry.se2 import xytheta_from_se2
+
+    att = [a for a in result.attempts if a.verified and a.candidate == candidate and a.new == new]
+    return xytheta_from_se2(att[-1].T_candidate_new) if att else None
 
 
 def closure_placements(result, ref, scans, scan_a: int, scan_b: int, *, span: int = 6,
@@ -78,11 +87,11 @@ def placement_verdict(result, ref, scans, candidate: int, new: int, *, tol_xy: f
     """
     from posekit.geometry.se2 import xytheta_from_se2
 
-    att = [a for a in result.attempts if a.verified and a.candidate == candidate and a.new == new]
-    if not att or result.graph is None:
+    meas = closure_measurement(result, candidate, new)
+    if meas is None or result.graph is None:
         return {}
     key = xytheta_from_se2(result.graph.poses)
-    d = xytheta_between(xytheta_from_se2(att[-1].T_candidate_new), xytheta_between(key[candidate], key[new]))
+    d = xytheta_between(meas, xytheta_between(key[candidate], key[new]))
     follows = bool(np.hypot(d[0], d[1]) <= 0.5 * tol_xy and abs(d[2]) <= 0.5 * tol_theta)
     kf = result.keyframes
     placed = closure_placements(result, ref, scans, kf[candidate].scan_index, kf[new].scan_index)
@@ -112,10 +121,9 @@ def pair_verdict(result, scans, candidate: int, new: int, truth: np.ndarray, *, 
     from posekit.registration import build_target, icp_2d
     from posekit.slam.loop_closure import refinement_icp_config
 
-    att = [a for a in result.attempts if a.verified and a.candidate == candidate and a.new == new]
-    if not att:
+    meas = closure_measurement(result, candidate, new)
+    if meas is None:
         return {}
-    meas = xytheta_from_se2(att[-1].T_candidate_new)
     cfg = refinement_icp_config()
     P = result.poses_xytheta
     si, sj = result.keyframes[candidate].scan_index, result.keyframes[new].scan_index

@@ -31,7 +31,7 @@ from posekit.geometry.se2 import (
     xytheta_compose,
     xytheta_from_se2,
 )
-from posekit.slam.closure_evidence import pair_verdict, placement_verdict
+from posekit.slam.closure_evidence import closure_measurement, pair_verdict, placement_verdict
 
 __all__ = ["ReferencePoses", "VerifiedRelations", "closure_truth", "icp_verified_relations", "match_keyframes",
            "reference_from_corrected"]
@@ -362,10 +362,9 @@ def _adjudicate_keyframes(result, i: int, j: int, truth: np.ndarray, tol_xy: flo
     from posekit.registration import build_target, icp_2d
     from posekit.slam.loop_closure import refinement_icp_config
 
-    att = [a for a in result.attempts if a.verified and a.candidate == i and a.new == j]
-    if not att or result.graph is None:
+    meas = closure_measurement(result, i, j)
+    if meas is None or result.graph is None:
         return {}
-    meas = xytheta_from_se2(att[-1].T_candidate_new)
     key = xytheta_from_se2(result.graph.poses)
 
     def joined(frame: int, nodes: range) -> np.ndarray:
