@@ -143,3 +143,26 @@ def test_cli_train_and_recognize(tmp_path, shared_data):
     assert np.abs(np.array(out["detections"][0]["T_camera_object"]) - np.eye(4)).max() < 1e-3
     assert (tmp_path / "res" / "recognize" / "latest" / "overlay.png").stat().st_size > 1000
     assert "filters" in out["timings_s"]
+
+
+def test_derived_structures_are_built_once_per_database_and_dropped_with_it():
+    import gc
+
+    from posekit.recognition import database
+
+    class Db:  # any object that can be weakly referenced stands in for a ViewDatabase
+        pass
+
+    db, builds = Db(), []
+
+    def build():
+        builds.append(1)
+        return [len(builds)]
+
+    first = database.derived(db, "test", (0.005,), build)
+    assert database.derived(db, "test", (0.005,), build) is first and len(builds) == 1
+    assert database.derived(db, "test", (0.01,), build) == [2]  # other settings: built again
+    n = len(database._DERIVED)
+    del db
+    gc.collect()
+    assert len(database._DERIVED) == n - 2

@@ -14,7 +14,6 @@ Both return ``(object, view, descriptor distance, T_camera_object)`` in refineme
 
 from __future__ import annotations
 
-import weakref
 from collections.abc import Iterator
 
 import numpy as np
@@ -22,7 +21,7 @@ from scipy.spatial import cKDTree
 
 from posekit.errors import ConfigError
 from posekit.recognition.crh import roll_hypotheses
-from posekit.recognition.database import ViewDatabase
+from posekit.recognition.database import ViewDatabase, derived
 from posekit.recognition.describe import axis_rotation
 from posekit.recognition.hypotheses import (
     DistanceGrid,
@@ -129,19 +128,15 @@ def knn_hypotheses(index: DescriptorIndex, desc, mcfg, db: ViewDatabase, cfg: Re
     return [(o, v, d, T0) for _, o, v, d, T0 in hyps[: cfg.icp.max_hypotheses]], len(hyps)
 
 
-_SWEEP_CACHE: dict[tuple, tuple] = {}
-
-
 def _sweep_structures(db: ViewDatabase, n_probe: int, cell: float, cap: float) -> tuple[ViewTable, list[DistanceGrid]]:
     """The per-view table of the batched hypotheses and a distance grid of every fused model
-    (object frame), built once per database and settings (cached while ``db`` lives)."""
-    key = (id(db), int(n_probe), float(cell), float(cap))
-    if key not in _SWEEP_CACHE:
+    (object frame), built once per database and settings (:func:`~.database.derived`)."""
+
+    def build() -> tuple[ViewTable, list[DistanceGrid]]:
         table = ViewTable.build([db.view_cloud(v) for v in range(db.n_views)], db.T_view_model, n_probe)
-        grids = [DistanceGrid(db.model_cloud(j)[0], cell, cap) for j in range(len(db.objects))]
-        _SWEEP_CACHE[key] = (table, grids)
-        weakref.finalize(db, _SWEEP_CACHE.pop, key, None)
-    return _SWEEP_CACHE[key]
+        return table, [DistanceGrid(db.model_cloud(j)[0], cell, cap) for j in range(len(db.objects))]
+
+    return derived(db, "sweep_structures", (int(n_probe), float(cell), float(cap)), build)
 
 
 class SweepHypotheses:

@@ -22,17 +22,19 @@ from __future__ import annotations
 
 import io
 import json
+import weakref
+from collections.abc import Callable
 from dataclasses import dataclass
 from os import PathLike
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
 from posekit.errors import FormatError
 from posekit.util.atomic import atomic_write_bytes
 
-__all__ = ["FORMAT", "VERSION", "ViewDatabase", "load_database", "save_database"]
+__all__ = ["FORMAT", "VERSION", "ViewDatabase", "derived", "load_database", "save_database"]
 
 FORMAT = "posekit-recognition-db"
 VERSION = 2
@@ -88,6 +90,21 @@ class ViewDatabase:
         if name == "cvfh":
             return self.desc_cvfh
         raise KeyError(name)
+
+
+_T = TypeVar("_T")
+_DERIVED: dict[tuple, Any] = {}
+
+
+def derived(db: ViewDatabase, what: str, key: tuple, build: Callable[[], _T]) -> _T:
+    """A structure derived from ``db`` (k-d trees, grids, registration targets), built by
+    ``build()`` once per database, ``what`` and ``key`` (the settings it depends on) and kept
+    while ``db`` lives."""
+    full = (what, id(db), *key)
+    if full not in _DERIVED:
+        _DERIVED[full] = build()
+        weakref.finalize(db, _DERIVED.pop, full, None)
+    return _DERIVED[full]
 
 
 def save_database(db: ViewDatabase, path: str | PathLike[str]) -> None:

@@ -39,7 +39,6 @@ A cluster can end without a detection; the reason is in :attr:`ClusterReport.rea
 from __future__ import annotations
 
 import time
-import weakref
 from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
 
@@ -49,7 +48,7 @@ from scipy.spatial import cKDTree
 from posekit.config import load_config
 from posekit.errors import ConfigError, DataError, PosekitError
 from posekit.recognition.candidates import SweepHypotheses, all_view_distances, knn_hypotheses, view_sources
-from posekit.recognition.database import ViewDatabase
+from posekit.recognition.database import ViewDatabase, derived
 from posekit.recognition.describe import axis_rotation, describe
 from posekit.recognition.filters import finite_rows, voxel_grid
 from posekit.recognition.matching import DescriptorIndex
@@ -179,33 +178,24 @@ def _better(a: Verification, b: Verification, select: str) -> bool:
     return (a.score, -a.mse) > (b.score, -b.mse)
 
 
-_MODEL_CACHE: dict[tuple[int, float], tuple] = {}
-
-
 def _model_structures(db: ViewDatabase, leaf: float) -> tuple[list, list, list]:
     """Per object: the fused model points, their k-d tree and the model voxelised to ``leaf``
-    (verification), built once per database (cached while ``db`` lives)."""
-    key = (id(db), float(leaf))
-    if key not in _MODEL_CACHE:
+    (verification), built once per database (:func:`~.database.derived`)."""
+
+    def build() -> tuple[list, list, list]:
         clouds = [db.model_cloud(j)[0] for j in range(len(db.objects))]
-        _MODEL_CACHE[key] = (clouds, [cKDTree(m) for m in clouds], [voxel_grid(m, leaf)[0] for m in clouds])
-        weakref.finalize(db, _MODEL_CACHE.pop, key, None)
-    return _MODEL_CACHE[key]
+        return clouds, [cKDTree(m) for m in clouds], [voxel_grid(m, leaf)[0] for m in clouds]
 
-
-_POLISH_CACHE: dict[tuple, list] = {}
+    return derived(db, "model_structures", (float(leaf),), build)
 
 
 def _polish_targets(db: ViewDatabase, config: IcpConfig) -> list:
     """Per object, the fused model as a registration target (object frame, with normals) for
-    the point-to-plane polish, built once per database and settings (cached while ``db``
-    lives): the scene is registered to the model, so no normals are estimated per cluster."""
-    key = (id(db), config.search.max_distance, config.preprocess.normal_neighbors)
-    if key not in _POLISH_CACHE:
-        _POLISH_CACHE[key] = [build_target(db.model_cloud(j)[0], "kdtree", dim=3, config=config)
-                              for j in range(len(db.objects))]
-        weakref.finalize(db, _POLISH_CACHE.pop, key, None)
-    return _POLISH_CACHE[key]
+    the point-to-plane polish, built once per database and settings (:func:`~.database.derived`):
+    the scene is registered to the model, so no normals are estimated per cluster."""
+    return derived(db, "polish_targets", (config.search.max_distance, config.preprocess.normal_neighbors),
+                   lambda: [build_target(db.model_cloud(j)[0], "kdtree", dim=3, config=config)
+                            for j in range(len(db.objects))])
 
 
 def _scene_leaf(cfg: RecognitionConfig) -> float:
