@@ -64,12 +64,10 @@ def intel_scan_points(n: int) -> list[np.ndarray]:
     return scans
 
 
-def intel_prefix(n_scans: int):
-    """Odometry inputs of the first ``n_scans`` scans of intel.clf.bz2 and the reference relations
-    from its GMapping-corrected log (20 s window): ``(inputs, reference)``."""
-    from posekit.io.carmen import read_carmen, stream_carmen
+def intel_prefix_inputs(n_scans: int):
+    """Odometry inputs of the first ``n_scans`` scans of intel.clf.bz2 (read only that far)."""
+    from posekit.io.carmen import stream_carmen
     from posekit.odometry import odometry_inputs
-    from posekit.slam.evaluate import reference_from_corrected
     from posekit.types.laserlog import LaserLog, ScanRecord
 
     raw_path = data_path("laser/intel.clf.bz2")
@@ -79,6 +77,15 @@ def intel_prefix(n_scans: int):
         scans += isinstance(rec, ScanRecord)
         if scans >= n_scans:
             break
-    inputs = odometry_inputs(LaserLog.from_records(records, source=str(raw_path)))
+    return odometry_inputs(LaserLog.from_records(records, source=str(raw_path)))
+
+
+def intel_prefix(n_scans: int):
+    """Odometry inputs of the first ``n_scans`` scans of intel.clf.bz2 and the reference relations
+    from its GMapping-corrected log (20 s window): ``(inputs, reference)``."""
+    from posekit.io.carmen import read_carmen
+    from posekit.slam.evaluate import reference_from_corrected
+
+    inputs = intel_prefix_inputs(n_scans)
     corrected = read_carmen(data_path("laser/radish_corrected/intel-corrected.log.gz"))
     return inputs, reference_from_corrected(inputs.scans, inputs.times, corrected, window=20.0)

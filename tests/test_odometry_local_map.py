@@ -25,19 +25,9 @@ N_SCANS = 250  # Intel scans used here (whole-log runs are in bench/odometry.py)
 
 @pytest.fixture(scope="module")
 def intel_inputs():
-    from conftest import data_path
+    from conftest import intel_prefix_inputs
 
-    from posekit.io.carmen import stream_carmen
-    from posekit.types.laserlog import LaserLog, ScanRecord
-
-    path = data_path("laser/intel.clf.bz2")
-    records, scans = [], 0
-    for rec in stream_carmen(path):
-        records.append(rec)
-        scans += isinstance(rec, ScanRecord)
-        if scans >= N_SCANS:
-            break
-    return odometry_inputs(LaserLog.from_records(records, source=str(path)))
+    return intel_prefix_inputs(N_SCANS)
 
 
 @pytest.fixture(scope="module")
