@@ -14,7 +14,7 @@ from posekit.odometry.config import OdometryConfig
 from posekit.odometry.pipeline import OdometryInputs
 from posekit.odometry.result import OdometryResult, StepDiagnostics
 from posekit.results import ResultsDir
-from posekit.util.figures import save_figure
+from posekit.util.figures import save_plan_view
 
 __all__ = ["diagnostics_csv", "odometry_metrics", "plot_odometry", "write_results"]
 
@@ -44,13 +44,7 @@ def plot_odometry(path: Path, result: OdometryResult, inputs: OdometryInputs, ma
     bad = np.array([s.status in ("failed", "skipped") for s in result.steps])
     if bad.any():
         ax.scatter(poses[bad, 0], poses[bad, 1], s=6, c="tab:red", label="registration failed (odometry used)")
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.legend(loc="best", fontsize=8)
-    ax.set_title(title)
-    fig.tight_layout()
-    save_figure(fig, path)
+    save_plan_view(fig, ax, title, path)
 
 
 def diagnostics_csv(result: OdometryResult) -> str:

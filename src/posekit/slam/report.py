@@ -28,7 +28,7 @@ import numpy as np
 
 from posekit.results import ResultsDir
 from posekit.slam.pipeline import SlamResult
-from posekit.util.figures import save_figure
+from posekit.util.figures import save_plan_view
 
 __all__ = ["render_map", "slam_metrics", "write_results"]
 
@@ -75,13 +75,7 @@ def _plot_trajectory(path: Path, result: SlamResult, title: str) -> None:
     for a in result.loop_closures:
         ax.plot(kp[[a.candidate, a.new], 0], kp[[a.candidate, a.new], 1], color="tab:green", lw=0.6)
     ax.plot([], [], color="tab:green", lw=0.6, label=f"loop closures ({len(result.loop_closures)})")
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.legend(loc="best", fontsize=8)
-    ax.set_title(title)
-    fig.tight_layout()
-    save_figure(fig, path)
+    save_plan_view(fig, ax, title, path)
 
 
 def _closures_csv(result: SlamResult) -> str:

@@ -7,7 +7,7 @@ from typing import Any
 
 from posekit.util.atomic import atomic_write
 
-__all__ = ["save_figure"]
+__all__ = ["save_figure", "save_plan_view"]
 
 
 def save_figure(fig: Any, path: str | os.PathLike[str], **savefig: Any) -> None:
@@ -21,3 +21,15 @@ def save_figure(fig: Any, path: str | os.PathLike[str], **savefig: Any) -> None:
             fig.savefig(handle, format="png", **savefig)
     finally:
         plt.close(fig)
+
+
+def save_plan_view(fig: Any, ax: Any, title: str, path: str | os.PathLike[str]) -> None:
+    """Finish a top-down x/y plot of trajectories (equal axes in metres, legend, ``title``) and
+    write it with :func:`save_figure`."""
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title(title)
+    fig.tight_layout()
+    save_figure(fig, path)
