@@ -164,17 +164,10 @@ def bench_lmo(table: BenchTable) -> None:
     cpu_first: list[float] = []
     plain = ev_mod.recognize
 
-    def timed(*args, **kwargs):
-        """CPU time of recognize alone (the wall time is evaluate's): the least of three runs
-        of the same scene (the usual estimate of the cost itself on a machine whose other work
-        only ever adds to it; the detections are identical each time), and the first run's."""
-        runs = []
-        for _ in range(3):
-            c = time.process_time()
-            out = plain(*args, **kwargs)
-            runs.append(time.process_time() - c)
-        cpu.append(min(runs))
-        cpu_first.append(runs[0])
+    def timed(*args, **kwargs):  # CPU time of recognize alone (the wall time is evaluate's)
+        out, least, first = _least_of_three(plain, *args, **kwargs)
+        cpu.append(least)
+        cpu_first.append(first)
         return out
 
     held_out = _held_out_scenes(meshes)
@@ -190,11 +183,7 @@ def bench_lmo(table: BenchTable) -> None:
                                                   "verification": {"min_inlier_fraction": 0.5,
                                                                    "min_explained_fraction": 0.5}})
             ev = ev_mod.evaluate_tilts(meshes, db, cfg)
-            add_s = 0
-            for name in ev.names:
-                sym = any(k.startswith("symmetries") for k in info[name])
-                errs = ev.adi[name] if sym else ev.add[name]
-                add_s += sum(e < 0.1 * info[name]["diameter"] * 1e-3 for e in errs)
+            add_s = _bop_add_s(ev, info)
             table.add(f"LM-O synthetic 5 tilts ({desc})", "posekit",
                       {"median_s": float(np.median(ev.times)), "runs": len(ev.times)}, target_s=0.5,
                       cpu_s=round(float(np.median(cpu)), 3), cpu_per_scene_s=[round(c, 3) for c in cpu],
@@ -242,26 +231,40 @@ def _lmo_other_layouts(table: BenchTable, scenes: list, meshes: dict, db, cfg, d
 
     verts = {n: np.asarray(m.vertices) for n, m in meshes.items()}
     diam = {o["name"]: o["diameter_m"] for o in db.objects}
-    n = correct = add = add_s = 0
-    cpu = []
+    scores = []
     for sc in scenes:
-        runs = []
-        for _ in range(3):  # the least of three runs, as for the main scenes
-            c0 = time.process_time()
-            r = recognize(sc.points, db, cfg)
-            runs.append(time.process_time() - c0)
-        cpu.append(min(runs))
-        for name, e in ev_mod.score_detections(r.detections, sc.T_camera_object, verts, diam).items():
-            n += 1
-            if e["predicted"] != name:
-                continue
-            correct += 1
-            add += int(e["add_ok"])
-            sym = any(key.startswith("symmetries") for key in info[name])
-            add_s += int((e["adi_m"] if sym else e["add_m"]) < 0.1 * info[name]["diameter"] * 1e-3)
+        r, least, _ = _least_of_three(recognize, sc.points, db, cfg)
+        scores.append({"time_s": least,
+                       "objects": ev_mod.score_detections(r.detections, sc.T_camera_object, verts, diam)})
+    ev = ev_mod.merge_scene_scores(list(meshes), scores)
+    n = ev.n_scenes_objects
     table.add(f"LM-O held-out layouts, 10 scenes ({desc})", "posekit",
-              {"median_s": float(np.median(cpu)), "runs": len(cpu)}, cpu_s=round(float(np.median(cpu)), 3),
-              correct=f"{correct}/{n}", add_01d=f"{add}/{n}", add_s_bop=f"{add_s}/{n}")
+              {"median_s": float(np.median(ev.times)), "runs": len(ev.times)},
+              cpu_s=round(float(np.median(ev.times)), 3), correct=f"{ev.n_correct}/{n}",
+              add_01d=f"{ev.n_add_ok}/{n}", add_s_bop=f"{_bop_add_s(ev, info)}/{n}")
+
+
+def _least_of_three(fn, *args, **kwargs):
+    """``(result, least, first)``: ``fn``'s result and the least and the first CPU time (s) of
+    three runs -- the least is the usual estimate of the cost itself on a machine whose other
+    work only ever adds to it (the result is the same each time)."""
+    runs = []
+    for _ in range(3):
+        c = time.process_time()
+        out = fn(*args, **kwargs)
+        runs.append(time.process_time() - c)
+    return out, min(runs), runs[0]
+
+
+def _bop_add_s(ev, info: dict) -> int:
+    """Correct poses by BOP's rule: ADI for the objects ``models_info.json`` marks symmetric,
+    ADD for the others, below 0.1 × BOP's diameter."""
+    ok = 0
+    for name in ev.names:
+        sym = any(k.startswith("symmetries") for k in info[name])
+        errs = ev.adi[name] if sym else ev.add[name]
+        ok += sum(e < 0.1 * info[name]["diameter"] * 1e-3 for e in errs)
+    return ok
 
 
 def main(argv: list[str]) -> None:
