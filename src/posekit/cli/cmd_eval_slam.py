@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from posekit.cli.batch_options import add_executor_arguments, print_failures, run_command_tasks, work_folder
-from posekit.cli.common import add_subcommand, console
+from posekit.cli.common import add_settings_arguments, add_subcommand, console
 
 EXAMPLES = """\
   posekit eval-slam intel.clf.bz2=radish_corrected/intel-corrected.log.gz fr079.clf.bz2
@@ -30,9 +30,7 @@ def register(subparsers) -> None:
     parser.add_argument("logs", nargs="+", metavar="LOG[=REFERENCE]",
                         help="laser logs; LOG=REF scores LOG against the corrected log REF")
     parser.add_argument("--odometry", choices=["auto", "odom", "ticks", "scan", "none"], default="auto")
-    parser.add_argument("--config", type=Path, metavar="YAML", help="SLAM settings file")
-    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                        help="override one SLAM setting (repeatable)")
+    add_settings_arguments(parser, config_help="SLAM settings file", set_example="loop.min_score=0.65")
     parser.add_argument("--first", type=int, default=0, metavar="N", help="skip the first N scans of each log")
     parser.add_argument("--limit", type=int, default=None, metavar="N", help="at most N scans of each log")
     parser.add_argument("--window", type=float, default=20.0, help="time window (s) of the reference relations")

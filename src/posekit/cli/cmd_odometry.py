@@ -6,7 +6,15 @@ import argparse
 import time
 from pathlib import Path
 
-from posekit.cli.common import add_subcommand, console, load_settings, progress_bar, read_laser_inputs
+from posekit.cli.common import (
+    add_log_arguments,
+    add_settings_arguments,
+    add_subcommand,
+    console,
+    load_settings,
+    progress_bar,
+    read_laser_inputs,
+)
 
 EXAMPLES = """\
   posekit odometry ../shared/data/laser/intel.clf.bz2
@@ -35,14 +43,9 @@ def register(subparsers) -> None:
                         help="neighbour search backend (default auto: the faster one in 2D)")
     parser.add_argument("--fusion", choices=["none", "ci"], default=None,
                         help="fuse ICP with odometry by Covariance Intersection (default none)")
-    parser.add_argument("--odometry", choices=["auto", "odom", "ticks", "scan", "none"], default="auto",
-                        help="odometry source for the initial guesses (default auto)")
-    parser.add_argument("--config", type=Path, metavar="YAML", help="settings file (see config.yml of a run)")
-    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                        help="override one setting, e.g. icp.search.max_distance=0.3 (repeatable)")
-    parser.add_argument("--from", dest="fmt", metavar="FORMAT", help="skip detection: read LOG as FORMAT")
-    parser.add_argument("--first", type=int, default=0, metavar="N", help="skip the first N scans")
-    parser.add_argument("--limit", type=int, default=None, metavar="N", help="process at most N scans")
+    add_log_arguments(parser, odometry_help="odometry source for the initial guesses (default auto)")
+    add_settings_arguments(parser, config_help="settings file (see config.yml of a run)",
+                           set_example="icp.search.max_distance=0.3")
     parser.add_argument("--out", type=Path, default=Path("results"), metavar="DIR",
                         help="results root (default ./results); the run goes to DIR/odometry/<time>")
     parser.add_argument("--plot-scans", type=int, default=400, metavar="N",

@@ -5,7 +5,15 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from posekit.cli.common import add_subcommand, console, load_settings, progress_bar, read_laser_inputs
+from posekit.cli.common import (
+    add_log_arguments,
+    add_settings_arguments,
+    add_subcommand,
+    console,
+    load_settings,
+    progress_bar,
+    read_laser_inputs,
+)
 
 EXAMPLES = """\
   posekit slam ../shared/data/laser/intel.clf.bz2
@@ -27,18 +35,13 @@ def register(subparsers) -> None:
         examples=EXAMPLES,
     )
     parser.add_argument("log", type=Path, metavar="LOG", help="laser log (any format posekit reads as a laserlog)")
-    parser.add_argument("--odometry", choices=["auto", "odom", "ticks", "scan", "none"], default="auto",
-                        help="odometry source (default auto; none: scan matching only)")
+    add_log_arguments(parser, odometry_help="odometry source (default auto; none: scan matching only)")
     parser.add_argument("--reference", type=Path, metavar="CORRECTED_LOG",
                         help="GMapping-corrected Radish log of the same run: score with the Kümmerle relation "
                              "metric and the loop closures' precision/recall")
     parser.add_argument("--window", type=float, default=20.0, help="time window (s) of the reference relations")
-    parser.add_argument("--config", type=Path, metavar="YAML", help="settings file (see config.yml of a run)")
-    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                        help="override one setting, e.g. loop.min_score=0.65 (repeatable)")
-    parser.add_argument("--from", dest="fmt", metavar="FORMAT", help="skip detection: read LOG as FORMAT")
-    parser.add_argument("--first", type=int, default=0, metavar="N", help="skip the first N scans")
-    parser.add_argument("--limit", type=int, default=None, metavar="N", help="process at most N scans")
+    add_settings_arguments(parser, config_help="settings file (see config.yml of a run)",
+                           set_example="loop.min_score=0.65")
     parser.add_argument("--out", type=Path, default=Path("results"), metavar="DIR",
                         help="results root (default ./results); the run goes to DIR/slam/<time>")
     parser.set_defaults(func=run)

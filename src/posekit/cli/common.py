@@ -34,6 +34,24 @@ def console():
     return Console()
 
 
+def add_log_arguments(parser: argparse.ArgumentParser, *, odometry_help: str) -> None:
+    """``--odometry``, ``--from``, ``--first``, ``--limit``: what :func:`read_laser_inputs` reads."""
+    parser.add_argument("--odometry", choices=["auto", "odom", "ticks", "scan", "none"], default="auto",
+                        help=odometry_help)
+    parser.add_argument("--from", dest="fmt", metavar="FORMAT", help="skip detection: read LOG as FORMAT")
+    parser.add_argument("--first", type=int, default=0, metavar="N", help="skip the first N scans")
+    parser.add_argument("--limit", type=int, default=None, metavar="N", help="process at most N scans")
+
+
+def add_settings_arguments(parser: argparse.ArgumentParser, *, config_help: str, set_example: str) -> None:
+    """``--config YAML`` and repeatable ``--set KEY=VALUE``: what :func:`load_settings` reads."""
+    from pathlib import Path
+
+    parser.add_argument("--config", type=Path, metavar="YAML", help=config_help)
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help=f"override one setting, e.g. {set_example} (repeatable)")
+
+
 def read_laser_inputs(args: argparse.Namespace):
     """Read ``args.log`` (any laser-log format, or ``args.fmt``) into odometry inputs with a
     progress bar, cut to ``args.first`` / ``args.limit`` (``posekit odometry``, ``posekit slam``);
