@@ -136,7 +136,7 @@ def bench_lmo(table: BenchTable) -> None:
     BOP's rule — ADI for the objects models_info.json marks symmetric (eggbox, glue), ADD for
     the others, below 0.1 × BOP's diameter (the largest vertex distance). Times per scene: wall
     and CPU (process time) of ``recognize`` alone -- the least of three runs, and the first --
-    with the load average. Then the same
+    with the load average, and the median over the scenes of each stage's wall time. Then the same
     tilts on two held-out layouts (:func:`_other_layout`), a check that the settings were
     not fitted to the five scenes above."""
     import posekit.recognition.evaluate as ev_mod
@@ -164,10 +164,13 @@ def bench_lmo(table: BenchTable) -> None:
     cpu_first: list[float] = []
     plain = ev_mod.recognize
 
+    stages: list[dict[str, float]] = []
+
     def timed(*args, **kwargs):  # CPU time of recognize alone (the wall time is evaluate's)
         out, least, first = _least_of_three(plain, *args, **kwargs)
         cpu.append(least)
         cpu_first.append(first)
+        stages.append(out.timings)  # wall time per stage of the last run
         return out
 
     held_out = _held_out_scenes(meshes)
@@ -176,6 +179,7 @@ def bench_lmo(table: BenchTable) -> None:
         for desc in ("esf", "vfh", "cvfh"):
             cpu.clear()
             cpu_first.clear()
+            stages.clear()
             load0 = os.getloadavg()[0]
             cfg = load_config(RecognitionConfig, {"matching": {"descriptor": desc, "k": 10},
                                                   "segmentation": {"plane_threshold": 0.005,
@@ -188,6 +192,8 @@ def bench_lmo(table: BenchTable) -> None:
                       {"median_s": float(np.median(ev.times)), "runs": len(ev.times)}, target_s=0.5,
                       cpu_s=round(float(np.median(cpu)), 3), cpu_per_scene_s=[round(c, 3) for c in cpu],
                       cpu_first_run_s=[round(c, 3) for c in cpu_first],
+                      stage_median_s={k: round(float(np.median([st.get(k, 0.0) for st in stages])), 3)
+                                      for k in dict.fromkeys(k for st in stages for k in st)},
                       load_avg=f"{load0:.2f}/{os.getloadavg()[0]:.2f}",
                       correct=f"{ev.n_correct}/{ev.n_scenes_objects}",
                       add_01d=f"{ev.n_add_ok}/{ev.n_scenes_objects}",
