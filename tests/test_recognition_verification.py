@@ -11,8 +11,9 @@ from scipy.spatial.transform import Rotation
 from posekit.recognition.esf import esf, line_counts
 from posekit.recognition.occlusion import OccluderDepth
 from posekit.recognition.pose import transform, verify, verify_visible
-from posekit.recognition.refine import kabsch, refine_point_to_point
+from posekit.recognition.refine import _kabsch_rt, refine_point_to_point
 from posekit.recognition.views import sample_mesh_surface
+from posekit.registration.minimize import closed_form_step
 
 
 def _pose(rotvec, t):
@@ -22,12 +23,22 @@ def _pose(rotvec, t):
     return T
 
 
+def _kabsch(a, b):
+    R, t = _kabsch_rt(a, b)
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, t
+    return T
+
+
 def test_kabsch_recovers_a_known_transform(rng):
     a = rng.normal(size=(50, 3))
     T = _pose([0.3, -0.2, 0.9], [0.1, -0.05, 0.4])
-    np.testing.assert_allclose(kabsch(a, transform(T, a)), T, atol=1e-12)
+    np.testing.assert_allclose(_kabsch(a, transform(T, a)), T, atol=1e-12)
     # a reflection is never returned: mirrored points still give a rotation
-    assert np.linalg.det(kabsch(a, a * [1, 1, -1])[:3, :3]) == pytest.approx(1.0)
+    assert np.linalg.det(_kabsch(a, a * [1, 1, -1])[:3, :3]) == pytest.approx(1.0)
+    # the same transform as the registration module's closed-form step
+    b = transform(T, a) + rng.normal(scale=0.01, size=a.shape)
+    np.testing.assert_allclose(_kabsch(a, b), closed_form_step(a, b, None), atol=1e-10)
 
 
 def test_coarse_to_fine_icp_converges_from_a_coarse_view_match(rng):

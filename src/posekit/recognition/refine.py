@@ -23,21 +23,13 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-__all__ = ["StageResult", "kabsch", "refine_point_to_point"]
-
-
-def kabsch(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``(4, 4)`` rigid transform minimising ``Σ |T a_i − b_i|²`` over ``(N, 3)`` pairs."""
-    R, t = _kabsch_rt(a, b)
-    T = np.eye(4)
-    T[:3, :3] = R
-    T[:3, 3] = t
-    return T
+__all__ = ["StageResult", "refine_point_to_point"]
 
 
 def _kabsch_rt(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Rotation ``(3, 3)`` and translation ``(3,)`` of :func:`kabsch` (no 4 × 4 assembled: the
-    ICP loop calls it thousands of times per scene)."""
+    """Rotation ``(3, 3)`` and translation ``(3,)`` minimising ``Σ |R a_i + t − b_i|²`` over
+    ``(N, 3)`` pairs: :func:`posekit.registration.minimize.closed_form_step` without weights,
+    centred copies or a 4 × 4 result (the ICP loop calls it thousands of times per scene)."""
     n = len(a)
     ca, cb = a.sum(axis=0) / n, b.sum(axis=0) / n
     H = a.T @ b - n * np.outer(ca, cb)
