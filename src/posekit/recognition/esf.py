@@ -25,6 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from posekit.errors import DataError, DependencyError
+from posekit.recognition.filters import finite_rows
 from posekit.util.optional import require
 
 __all__ = ["ESF_SIZE", "esf", "line_counts"]
@@ -138,7 +139,7 @@ def esf(points: np.ndarray, *, n_samples: int = 20000, rng: np.random.Generator 
     pts = np.asarray(points, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 3:
         raise DataError(f"esf needs (N, 3) points, got {pts.shape}")
-    pts = pts[np.isfinite(pts).all(axis=1)]
+    pts = pts[finite_rows(pts)]
     if len(pts) < 3:
         raise DataError(f"esf needs at least 3 finite points, got {len(pts)}")
     rng = rng if rng is not None else np.random.default_rng(0)

@@ -94,7 +94,7 @@ def pass_through(points: np.ndarray, axis: str, minimum: float = -np.inf, maximu
     v = pts[:, "xyz".index(axis)]
     inside = (v >= minimum) & (v <= maximum)
     keep = ~inside if negative else inside
-    keep &= np.isfinite(pts).all(axis=1)
+    keep &= finite_rows(pts)
     return np.flatnonzero(keep)
 
 
@@ -106,7 +106,7 @@ def radius_outlier_removal(points: np.ndarray, radius: float, min_neighbors: int
     pts = _points(points)
     if not radius > 0:
         raise ConfigError(f"radius outlier removal needs radius > 0, got {radius}")
-    finite = np.isfinite(pts).all(axis=1)
+    finite = finite_rows(pts)
     idx = np.flatnonzero(finite)
     if len(idx) == 0:
         return idx
@@ -123,7 +123,7 @@ def statistical_outlier_removal(points: np.ndarray, mean_k: int, std_mul: float,
     pts = _points(points)
     if mean_k < 1:
         raise ConfigError(f"statistical outlier removal needs mean_k >= 1, got {mean_k}")
-    finite = np.isfinite(pts).all(axis=1)
+    finite = finite_rows(pts)
     idx = np.flatnonzero(finite)
     if len(idx) <= mean_k:
         return idx
