@@ -24,6 +24,9 @@ For intel.clf.bz2, fr079.clf.bz2 and mit-csail.clf.bz2:
   disagrees, placed by GMapping and by the SLAM (:mod:`posekit.slam.closure_evidence`);
 * the results folder with the maps under ``bench/out/slam/<log>/``.
 
+The scores come from :func:`posekit.batch.slam_tasks.score_slam`, the same as ``posekit slam
+--reference`` and ``posekit eval-slam`` print.
+
 Run::
 
     OMP_NUM_THREADS=1 taskset -c 0 .venv/bin/python -m bench.slam
@@ -38,16 +41,12 @@ import os
 import resource
 import time
 
-import numpy as np
-
 from bench.harness import OUT_DIR, BenchTable, data_file
-from posekit.eval.trajectory_metrics import relation_error
+from posekit.batch.slam_tasks import score_slam
 from posekit.io.carmen import read_carmen
 from posekit.odometry import odometry_inputs
 from posekit.results import ResultsDir
 from posekit.slam import SlamConfig, run_slam
-from posekit.slam.closure_evidence import plot_closure_checks
-from posekit.slam.evaluate import closure_truth, icp_verified_relations, reference_from_corrected
 from posekit.slam.report import write_results
 
 LOGS = {"intel": ("intel.clf.bz2", "intel", (0.031, 0.026)),
@@ -82,28 +81,14 @@ def main() -> int:
         result = run_slam(inputs, cfg)
         slam_s, slam_cpu = time.perf_counter() - t1, time.process_time() - c1
         load1 = os.getloadavg()[0]
-        corrected = read_carmen(data_file(f"laser/radish_corrected/{radish}-corrected.log.gz"))
-        ref = reference_from_corrected(inputs.scans, inputs.times, corrected, window=20.0)
-        rel = relation_error(result.trajectory(), ref.relations, max_difference=1e-6, missing="skip")
-        odo = type(result)(result.times, result.odometry_xytheta, result.odometry_xytheta, result.keyframes, None,
-                           result.accepted, [], {}, [], {})
-        rel_odo = relation_error(odo.trajectory(), ref.relations, max_difference=1e-6, missing="skip")
-        closures = closure_truth(result, ref, scans=inputs.scans)
-        verified = icp_verified_relations(ref, inputs.scans)
-        rel_v = relation_error(result.trajectory(), verified.relations, max_difference=1e-6, missing="skip")
         results = ResultsDir.create(OUT_DIR / "slam", name, stamp="run")
         results.write_config(cfg)
+        ev = score_slam(inputs, result, data_file(f"laser/radish_corrected/{radish}-corrected.log.gz"),
+                        closures_figure=results.file("closures_off_reference.png"))
+        closures, verified = ev["closures"], ev["verified_relations"]
         t2 = time.perf_counter()
         metrics = write_results(results, result, inputs.scans, cfg, title=f"{raw_name}: {len(inputs)} scans",
-                                extra_metrics={"evaluation": {"trans_mean": rel.translation.mean,
-                                                              "trans_std": rel.translation.std,
-                                                              "relations": len(rel.used), "closures": closures,
-                                                              "verified_trans_mean": rel_v.translation.mean,
-                                                              "verified_trans_std": rel_v.translation.std,
-                                                              "verified_relations": verified.summary()}})
-        off = closures["wrong"] + closures["disputed"]
-        if off:
-            plot_closure_checks(result, ref, inputs.scans, off, results.file("closures_off_reference.png"))
+                                extra_metrics={"evaluation": ev})
         results.finish("complete")
         write_s = time.perf_counter() - t2
         peak_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
@@ -112,13 +97,11 @@ def main() -> int:
             target_s=90.0 if name == "intel" and not args.limit else None,
             read_s=read_s, read_cpu_s=read_cpu, slam_wall_s=slam_s, slam_cpu_s=slam_cpu,
             total_cpu_s=read_cpu + slam_cpu, write_results_s=write_s, load_1min_before=load0, load_1min_after=load1,
-            peak_rss_mib=peak_mib, keyframes=len(result.keyframes), relations=len(rel.used),
-            kummerle_trans_mean=rel.translation.mean, kummerle_trans_std=rel.translation.std,
-            kummerle_rot_mean_deg=float(np.degrees(rel.rotation.mean)),
-            kummerle_rot_std_deg=float(np.degrees(rel.rotation.std)),
-            odometry_trans_mean=rel_odo.translation.mean, odometry_trans_std=rel_odo.translation.std,
-            verified_trans_mean=rel_v.translation.mean, verified_trans_std=rel_v.translation.std,
-            verified_relations=verified.summary(),
+            peak_rss_mib=peak_mib, keyframes=len(result.keyframes), relations=ev["relations"],
+            kummerle_trans_mean=ev["trans_mean"], kummerle_trans_std=ev["trans_std"],
+            kummerle_rot_mean_deg=ev["rot_mean_deg"], kummerle_rot_std_deg=ev["rot_std_deg"],
+            verified_trans_mean=ev["verified_trans_mean"], verified_trans_std=ev["verified_trans_std"],
+            verified_relations=verified,
             published_graph_mapping=published, closures_in_graph=closures["accepted"],
             closures_correct=closures["accepted_correct"], precision=closures["precision"],
             precision_adjudicated=closures["precision_adjudicated"], reference_disputed=len(closures["disputed"]),
@@ -127,9 +110,9 @@ def main() -> int:
             wrong_closures=closures["wrong"], timings=result.timings, icp_engine=cfg.odometry.icp.engine,
             local_check_uninformative=result.counts.get("local_check_uninformative", 0), map=str(results.file("map.png")))
         row["cpu_passed"] = bool(name != "intel" or args.limit or read_cpu + slam_cpu <= 90.0)
-        print(f"{name}: {rel.translation.mean:.3f} ± {rel.translation.std:.3f} m (published {published}), "
-              f"ICP-verified relations {rel_v.translation.mean:.3f} ± {rel_v.translation.std:.3f} m "
-              f"({len(rel_v.used)}; GMapping's shift {verified.summary()['reference_shift_xy_mean']:.3f} m), "
+        print(f"{name}: {ev['trans_mean']:.3f} ± {ev['trans_std']:.3f} m (published {published}), "
+              f"ICP-verified relations {ev['verified_trans_mean']:.3f} ± {ev['verified_trans_std']:.3f} m "
+              f"({verified['kept']}; GMapping's shift {verified['reference_shift_xy_mean']:.3f} m), "
               f"precision {closures['precision']} (adjudicated {closures['precision_adjudicated']}, "
               f"{len(closures['disputed'])} disputed, {len(closures['wrong'])} wrong), recall {closures['recall']:.3f}, slam cpu {slam_cpu:.1f} s "
               f"wall {slam_s:.1f} s, load {load0:.1f}->{load1:.1f}, peak {peak_mib:.0f} MiB, "

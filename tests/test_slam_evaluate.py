@@ -178,3 +178,17 @@ def test_pair_icp_judges_a_closure_where_the_keyframe_scans_pin_the_pose(intel):
     faked = replace(result, attempts=[fake if b is a else b for b in result.attempts])
     v = pair_verdict(faked, inputs.scans, a.candidate, a.new, xytheta_from_se2(a.T_candidate_new), **kw)
     assert not v["reference_disputed"], v
+
+
+def test_score_slam_reports_verified_relations_and_draws_only_closures_off_the_reference(intel, tmp_path):
+    from conftest import data_path
+
+    from posekit.batch.slam_tasks import score_slam
+
+    inputs, _, _, result = intel
+    ev = score_slam(inputs, result, data_path("laser/radish_corrected/intel-corrected.log.gz"),
+                    closures_figure=tmp_path / "closures.png")
+    assert ev["verified_relations"]["kept"] >= 60 and ev["verified_trans_mean"] < 0.015, ev["verified_relations"]
+    assert ev["verified_trans_mean"] < 0.3 * ev["trans_mean"]
+    # every closure of this prefix agrees with the reference: no figure to draw
+    assert ev["closures"]["precision"] == 1.0 and not (tmp_path / "closures.png").exists()

@@ -27,21 +27,36 @@ def parse_log_spec(spec: str) -> tuple[Path, Path | None]:
     return Path(log), (Path(ref) if ref else None)
 
 
-def score_slam(inputs, result, reference: str | os.PathLike[str], *, window: float = 20.0) -> dict[str, Any]:
-    """Kümmerle relation error and loop-closure precision/recall of ``result`` against the
-    GMapping-corrected log ``reference`` (see :mod:`posekit.slam.evaluate`)."""
+def score_slam(inputs, result, reference: str | os.PathLike[str], *, window: float = 20.0,
+               closures_figure: str | os.PathLike[str] | None = None) -> dict[str, Any]:
+    """Kümmerle relation error of ``result`` against the relations of the GMapping-corrected
+    log ``reference`` and against their ICP-verified subset, and the loop closures'
+    precision/recall (see :mod:`posekit.slam.evaluate`).  With ``closures_figure``, the raw
+    scans around every closure that disagrees with the reference are drawn there
+    (:func:`posekit.slam.closure_evidence.plot_closure_checks`; nothing is written when none does)."""
     from posekit.eval.trajectory_metrics import relation_error
     from posekit.io.carmen import read_carmen
-    from posekit.slam.evaluate import closure_truth, reference_from_corrected
+    from posekit.slam.closure_evidence import plot_closure_checks
+    from posekit.slam.evaluate import closure_truth, icp_verified_relations, reference_from_corrected
 
     n = len(result.times)
     ref = reference_from_corrected(inputs.scans[:n], inputs.times[:n], read_carmen(reference), window=window)
-    r = relation_error(result.trajectory(), ref.relations, max_difference=1e-6, missing="skip")
-    return {"reference": str(reference), "relations": len(r.used), "window_s": window,
-            "matched_reference_keyframes": len(ref.raw_index),
-            "trans_mean": r.translation.mean, "trans_std": r.translation.std,
-            "rot_mean_deg": float(np.degrees(r.rotation.mean)), "rot_std_deg": float(np.degrees(r.rotation.std)),
-            "closures": closure_truth(result, ref, scans=inputs.scans)}
+    trajectory = result.trajectory()
+    r = relation_error(trajectory, ref.relations, max_difference=1e-6, missing="skip")
+    verified = icp_verified_relations(ref, inputs.scans)
+    closures = closure_truth(result, ref, scans=inputs.scans)
+    out = {"reference": str(reference), "relations": len(r.used), "window_s": window,
+           "matched_reference_keyframes": len(ref.raw_index),
+           "trans_mean": r.translation.mean, "trans_std": r.translation.std,
+           "rot_mean_deg": float(np.degrees(r.rotation.mean)), "rot_std_deg": float(np.degrees(r.rotation.std)),
+           "verified_relations": verified.summary(), "closures": closures}
+    if verified.relations:
+        rv = relation_error(trajectory, verified.relations, max_difference=1e-6, missing="skip")
+        out.update({"verified_trans_mean": rv.translation.mean, "verified_trans_std": rv.translation.std})
+    off = closures["wrong"] + closures["disputed"]
+    if closures_figure is not None and off:
+        plot_closure_checks(result, ref, inputs.scans, off, closures_figure)
+    return out
 
 
 def eval_slam_task(log: str, reference: str | None, config: dict[str, Any], odometry: str = "auto",

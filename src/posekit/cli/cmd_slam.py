@@ -84,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
     if "truncated last line" in skipped:
         result.messages.append(f"{args.log} ends inside its last line: that line was dropped")
     if args.reference is not None and not interrupted:
-        extra["evaluation"] = _evaluate(args, inputs, result)
+        extra["evaluation"] = _evaluate(args, inputs, result, results.file("closures_off_reference.png"))
     scans = inputs.scans[: len(result.times)]
     with progress_bar(args, "map") as bar:
         metrics = write_results(results, result, scans, cfg, title=f"{args.log.name}: {len(result.times)} scans",
@@ -98,15 +98,17 @@ def run(args: argparse.Namespace) -> int:
         out.print(f"[yellow]note:[/] {msg}")
     if "evaluation" in extra:
         e = extra["evaluation"]
+        verified = (f" ({e['verified_trans_mean']:.3f} ± {e['verified_trans_std']:.3f} m over the "
+                    f"{e['verified_relations']['kept']} ICP-verified ones)" if "verified_trans_mean" in e else "")
         out.print(f"Kümmerle relation error: {e['trans_mean']:.3f} ± {e['trans_std']:.3f} m, "
-                  f"{e['rot_mean_deg']:.2f} ± {e['rot_std_deg']:.2f} deg over {e['relations']} relations; "
+                  f"{e['rot_mean_deg']:.2f} ± {e['rot_std_deg']:.2f} deg over {e['relations']} relations{verified}; "
                   f"loop closures precision {e['closures']['precision']} (adjudicated "
                   f"{e['closures']['precision_adjudicated']}), recall {e['closures']['recall']}")
     out.print(f"results: {results.path}")
     return 130 if interrupted else 0
 
 
-def _evaluate(args, inputs, result) -> dict:
+def _evaluate(args, inputs, result, figure) -> dict:
     from posekit.batch.slam_tasks import score_slam
 
-    return score_slam(inputs, result, args.reference, window=args.window)
+    return score_slam(inputs, result, args.reference, window=args.window, closures_figure=figure)
