@@ -87,6 +87,18 @@ def _threshold(kind, dist, keep, reach, max_distance, trim_fraction, median_fact
 
 
 @njit(cache=True)
+def _left_multiply_se2(T, cs, sn, tx, ty):
+    """``[[cs, -sn, tx], [sn, cs, ty], [0, 0, 1]] @ T`` for a (3, 3) SE(2) matrix ``T``."""
+    Tn = np.empty((3, 3))
+    for col in range(3):
+        u, v, z = T[0, col], T[1, col], T[2, col]
+        Tn[0, col] = cs * u - sn * v + tx * z
+        Tn[1, col] = sn * u + cs * v + ty * z
+        Tn[2, col] = z
+    return Tn
+
+
+@njit(cache=True)
 def icp_loop_2d(src, T0, first, L2, order, ox, oy, size, stride0, hi0, hi1, tp, tn, usable,
                 metric_line, reach, rej_kind, plain_rejection, rej_params, w_kind, k_kind, kscale,
                 max_iterations, ttol, rtol, rel_cost_tol, max_oscillation, min_pairs, cycle_tol,
@@ -179,13 +191,7 @@ def icp_loop_2d(src, T0, first, L2, order, ox, oy, size, stride0, hi0, hi1, tp, 
                 code = STOP_NONFINITE
                 break
             cs, sn = math.cos(dth), math.sin(dth)
-            Tn = np.empty((3, 3))
-            for col in range(3):
-                u, v, z = T[0, col], T[1, col], T[2, col]
-                Tn[0, col] = cs * u - sn * v + dx * z
-                Tn[1, col] = sn * u + cs * v + dy * z
-                Tn[2, col] = z
-            T = Tn
+            T = _left_multiply_se2(T, cs, sn, dx, dy)
             dt = math.hypot(dx, dy)
             dr = abs(dth)
         else:
@@ -227,13 +233,7 @@ def icp_loop_2d(src, T0, first, L2, order, ox, oy, size, stride0, hi0, hi1, tp, 
             cs, sn = math.cos(th_), math.sin(th_)
             sx_ = cqx - (cs * cpx - sn * cpy)
             sy_ = cqy - (sn * cpx + cs * cpy)
-            Tn = np.empty((3, 3))
-            for col in range(3):
-                u, v, z = T[0, col], T[1, col], T[2, col]
-                Tn[0, col] = cs * u - sn * v + sx_ * z
-                Tn[1, col] = sn * u + cs * v + sy_ * z
-                Tn[2, col] = z
-            T = Tn
+            T = _left_multiply_se2(T, cs, sn, sx_, sy_)
             dt = math.hypot(sx_, sy_)
             dr = math.acos(min(1.0, max(-1.0, (cs + cs) / 2.0)))
         # step 7: stop rules
