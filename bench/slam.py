@@ -1,37 +1,26 @@
-"""Full 2D SLAM on the real CARMEN logs (issue 5): accuracy, loop closures, speed, memory, maps.
+"""Full 2D SLAM on the real logs, scored on the field's ground truth (issue 16).
 
-For intel.clf.bz2, fr079.clf.bz2 and mit-csail.clf.bz2:
+Headline: for every shared log with Kümmerle et al. (2009) ground-truth relations
+(``laser/relations/{intel,fr079,mit-csail}.relations``), ``posekit.slam.run_slam`` with the
+default :class:`~posekit.slam.SlamConfig` -- one setting for every log -- over the whole log, the
+robot (``base_link``) trajectory scored on every relation
+(:func:`posekit.batch.slam_tasks.score_kummerle`): mean ± std of translation (m) and rotation
+(°), local (≤ 20 s) and revisit (> 20 s) relations, the share above 0.5 m, next to the published
+figures of Kümmerle et al. (2009) (scan matching / GMapping / graph mapping).
 
-* ``posekit.slam.run_slam`` with the default :class:`~posekit.slam.SlamConfig` over the whole log;
-  wall time and process CPU time (run it with ``OMP_NUM_THREADS=1 taskset -c 0`` for one core),
-  peak RSS, and the 1-minute load average before and after (the machine is shared);
-* Kümmerle et al. (2009) relation error against relations drawn from the GMapping-corrected
-  Radish poses (:mod:`posekit.slam.evaluate`: keyframes matched to raw scans by identical
-  ranges; every pair of matched keyframes within 20 s), next to the published graph-mapping
-  figures (Intel 0.031 ± 0.026 m, FR79 0.056 ± 0.042 m, CSAIL 0.004 ± 0.009 m), which used
-  hand-verified relations -- the comparison is indicative;
-* the same metric on ICP-verified relations (:func:`posekit.slam.evaluate.icp_verified_relations`:
-  a seeded sample of 4000 of those relations re-measured by ICP of the two raw scans and kept
-  only where ICP converges tightly near GMapping's pose, and to the same pose from two starts
-  0.1 m / 0.03 rad away -- closer to Kümmerle's scan-matched, hand-checked relations), with
-  GMapping's own mean shift from ICP there (the reference noise);
-* loop closures: precision (a closure kept by the back-end is correct when it agrees with the
-  reference relative pose within 0.3 m / 0.05 rad), precision after adjudication (closures the
-  raw scans show to be right where the reference is off, see
-  :func:`posekit.slam.evaluate.closure_truth`) and recall (keyframes with a correct closure /
-  keyframes that revisit a place), the percentiles of the closures' disagreement with the
-  reference, and ``closures_off_reference.png``: the raw scans around every closure that
-  disagrees, placed by GMapping and by the SLAM (:mod:`posekit.slam.closure_evidence`);
-* the results folder with the maps under ``bench/out/slam/<log>/``.
+Smoke runs (no reference): ``loop5.log`` and ``mines_hokuyo/test_lab2.dat`` -- keyframes, closures,
+scans the front end could not match, map size.
 
-The scores come from :func:`posekit.batch.slam_tasks.score_slam`, the same as ``posekit slam
---reference`` and ``posekit eval-slam`` print.
-
-Run::
+Each log runs in a fresh process, so ``peak_rss_mib`` is that log's own peak (goal ≤ 500 MB);
+CPU time is the process's (goal: intel ≤ 60 s for its 45 minutes); run it on one core::
 
     OMP_NUM_THREADS=1 taskset -c 0 .venv/bin/python -m bench.slam
     .venv/bin/python -m bench.slam --logs intel --limit 3000
-    .venv/bin/python -m bench.slam --icp-engine numpy   # front end on the numpy ICP engine
+    .venv/bin/python -m bench.slam --gmapping     # also the GMapping-relation diagnostics
+
+``--gmapping`` adds the diagnostics of earlier waves (relations drawn from GMapping's corrected
+poses, their ICP-verified subset, closure precision against GMapping): constructed references,
+never the headline.  Results folders with the maps: ``bench/out/slam/<log>/``.
 """
 
 from __future__ import annotations
@@ -40,84 +29,115 @@ import argparse
 import os
 import resource
 import time
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
 
 from bench.harness import OUT_DIR, BenchTable, data_file
-from posekit.batch.slam_tasks import score_slam
-from posekit.io.carmen import read_carmen
-from posekit.odometry import odometry_inputs
-from posekit.results import ResultsDir
-from posekit.slam import SlamConfig, run_slam
-from posekit.slam.report import write_results
 
-LOGS = {"intel": ("intel.clf.bz2", "intel", (0.031, 0.026)),
-        "fr079": ("fr079.clf.bz2", "freiburg-079", (0.056, 0.042)),
-        "mit-csail": ("mit-csail.clf.bz2", "csail", (0.004, 0.009))}
+# log -> (file, relations file, GMapping-corrected name, published (scan matching, GMapping, graph mapping) mean ± std)
+LOGS = {
+    "intel": ("intel.clf.bz2", "intel.relations", "intel", ((0.220, 0.296), (0.070, 0.083), (0.031, 0.026))),
+    "fr079": ("fr079.clf.bz2", "fr079.relations", "freiburg-079", ((0.258, 0.427), (0.061, 0.044), (0.056, 0.042))),
+    "mit-csail": ("mit-csail.clf.bz2", "mit-csail.relations", "csail",
+                  ((0.106, 0.325), (0.049, 0.049), (0.004, 0.009))),
+}
+SMOKE = {"loop5": "loop5.log", "mines-test_lab2": "mines_hokuyo/test_lab2.dat"}
+TARGET_CPU_S = {"intel": 60.0}
+PEAK_MIB = 500.0
 
 
-def main() -> int:
+def _run_log(name: str, limit: int | None, gmapping: bool) -> dict:
+    """One log in this (fresh) process: SLAM, scores, results folder; returns the row's fields."""
+    from posekit.batch.slam_tasks import score_kummerle, score_slam
+    from posekit.odometry.log_inputs import read_odometry_inputs
+    from posekit.results import ResultsDir
+    from posekit.slam import SlamConfig, run_slam
+    from posekit.slam.report import write_results
+
+    path = data_file(f"laser/{LOGS[name][0]}" if name in LOGS else f"laser/{SMOKE[name]}")
+    load0 = os.getloadavg()[0]
+    t0, c0 = time.perf_counter(), time.process_time()
+    _, _, inputs = read_odometry_inputs(path, limit=limit)
+    read_s, read_cpu = time.perf_counter() - t0, time.process_time() - c0
+    cfg = SlamConfig()
+    t1, c1 = time.perf_counter(), time.process_time()
+    result = run_slam(inputs, cfg)
+    slam_s, slam_cpu = time.perf_counter() - t1, time.process_time() - c1
+    load1 = os.getloadavg()[0]
+    results = ResultsDir.create(OUT_DIR / "slam", name, stamp="run")
+    results.write_config(cfg)
+    extra: dict = {}
+    if gmapping and name in LOGS:
+        extra["evaluation"] = score_slam(inputs, result, data_file(f"laser/radish_corrected/{LOGS[name][2]}-corrected.log.gz"),
+                                         closures_figure=results.file("closures_off_reference.png"))
+    relations = data_file(f"laser/relations/{LOGS[name][1]}") if name in LOGS else None
+    metrics = write_results(results, result, inputs.scans, cfg, title=f"{path.name}: {len(inputs)} scans",
+                            extra_metrics=extra, relations=relations)
+    results.finish("complete")
+    status = result.counts.get("odometry_status", {})
+    row = {"scans": len(inputs), "read_cpu_s": read_cpu, "slam_wall_s": slam_s, "slam_cpu_s": slam_cpu,
+           "total_cpu_s": read_cpu + slam_cpu, "read_s": read_s, "load_1min_before": load0, "load_1min_after": load1,
+           "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+           "keyframes": len(result.keyframes), "closures_in_graph": len(result.loop_closures),
+           "closures_confirmed": result.counts.get("closures_confirmed", 0),
+           "closures_unconfirmed": result.counts.get("closures_unconfirmed", 0),
+           "scans_unmatched": int(sum(v for k, v in status.items() if k not in ("first", "matched"))),
+           "odometry_status": status, "timings": result.timings, "map": str(results.file("map.png"))}
+    if "kummerle" in metrics:
+        row["kummerle"] = metrics["kummerle"]
+    if "evaluation" in metrics:
+        ev = metrics["evaluation"]
+        row["gmapping_diagnostic"] = {"trans_mean": ev["trans_mean"], "verified_trans_mean": ev.get("verified_trans_mean"),
+                                      "precision": ev["closures"]["precision"], "recall": ev["closures"]["recall"]}
+    return row
+
+
+def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--logs", default="intel,fr079,mit-csail")
+    parser.add_argument("--logs", default=",".join([*LOGS, *SMOKE]),
+                        help=f"comma-separated, of {', '.join([*LOGS, *SMOKE])}")
     parser.add_argument("--limit", type=int, default=None, help="first N scans only (quick runs)")
-    parser.add_argument("--icp-engine", choices=("auto", "numba", "numpy"), default=None,
-                        help="ICP engine of the front end (default: the registration default)")
-    args = parser.parse_args()
-    table = BenchTable("slam" + (f"_{args.icp_engine}" if args.icp_engine else ""),
-                       description="full 2D SLAM on real logs vs GMapping-corrected relations")
-    for name in args.logs.split(","):
-        raw_name, radish, published = LOGS[name]
-        load0 = os.getloadavg()[0]
-        t0, c0 = time.perf_counter(), time.process_time()
-        raw = read_carmen(data_file(f"laser/{raw_name}"))
-        inputs = odometry_inputs(raw)
-        if args.limit:
-            inputs = inputs.subset(0, args.limit)
-        read_s, read_cpu = time.perf_counter() - t0, time.process_time() - c0
-        cfg = SlamConfig()
-        if args.icp_engine:
-            from dataclasses import replace
-
-            cfg = replace(cfg, odometry=replace(cfg.odometry, icp=replace(cfg.odometry.icp, engine=args.icp_engine)))
-        t1, c1 = time.perf_counter(), time.process_time()
-        result = run_slam(inputs, cfg)
-        slam_s, slam_cpu = time.perf_counter() - t1, time.process_time() - c1
-        load1 = os.getloadavg()[0]
-        results = ResultsDir.create(OUT_DIR / "slam", name, stamp="run")
-        results.write_config(cfg)
-        ev = score_slam(inputs, result, data_file(f"laser/radish_corrected/{radish}-corrected.log.gz"),
-                        closures_figure=results.file("closures_off_reference.png"))
-        closures, verified = ev["closures"], ev["verified_relations"]
-        t2 = time.perf_counter()
-        metrics = write_results(results, result, inputs.scans, cfg, title=f"{raw_name}: {len(inputs)} scans",
-                                extra_metrics={"evaluation": ev})
-        results.finish("complete")
-        write_s = time.perf_counter() - t2
-        peak_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-        row = table.add(
-            f"{name} {len(inputs)} scans", "posekit slam", {"median_s": read_s + slam_s, "runs": 1},
-            target_s=90.0 if name == "intel" and not args.limit else None,
-            read_s=read_s, read_cpu_s=read_cpu, slam_wall_s=slam_s, slam_cpu_s=slam_cpu,
-            total_cpu_s=read_cpu + slam_cpu, write_results_s=write_s, load_1min_before=load0, load_1min_after=load1,
-            peak_rss_mib=peak_mib, keyframes=len(result.keyframes), relations=ev["relations"],
-            kummerle_trans_mean=ev["trans_mean"], kummerle_trans_std=ev["trans_std"],
-            kummerle_rot_mean_deg=ev["rot_mean_deg"], kummerle_rot_std_deg=ev["rot_std_deg"],
-            verified_trans_mean=ev["verified_trans_mean"], verified_trans_std=ev["verified_trans_std"],
-            verified_relations=verified,
-            published_graph_mapping=published, closures_in_graph=closures["accepted"],
-            closures_correct=closures["accepted_correct"], precision=closures["precision"],
-            precision_adjudicated=closures["precision_adjudicated"], reference_disputed=len(closures["disputed"]),
-            recall=closures["recall"], revisit_keyframes=closures["revisit_keyframes"],
-            closure_error_percentiles=closures["error_percentiles"],
-            wrong_closures=closures["wrong"], timings=result.timings, icp_engine=cfg.odometry.icp.engine,
-            local_check_uninformative=result.counts.get("local_check_uninformative", 0), map=str(results.file("map.png")))
-        row["cpu_passed"] = bool(name != "intel" or args.limit or read_cpu + slam_cpu <= 90.0)
-        print(f"{name}: {ev['trans_mean']:.3f} ± {ev['trans_std']:.3f} m (published {published}), "
-              f"ICP-verified relations {ev['verified_trans_mean']:.3f} ± {ev['verified_trans_std']:.3f} m "
-              f"({verified['kept']}; GMapping's shift {verified['reference_shift_xy_mean']:.3f} m), "
-              f"precision {closures['precision']} (adjudicated {closures['precision_adjudicated']}, "
-              f"{len(closures['disputed'])} disputed, {len(closures['wrong'])} wrong), recall {closures['recall']:.3f}, slam cpu {slam_cpu:.1f} s "
-              f"wall {slam_s:.1f} s, load {load0:.1f}->{load1:.1f}, peak {peak_mib:.0f} MiB, "
-              f"metrics {metrics['closures_in_graph']} closures", flush=True)
+    parser.add_argument("--gmapping", action="store_true", help="also the GMapping-relation diagnostics")
+    args = parser.parse_args(argv)
+    names = [n for n in args.logs.split(",") if n]
+    unknown = [n for n in names if n not in LOGS and n not in SMOKE]
+    if unknown:
+        parser.error(f"unknown log(s) {unknown}")
+    table = BenchTable("slam", description="2D SLAM on real logs, Kümmerle ground-truth relations (robot frame)")
+    lines = []
+    for name in names:
+        with ProcessPoolExecutor(max_workers=1, mp_context=get_context("spawn")) as pool:  # per-log peak RSS
+            row = pool.submit(_run_log, name, args.limit, args.gmapping).result()
+        k = row.get("kummerle")
+        fields = {**row}
+        if k is not None:
+            pub = LOGS[name][3]
+            fields.update(relations=k["relations"], trans_mean_m=k["all"]["trans_mean_m"],
+                          trans_std_m=k["all"]["trans_std_m"], rot_mean_deg=k["all"]["rot_mean_deg"],
+                          local_trans_mean_m=(k["local"] or {}).get("trans_mean_m"),
+                          revisit_trans_mean_m=(k["revisit"] or {}).get("trans_mean_m"),
+                          local_count=(k["local"] or {}).get("count"), revisit_count=(k["revisit"] or {}).get("count"),
+                          over_0_5_m=k["over_threshold"], share_over_0_5=k["all"]["share_over"],
+                          published_scan_matching=pub[0], published_gmapping=pub[1], published_graph_mapping=pub[2])
+            fields.pop("kummerle")
+            lines.append(f"| {name} | {k['all']['trans_mean_m']:.3f} ± {k['all']['trans_std_m']:.3f} | "
+                         f"{pub[2][0]:.3f} ± {pub[2][1]:.3f} / {pub[1][0]:.3f} ± {pub[1][1]:.3f} | "
+                         f"{fields['local_trans_mean_m']:.3f} ({fields['local_count']}) | "
+                         f"{fields['revisit_trans_mean_m']:.3f} ({fields['revisit_count']}) | "
+                         f"{100 * k['all']['share_over']:.1f} % | {row['total_cpu_s']:.1f} s | {row['peak_rss_mib']:.0f} MiB |")
+        else:
+            lines.append(f"| {name} (smoke) | {row['keyframes']} keyframes, {row['closures_in_graph']} closures, "
+                         f"{row['scans_unmatched']} of {row['scans']} scans unmatched | — | — | — | — | "
+                         f"{row['total_cpu_s']:.1f} s | {row['peak_rss_mib']:.0f} MiB |")
+        target = TARGET_CPU_S.get(name) if not args.limit else None
+        out = table.add(f"{name} {row['scans']} scans", "posekit slam", {"median_s": row["total_cpu_s"], "runs": 1},
+                        target_s=target, **fields)
+        out["memory_passed"] = bool(row["peak_rss_mib"] <= PEAK_MIB)
+        print(lines[-1], flush=True)
     table.finish()
+    print("\n| log | posekit slam (m) | published graph mapping / GMapping (m) | local ≤ 20 s (m) | "
+          "revisit > 20 s (m) | > 0.5 m | CPU | peak RSS |\n|---|---|---|---|---|---|---|---|")
+    print("\n".join(lines))
     return 0
 
 

@@ -35,8 +35,13 @@ def test_results_folder_on_other_formats(shared_data, tmp_path, name, limit):
         assert (out / f).exists(), f
     kf = np.loadtxt(out / "keyframes.csv", delimiter=",", skiprows=1, ndmin=2)
     assert len(kf) == m["keyframes"]
-    # a keyframe's pose in keyframes.csv is the trajectory's pose at that scan
-    np.testing.assert_allclose(kf[:, 3:5], traj.positions[kf[:, 1].astype(int), :2], atol=1e-5)
+    # a keyframe's pose in keyframes.csv is the laser trajectory's pose at that scan
+    laser = read_tum(out / "trajectory_laser.tum")
+    np.testing.assert_allclose(kf[:, 3:5], laser.positions[kf[:, 1].astype(int), :2], atol=1e-5)
+    # trajectory.tum is the robot's base frame: the Mines laser sits 0.145 m ahead of the axle
+    mount = 0.145 if "mines" in name else 0.0
+    heading = laser.poses[:, :2, 0]  # laser x axis in the world (the mount has no yaw)
+    np.testing.assert_allclose(traj.positions[:, :2], laser.positions[:, :2] - mount * heading, atol=1e-5)
 
 
 def test_truncated_log_is_reported(shared_data, tmp_path):

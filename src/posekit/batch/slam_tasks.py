@@ -16,7 +16,33 @@ from posekit.geometry.se2 import xytheta_from_se2
 from posekit.odometry.log_inputs import read_odometry_inputs
 from posekit.slam import SlamConfig, run_slam
 
-__all__ = ["eval_slam_task", "parse_log_spec", "score_slam", "summarize"]
+__all__ = ["eval_slam_task", "is_relations_file", "parse_log_spec", "score_kummerle", "score_slam", "summarize"]
+
+
+def is_relations_file(path: str | os.PathLike[str]) -> bool:
+    """True for a Kümmerle ``.relations`` file (by name, ``.relations[.gz|.bz2]``), False for a
+    GMapping-corrected log."""
+    name = Path(path).name.lower()
+    for ext in (".gz", ".bz2"):
+        name = name.removesuffix(ext)
+    return name.endswith(".relations")
+
+
+def score_kummerle(result, relations: str | os.PathLike[str], *, window: float = 20.0,
+                   figure: str | os.PathLike[str] | None = None, grid=None, title: str = "") -> dict[str, Any]:
+    """The field's reference score of a SLAM result: the Kümmerle et al. (2009) relations of
+    ``relations`` against the robot (``base``) trajectory, all / local (≤ ``window`` s) /
+    revisit, the share above 0.5 m and the worst relations
+    (:func:`posekit.eval.relation_score.score_relations`); with ``figure``, the worst relations
+    drawn on the map (``grid``, optional) there."""
+    from posekit.eval.relation_score import plot_worst_relations, score_relations
+    from posekit.io.relations import read_relations
+
+    trajectory = result.trajectory("base")
+    score = score_relations(trajectory, read_relations(relations), window=window)
+    if figure is not None:
+        plot_worst_relations(figure, trajectory, score, title=title or Path(relations).name, grid=grid)
+    return {"relations_file": str(relations), "frame": "base", **score.summary(), "line": score.line()}
 
 
 def parse_log_spec(spec: str) -> tuple[Path, Path | None]:
@@ -69,7 +95,7 @@ def eval_slam_task(log: str, reference: str | None, config: dict[str, Any], odom
     spec, _, inputs = read_odometry_inputs(log, odometry=odometry, first=first, limit=limit)
     result = run_slam(inputs, cfg)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    traj = result.trajectory()
+    traj = result.trajectory("base")
     out: dict[str, Any] = {
         "log": log, "format": spec.name, "odometry_source": inputs.odometry_source, "scans": len(result.times),
         "keyframes": len(result.keyframes), "closures_in_graph": len(result.loop_closures),
@@ -77,7 +103,10 @@ def eval_slam_task(log: str, reference: str | None, config: dict[str, Any], odom
         "times": np.asarray(traj.timestamps, dtype=np.float64), "poses_xytheta": xytheta_from_se2(traj.poses),
     }
     if reference is not None:
-        out["evaluation"] = score_slam(inputs, result, reference, window=window)
+        if is_relations_file(reference):
+            out["kummerle"] = score_kummerle(result, reference, window=window)
+        else:
+            out["evaluation"] = score_slam(inputs, result, reference, window=window)
     return out
 
 
@@ -89,6 +118,14 @@ def summarize(values: list[dict[str, Any]]) -> dict[str, Any]:
     rows = []
     for v in values:
         row = {k: v[k] for k in ("log", "format", "odometry_source", *SUMMARY_KEYS)}
+        kr = v.get("kummerle")
+        if kr:
+            row.update({"reference": kr["relations_file"], "relations": kr["relations"],
+                        "trans_mean": kr["all"]["trans_mean_m"], "trans_std": kr["all"]["trans_std_m"],
+                        "rot_mean_deg": kr["all"]["rot_mean_deg"],
+                        "local_trans_mean": (kr["local"] or {}).get("trans_mean_m"),
+                        "revisit_trans_mean": (kr["revisit"] or {}).get("trans_mean_m"),
+                        "over_0_5_m": kr["over_threshold"]})
         ev = v.get("evaluation")
         if ev:
             row.update({"reference": ev["reference"], "relations": ev["relations"], "trans_mean": ev["trans_mean"],

@@ -9,12 +9,15 @@ from posekit.cli.batch_options import add_executor_arguments, print_failures, ru
 from posekit.cli.common import add_settings_arguments, add_subcommand, console
 
 EXAMPLES = """\
+  posekit eval-slam intel.clf.bz2=relations/intel.relations fr079.clf.bz2=relations/fr079.relations
   posekit eval-slam intel.clf.bz2=radish_corrected/intel-corrected.log.gz fr079.clf.bz2
   posekit eval-slam ../shared/data/laser/radish_corrected/*.log.gz --limit 1000 --workers 2
   posekit eval-slam logs/*.clf --executor ray --address auto --set loop.min_score=0.65
-One task per log (read, local-map odometry, loop closure, pose graph; scored with the Kümmerle
-relation metric and loop-closure precision/recall when LOG=REFERENCE names its GMapping-corrected
-log).  Writes summary.json, summary.csv and one trajectory per log (<name>.tum) to
+One task per log (read, local-map odometry, loop closure, pose graph).  LOG=FILE.relations scores
+LOG on the Kümmerle et al. (2009) ground-truth relations (all, local, revisit, share above 0.5 m:
+the headline); LOG=CORRECTED_LOG on relations drawn from GMapping's poses, with loop-closure
+precision/recall (a diagnostic).  Writes summary.json, summary.csv and one robot (base_link)
+trajectory per log (<name>.tum) to
 DIR/eval-slam/<time>/.  Finished logs are kept until the summary is written: after a failure,
 fix the input and rerun the same command with --resume.
 """
@@ -28,12 +31,15 @@ def register(subparsers) -> None:
         examples=EXAMPLES,
     )
     parser.add_argument("logs", nargs="+", metavar="LOG[=REFERENCE]",
-                        help="laser logs; LOG=REF scores LOG against the corrected log REF")
+                        help="laser logs; LOG=REF scores LOG against REF: a Kümmerle .relations file or a "
+                             "GMapping-corrected log")
     parser.add_argument("--odometry", choices=["auto", "odom", "ticks", "scan", "none"], default="auto")
     add_settings_arguments(parser, config_help="SLAM settings file", set_example="loop.min_score=0.65")
     parser.add_argument("--first", type=int, default=0, metavar="N", help="skip the first N scans of each log")
     parser.add_argument("--limit", type=int, default=None, metavar="N", help="at most N scans of each log")
-    parser.add_argument("--window", type=float, default=20.0, help="time window (s) of the reference relations")
+    parser.add_argument("--window", type=float, default=20.0,
+                        help="relations at most this far apart (s) are local, the rest revisits (and the "
+                             "window of relations drawn from a corrected log)")
     parser.add_argument("--out", type=Path, default=Path("results"), metavar="DIR", help="results root")
     add_executor_arguments(parser)
     parser.set_defaults(func=run)
@@ -100,7 +106,8 @@ def _print_table(out, summary: dict) -> None:
 
     table = Table(title="eval-slam")
     cols = [("log", "log"), ("scans", "scans"), ("keyframes", "keyframes"), ("closures", "closures_in_graph"),
-            ("trans err (m)", "trans_mean"), ("rot err (deg)", "rot_mean_deg"), ("precision", "closure_precision"),
+            ("trans err (m)", "trans_mean"), ("local (m)", "local_trans_mean"), ("revisit (m)", "revisit_trans_mean"),
+            ("> 0.5 m", "over_0_5_m"), ("rot err (deg)", "rot_mean_deg"), ("precision", "closure_precision"),
             ("recall", "closure_recall"), ("cpu (s)", "slam_cpu_s")]
     for title, _ in cols:
         table.add_column(title, justify="left" if title == "log" else "right")

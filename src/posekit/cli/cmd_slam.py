@@ -17,6 +17,7 @@ from posekit.cli.common import (
 
 EXAMPLES = """\
   posekit slam ../shared/data/laser/intel.clf.bz2
+  posekit slam intel.clf.bz2 --relations ../shared/data/laser/relations/intel.relations
   posekit slam fr079.clf.bz2 --reference ../shared/data/laser/radish_corrected/freiburg-079-corrected.log.gz
   posekit slam intel.clf.bz2 --limit 2000 --set loop.min_score=0.65 --out runs
   posekit slam exp1.dat --odometry none        # scan matching only
@@ -36,10 +37,16 @@ def register(subparsers) -> None:
     )
     parser.add_argument("log", type=Path, metavar="LOG", help="laser log (any format posekit reads as a laserlog)")
     add_log_arguments(parser, odometry_help="odometry source (default auto; none: scan matching only)")
+    parser.add_argument("--relations", type=Path, metavar="FILE",
+                        help="Kümmerle et al. (2009) ground-truth relations of the log (t1 t2 x y z roll pitch yaw): "
+                             "score the robot trajectory on them (all, local, revisit, share above 0.5 m) and draw "
+                             "the worst on the map (relations_worst.png)")
     parser.add_argument("--reference", type=Path, metavar="CORRECTED_LOG",
-                        help="GMapping-corrected Radish log of the same run: score with the Kümmerle relation "
-                             "metric and the loop closures' precision/recall")
-    parser.add_argument("--window", type=float, default=20.0, help="time window (s) of the reference relations")
+                        help="GMapping-corrected Radish log of the same run: relations drawn from GMapping's poses "
+                             "and the loop closures' precision/recall (a diagnostic, not ground truth)")
+    parser.add_argument("--window", type=float, default=20.0,
+                        help="relations at most this far apart (s) are local, the rest revisits (and the window of "
+                             "the relations drawn from --reference)")
     add_settings_arguments(parser, config_help="settings file (see config.yml of a run)",
                            set_example="loop.min_score=0.65")
     parser.add_argument("--out", type=Path, default=Path("results"), metavar="DIR",
@@ -61,6 +68,13 @@ def run(args: argparse.Namespace) -> int:
     from posekit.slam.report import write_results
 
     cfg = _settings(args)
+    if args.relations is not None:  # read first: a bad file fails before the run, naming its line
+        from posekit.errors import DataError
+        from posekit.io.relations import read_relations
+
+        if not args.relations.is_file():
+            raise DataError(f"{args.relations}: relations file not found")
+        read_relations(args.relations)
     spec, laserlog, inputs = read_laser_inputs(args)
     skipped = dict(getattr(laserlog, "skipped", {}) or {})
     results = ResultsDir.create(args.out, "slam")
@@ -88,7 +102,7 @@ def run(args: argparse.Namespace) -> int:
     scans = inputs.scans[: len(result.times)]
     with progress_bar(args, "map") as bar:
         metrics = write_results(results, result, scans, cfg, title=f"{args.log.name}: {len(result.times)} scans",
-                                extra_metrics=extra, progress=bar)
+                                extra_metrics=extra, progress=bar, relations=args.relations, window=args.window)
     results.finish("interrupted" if interrupted else "complete", scans_processed=len(result.times),
                    scans_total=len(inputs))
     out = console()
@@ -104,6 +118,8 @@ def run(args: argparse.Namespace) -> int:
                   f"{e['rot_mean_deg']:.2f} ± {e['rot_std_deg']:.2f} deg over {e['relations']} relations{verified}; "
                   f"loop closures precision {e['closures']['precision']} (adjudicated "
                   f"{e['closures']['precision_adjudicated']}), recall {e['closures']['recall']}")
+    if "kummerle" in metrics:
+        out.print(f"Kümmerle relations ({args.relations.name}): {metrics['kummerle']['line']}")
     out.print(f"results: {results.path}")
     return 130 if interrupted else 0
 

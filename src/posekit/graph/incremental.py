@@ -14,6 +14,7 @@ is how max-mixtures are meant to run.
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import replace
 
 import numpy as np
@@ -104,11 +105,32 @@ class IncrementalOptimizer:
                          information=np.array(self._info).reshape(-1, t, t),
                          is_loop=np.array(self._loop, dtype=bool))
 
-    def optimize(self) -> OptimizeResult:
-        """Re-optimise from the current estimate (warm start)."""
+    @property
+    def num_edges(self) -> int:
+        return len(self._edges)
+
+    def optimize(self, *, unweighted: Sequence[int] = (), max_iterations: int | None = None) -> OptimizeResult:
+        """Re-optimise from the current estimate (warm start).
+
+        Parameters
+        ----------
+        unweighted
+            Indices (in order of addition) of loop edges solved by plain least squares in this
+            call only, without the robust kernel: a group of closures that were checked against
+            each other pulls the graph into their basin, after which the kernel judges them.
+        max_iterations
+            Overrides the solver's iteration limit for this call.
+        """
         graph = self.graph()
-        mask = graph.is_loop if self.kernel is not None else None
-        result = optimize(graph, self.options, kernel=self.kernel, robust_mask=mask)
+        mask = None
+        if self.kernel is not None:
+            mask = graph.is_loop.copy()
+            idx = np.asarray(unweighted, dtype=np.int64)
+            if idx.size and (idx.min() < 0 or idx.max() >= graph.num_edges):
+                raise DataError(f"unweighted edge index out of range 0..{graph.num_edges - 1}: {idx.tolist()}")
+            mask[idx] = False
+        options = self.options if max_iterations is None else replace(self.options, max_iterations=max_iterations)
+        result = optimize(graph, options, kernel=self.kernel, robust_mask=mask)
         self._poses = list(result.graph.poses)
         self.last_result = result
         return result

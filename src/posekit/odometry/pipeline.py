@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -60,19 +60,27 @@ class OdometryInputs:
         ``(N, 3)`` laser poses from odometry in the odometry frame, or ``None``.
     odometry_source
         Where the odometry came from (``"ODOM"``, ``"wheel ticks"``, ``"scan records"``, ``"none"``).
+    laser_in_base_xytheta
+        ``(3,)`` pose of the laser in the robot's base frame (``T_base_laser``, REP-105
+        ``base_link``) as the log gives it (CARMEN ``robot_frontlaser_offset`` or the difference of
+        the laser and odometry poses in ``FLASER`` records; the Mines robot's mount); zeros when
+        the log says nothing.  Trajectories of the robot (what ground truth such as the Kümmerle
+        relations describes) are the laser poses composed with its inverse.
     """
 
     times: np.ndarray
     scans: tuple[LaserScan, ...]
     odometry_xytheta: np.ndarray | None
     odometry_source: str
+    laser_in_base_xytheta: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
     def __len__(self) -> int:
         return len(self.scans)
 
     def subset(self, start: int = 0, stop: int | None = None) -> OdometryInputs:
         odo = None if self.odometry_xytheta is None else self.odometry_xytheta[start:stop]
-        return OdometryInputs(self.times[start:stop], self.scans[start:stop], odo, self.odometry_source)
+        return OdometryInputs(self.times[start:stop], self.scans[start:stop], odo, self.odometry_source,
+                              self.laser_in_base_xytheta)
 
 
 def _frontlaser_offset(params: dict[str, str]) -> np.ndarray:
@@ -82,6 +90,21 @@ def _frontlaser_offset(params: dict[str, str]) -> np.ndarray:
     except ValueError:
         log.warning("PARAM robot_frontlaser_offset=%r is not a number; using 0", value)
         return np.zeros(3)
+
+
+def _laser_mount(laserlog) -> np.ndarray:
+    """``(3,)`` ``T_base_laser`` of a log: the median difference of the laser and odometry poses of its
+    ``FLASER``/``ROBOTLASER1`` records when they carry both, else ``PARAM robot_frontlaser_offset``."""
+    pairs = [(r.odom_pose_xytheta, r.laser_pose_xytheta) for r in laserlog.scans
+             if r.odom_pose_xytheta is not None and r.laser_pose_xytheta is not None
+             and r.message in ("FLASER", "ROBOTLASER1")]
+    if pairs:
+        odom = np.array([p[0] for p in pairs], dtype=np.float64)
+        laser = np.array([p[1] for p in pairs], dtype=np.float64)
+        mount = np.median(xytheta_between(odom, laser), axis=0)
+        if np.all(np.isfinite(mount)) and np.hypot(mount[0], mount[1]) < 5.0:
+            return np.where(np.abs(mount) < 1e-6, 0.0, mount)
+    return _frontlaser_offset(laserlog.params)
 
 
 def _odom_in_file_order(laserlog) -> np.ndarray:
@@ -167,6 +190,7 @@ def odometry_inputs(laserlog, *, odometry: str = "auto") -> OdometryInputs:
     if np.isnan(times).all():
         times = np.arange(len(records), dtype=np.float64)
     scans = tuple(r.scan for r in records)
+    mount = _laser_mount(laserlog)
     if odometry == "auto":
         has_scan_poses = all(r.odom_pose_xytheta is not None or r.laser_pose_xytheta is not None for r in records)
         if laserlog.odometry and (_has_gmapping_resets(laserlog) or not has_scan_poses):
@@ -181,8 +205,8 @@ def odometry_inputs(laserlog, *, odometry: str = "auto") -> OdometryInputs:
             odometry = "none"
     if odometry == "odom":
         robot = _odom_in_file_order(laserlog)
-        poses = xytheta_compose(robot, _frontlaser_offset(laserlog.params))
-        return OdometryInputs(times, scans, poses, "ODOM")
+        poses = xytheta_compose(robot, mount)
+        return OdometryInputs(times, scans, poses, "ODOM", mount)
     if odometry == "ticks":
         tick_times, ticks = laserlog.wheel_ticks_arrays()
         robot = integrate_wheel_ticks(ticks[:, 0], ticks[:, 1], MINES_ROBOT)
@@ -191,7 +215,8 @@ def odometry_inputs(laserlog, *, odometry: str = "auto") -> OdometryInputs:
         if np.isnan(scan_times).any() or len(tick_times) != len(records):
             raise DataError(f"{laserlog.source or 'the log'}: cannot pair {len(tick_times)} tick readings "
                             f"with {len(records)} scans")
-        return OdometryInputs(times, scans, odometry_at_times(scan_times, tick_times, laser), "wheel ticks")
+        return OdometryInputs(times, scans, odometry_at_times(scan_times, tick_times, laser), "wheel ticks",
+                              MINES_ROBOT.laser_xytheta)
     if odometry == "scan":
         poses = []
         for r in records:
@@ -205,9 +230,9 @@ def odometry_inputs(laserlog, *, odometry: str = "auto") -> OdometryInputs:
                 poses.append(r.laser_pose_xytheta)
             else:
                 raise DataError(f"{laserlog.source or 'the log'}: a scan record at t={r.ipc_ts} has no pose")
-        return OdometryInputs(times, scans, np.stack(poses), "scan records")
+        return OdometryInputs(times, scans, np.stack(poses), "scan records", mount)
     if odometry == "none":
-        return OdometryInputs(times, scans, None, "none")
+        return OdometryInputs(times, scans, None, "none", mount)
     raise DataError(f"unknown odometry source {odometry!r}; expected auto, odom, ticks, scan or none")
 
 

@@ -149,6 +149,21 @@ class LoopClosureConfig:
         ``local_max_xy`` (m) / ``local_max_theta`` (rad) away, the closure is rejected (it was
         fitted to a submap that is itself bent, a compromise between inconsistent scans).  Too
         little overlap to converge leaves the closure as it is.
+    direct_chi2
+        A verified closure whose χ² at the current estimate (with its own information) is at most
+        this enters the robust back-end at once; a larger one (the end of a long loop, where a
+        correct closure looks like an outlier until it has pulled the graph) waits for a second
+        closure that agrees with it (:mod:`posekit.slam.closure_gate`).  76 is where the
+        max-mixture back-end's null component takes over with its defaults.
+    confirm_nodes
+        A waiting closure is dropped when no agreeing closure is verified within this many
+        further keyframes.
+    confirm_max_xy, confirm_max_theta
+        Two closures agree when their cycle through the current estimates is within these (m, rad).
+    confirm_window_xy, confirm_window_theta
+        Half-size (m, rad) of the correlative window searched around the pose a waiting closure
+        predicts for each new keyframe (older nodes within ``search_radius`` of that pose are the
+        candidates).
     """
 
     enabled: bool = True
@@ -184,6 +199,12 @@ class LoopClosureConfig:
     local_min_fitness: float = 0.5
     local_max_xy: float = 0.08
     local_max_theta: float = 0.025
+    direct_chi2: float = 76.0
+    confirm_nodes: int = 15
+    confirm_max_xy: float = 0.15
+    confirm_max_theta: float = 0.05
+    confirm_window_xy: float = 0.5
+    confirm_window_theta: float = 0.1
 
 
 @dataclass(frozen=True)

@@ -45,6 +45,7 @@ from posekit.graph.robust import RobustOptions, RobustResult, robust_optimize
 from posekit.graph.solver import SolverOptions
 from posekit.odometry.local_map import LocalMapOdometry
 from posekit.odometry.pipeline import OdometryInputs
+from posekit.slam.closure_gate import PendingClosure, closure_disagreement, innovation_chi2, predicted_pose
 from posekit.slam.config import SlamConfig
 from posekit.slam.keyframes import Keyframe, KeyframeSelector, odometry_edge_information, scan_poses
 from posekit.slam.loop_candidates import edge_variance, find_candidates, path_variances
@@ -119,15 +120,26 @@ class SlamResult:
     timings: dict
     interrupted: bool = False
     scan_keyframe: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    laser_in_base_xytheta: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
-    def trajectory(self):
-        """The poses as an SE(2) :class:`~posekit.types.trajectory.Trajectory` (sorted by time)."""
+    def trajectory(self, frame: str = "laser"):
+        """The poses as an SE(2) :class:`~posekit.types.trajectory.Trajectory` (sorted by time).
+
+        ``frame="laser"``: ``T_world_laser`` as estimated; ``"base"``: the robot's ``T_world_base``
+        (REP-105 ``base_link``), the laser poses composed with the inverse of
+        :attr:`laser_in_base_xytheta` -- what robot ground truth (Kümmerle relations) describes.
+        """
         from posekit.types.trajectory import Trajectory
 
+        if frame not in ("laser", "base"):
+            raise DataError(f"trajectory frame must be 'laser' or 'base', got {frame!r}")
         order = np.argsort(self.times, kind="stable")
         times = self.times[order]
         keep = np.concatenate(([True], np.diff(times) > 0))
-        return Trajectory.from_xytheta(times[keep], self.poses_xytheta[order][keep])
+        poses = self.poses_xytheta[order][keep]
+        if frame == "base":
+            poses = xytheta_compose(poses, xytheta_from_se2(se2_inverse(se2_from_xytheta(self.laser_in_base_xytheta))))
+        return Trajectory.from_xytheta(times[keep], poses)
 
     @property
     def loop_closures(self) -> list[ClosureAttempt]:
@@ -165,6 +177,8 @@ class SlamPipeline:
         self._path = 0.0
         self._pending = 0
         self._skip = 0
+        self._waiting: list[PendingClosure] = []
+        self.laser_in_base_xytheta = np.zeros(3)  # T_base_laser, set by run_slam from the inputs
         self.total_scans: int | None = None
 
     # ------------------------------------------------------------------ per scan
@@ -276,12 +290,16 @@ class SlamPipeline:
 
     def _search_loops(self, new: int) -> None:
         cfg = self.config.loop
+        self._expire_pending(new)
         if self._skip > 0:
             self._skip -= 1
             return
         if new % max(cfg.every_n_nodes, 1):
             return
         est = np.array(self.estimates)
+        src: np.ndarray | None = None
+        if self._waiting and self._search_predicted(new, est):
+            return
         var = path_variances(len(est), np.array(self.edges, dtype=np.int64).reshape(-1, 2),
                              np.array(self.edge_var), new)
         path = np.array([k.path_length for k in self.keyframes])
@@ -292,27 +310,122 @@ class SlamPipeline:
         src = self._points_in(new, range(max(0, new - cfg.source_nodes), new + 1))
         for cand in cands:
             j = cand.node
-            n = len(self.keyframes)
-            sub = self._points_in(j, range(max(0, j - cfg.submap_nodes), min(n - 1 - cfg.min_node_gap // 2, j + cfg.submap_nodes) + 1))
             T_guess = se2_inverse(se2_from_xytheta(est[j])) @ se2_from_xytheta(est[new])
             win = float(np.clip(cfg.sigma_gate * cand.sigma, cfg.min_window_xy, cfg.max_window_xy))
             win_th = float(np.clip(cfg.sigma_gate * cand.sigma / 3.0, cfg.min_window_theta, cfg.max_window_theta))
-            res = verify_closure(src, sub, T_guess, window_xy=win, window_theta=win_th, loop=cfg,
-                                 correlative=self.config.correlative)
-            if res.accepted and cfg.reverse_check:
-                res = self._reverse_check(j, new, res)
-            if res.accepted and cfg.local_check:
-                res = self._local_check(j, new, src, res)
-            self.attempts.append(ClosureAttempt(j, new, res.accepted, res.reason, res.score, res.fitness,
-                                                res.T_candidate_new, res.seconds))
-            if res.accepted:
-                self.counts["verified"] += 1
-                info = np.diag([1 / cfg.sigma_xy**2, 1 / cfg.sigma_xy**2, 1 / cfg.sigma_theta**2])
-                self.backend.add_edge(j, new, res.T_candidate_new, info, is_loop=True)
-                self.edges.append((j, new))
-                self.edge_var.append(edge_variance(info))
-                self._pending += 1
-                self._skip = cfg.skip_after_accept
+            res, k = self._verify(j, new, src, T_guess, win, win_th)
+            if res.accepted and self._admit(j, new, res.T_candidate_new, k, est):
+                return
+
+    def _verify(self, j: int, new: int, src: np.ndarray, T_guess: np.ndarray, win: float, win_th: float):
+        """Correlative match + ICP of ``src`` against node ``j``'s submap, then the optional checks;
+        records the attempt and returns ``(result, attempt index)``."""
+        cfg = self.config.loop
+        n = len(self.keyframes)
+        sub = self._points_in(j, range(max(0, j - cfg.submap_nodes), min(n - 1 - cfg.min_node_gap // 2, j + cfg.submap_nodes) + 1))
+        res = verify_closure(src, sub, T_guess, window_xy=win, window_theta=win_th, loop=cfg,
+                             correlative=self.config.correlative)
+        if res.accepted and cfg.reverse_check:
+            res = self._reverse_check(j, new, res)
+        if res.accepted and cfg.local_check:
+            res = self._local_check(j, new, src, res)
+        self.attempts.append(ClosureAttempt(j, new, res.accepted, res.reason, res.score, res.fitness,
+                                            res.T_candidate_new, res.seconds))
+        return res, len(self.attempts) - 1
+
+    def _closure_information(self) -> np.ndarray:
+        cfg = self.config.loop
+        return np.diag([1 / cfg.sigma_xy**2, 1 / cfg.sigma_xy**2, 1 / cfg.sigma_theta**2])
+
+    def _admit(self, j: int, new: int, T: np.ndarray, attempt: int, est: np.ndarray) -> bool:
+        """A verified closure: into the back-end when its correction is small, else held until a
+        second closure agrees (:mod:`posekit.slam.closure_gate`).  True when an edge was added."""
+        cfg = self.config.loop
+        info = self._closure_information()
+        chi2 = innovation_chi2(est[j], est[new], T, info)
+        if chi2 <= cfg.direct_chi2:
+            self._add_closure(j, new, T, info)
+            return True
+        candidate = PendingClosure(j, new, T, info, attempt, chi2)
+        for other in self._waiting:
+            dxy, dth = closure_disagreement(other, j, new, T, est)
+            if dxy <= cfg.confirm_max_xy and dth <= cfg.confirm_max_theta:
+                self._confirm(other, candidate)
+                return True
+        self.counts["closures_waiting"] = self.counts.get("closures_waiting", 0) + 1
+        self.attempts[attempt] = replace(self.attempts[attempt], reason=f"large correction (chi2 {chi2:.0f}): "
+                                         "waiting for a second closure")
+        self._waiting.append(candidate)
+        return False
+
+    def _search_predicted(self, new: int, est: np.ndarray) -> bool:
+        """Verify ``new`` against the older nodes where a waiting closure says it now is; True when
+        a closure was confirmed."""
+        cfg = self.config.loop
+        src = self._points_in(new, range(max(0, new - cfg.source_nodes), new + 1))
+        path = np.array([k.path_length for k in self.keyframes])
+        old = np.arange(0, max(0, new - cfg.min_node_gap + 1))
+        old = old[path[new] - path[old] >= cfg.min_path_length]
+        for pending in list(self._waiting):
+            P = predicted_pose(pending, est, new)
+            d = np.hypot(*(est[old, :2] - P[:2]).T) if len(old) else np.zeros(0)
+            taken: list[int] = []
+            for k in np.argsort(d):
+                if d[k] > cfg.search_radius or len(taken) >= cfg.max_candidates:
+                    break
+                j = int(old[k])
+                if any(abs(j - t) <= cfg.submap_nodes for t in taken):
+                    continue
+                taken.append(j)
+                self.counts["candidates"] += 1
+                T_guess = se2_inverse(se2_from_xytheta(est[j])) @ se2_from_xytheta(P)
+                res, a = self._verify(j, new, src, T_guess, cfg.confirm_window_xy, cfg.confirm_window_theta)
+                if not res.accepted:
+                    continue
+                dxy, dth = closure_disagreement(pending, j, new, res.T_candidate_new, est)
+                if dxy <= cfg.confirm_max_xy and dth <= cfg.confirm_max_theta:
+                    info = self._closure_information()
+                    chi2 = innovation_chi2(est[j], est[new], res.T_candidate_new, info)
+                    self._confirm(pending, PendingClosure(j, new, res.T_candidate_new, info, a, chi2))
+                    return True
+                self.attempts[a] = replace(self.attempts[a], verified=False,
+                                           reason=f"disagrees with the waiting closure {pending.candidate}->"
+                                                  f"{pending.new} by {dxy:.3f} m, {dth:.3f} rad")
+        return False
+
+    def _confirm(self, a: PendingClosure, b: PendingClosure) -> None:
+        """Two closures that agree: both into the graph, solved once without the kernel."""
+        self._waiting = [p for p in self._waiting if p is not a and p is not b]
+        first = self.backend.num_edges
+        for p in (a, b):
+            self.attempts[p.attempt] = replace(self.attempts[p.attempt], verified=True, reason="")
+            self._add_closure(p.candidate, p.new, p.T_candidate_new, p.information)
+        self.counts["closures_confirmed"] = self.counts.get("closures_confirmed", 0) + 2
+        t0 = time.perf_counter()
+        res = self.backend.optimize(unweighted=[first, first + 1], max_iterations=self.config.backend.final_iterations)
+        self.estimates = list(xytheta_from_se2(res.graph.poses))
+        self.counts["optimizations"] += 1
+        self.timings["optimization"] += time.perf_counter() - t0
+
+    def _add_closure(self, j: int, new: int, T: np.ndarray, info: np.ndarray) -> None:
+        self.counts["verified"] += 1
+        self.backend.add_edge(j, new, T, info, is_loop=True)
+        self.edges.append((j, new))
+        self.edge_var.append(edge_variance(info))
+        self._pending += 1
+        self._skip = self.config.loop.skip_after_accept
+
+    def _expire_pending(self, new: int) -> None:
+        keep = []
+        for p in self._waiting:
+            if new - p.new > self.config.loop.confirm_nodes:
+                self.counts["closures_unconfirmed"] = self.counts.get("closures_unconfirmed", 0) + 1
+                self.attempts[p.attempt] = replace(self.attempts[p.attempt], verified=False,
+                                                   reason=f"large correction (chi2 {p.chi2:.0f}) that no later "
+                                                          "closure confirmed")
+            else:
+                keep.append(p)
+        self._waiting = keep
 
     def _local_check(self, j: int, new: int, src: np.ndarray, res):
         """Re-fit the closure against the candidate's own neighbourhood; reject it when that disagrees."""
@@ -377,8 +490,10 @@ class SlamPipeline:
             graph = self.backend.graph()
             graph = graph.with_poses(np.array([se2_from_xytheta(p) for p in self.estimates]))
             if graph.num_loops and cfg.backend.robust != "none":
+                # from the online estimate: the closures confirmed online are already in their basin
                 rr: RobustResult = robust_optimize(graph, RobustOptions(
-                    method=cfg.backend.robust, solver=SolverOptions(max_iterations=cfg.backend.final_iterations)))
+                    method=cfg.backend.robust, init="given",
+                    solver=SolverOptions(max_iterations=cfg.backend.final_iterations)))
                 graph, accepted = rr.result.graph, rr.accepted
             else:
                 from posekit.graph.solver import optimize
@@ -400,7 +515,8 @@ class SlamPipeline:
         counts = {**self.counts, "odometry_status": dict(self._status),
                   "closures_in_graph": int(sum(a.in_graph for a in attempts))}
         return SlamResult(np.array(self.times), poses, odo, list(self.keyframes), graph, accepted, attempts,
-                          counts, list(self.messages), dict(self.timings), interrupted, kf_of)
+                          counts, list(self.messages), dict(self.timings), interrupted, kf_of,
+                          np.array(self.laser_in_base_xytheta, dtype=np.float64))
 
 
 def run_slam(inputs: OdometryInputs, config: SlamConfig | None = None, *, progress: Progress | None = None,
@@ -428,6 +544,7 @@ def run_slam(inputs: OdometryInputs, config: SlamConfig | None = None, *, progre
         raise DataError(f"odometry must be ({n}, 3) and finite, got shape {odo.shape}")
     slam = pipeline or SlamPipeline(config, has_odometry=odo is not None)
     slam.total_scans = n
+    slam.laser_in_base_xytheta = np.asarray(inputs.laser_in_base_xytheta, dtype=np.float64)
     if odo is None:
         slam.messages.append("the log has no odometry: scan matching only (constant-velocity prediction)")
     for k, scan in enumerate(inputs.scans):

@@ -3,7 +3,10 @@
 Files (all written atomically through :class:`~posekit.results.ResultsDir`):
 
 ``trajectory.tum``, ``trajectory.kitti`` (+ ``.times.txt``)
-    optimised laser pose of every processed scan;
+    optimised pose of the robot (``base_link``: the laser pose moved by the log's laser mount) at
+    every processed scan;
+``trajectory_laser.tum``
+    the same in the laser's frame;
 ``odometry.tum``
     the local-map odometry before loop closure;
 ``graph.g2o``
@@ -15,13 +18,16 @@ Files (all written atomically through :class:`~posekit.results.ResultsDir`):
 ``closures.csv``, ``keyframes.csv``
     every verified candidate with its scores and verdicts; the graph's nodes (scan index, pose);
 ``metrics.json``, ``report.md``
-    counts, timings, and the evaluation when a reference was given.
+    counts, timings, and the evaluation when a reference was given;
+``relations_worst.png``
+    with ``relations``: the worst Kümmerle relations drawn on the map.
 """
 
 from __future__ import annotations
 
 import csv
 import io
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +35,8 @@ import numpy as np
 from posekit.results import ResultsDir
 from posekit.slam.pipeline import SlamResult
 from posekit.util.figures import save_plan_view
+
+log = logging.getLogger(__name__)
 
 __all__ = ["render_map", "slam_metrics", "write_results"]
 
@@ -102,8 +110,11 @@ def slam_metrics(result: SlamResult) -> dict:
 
 
 def write_results(results: ResultsDir, result: SlamResult, scans, config, *, title: str,
-                  extra_metrics: dict | None = None, progress=None) -> dict:
-    """Write every file of the folder (see the module text); returns the metrics written."""
+                  extra_metrics: dict | None = None, progress=None, relations=None, window: float = 20.0) -> dict:
+    """Write every file of the folder (see the module text); returns the metrics written.
+
+    ``relations``: a Kümmerle ``.relations`` file to score the run on (``metrics["kummerle"]``,
+    ``relations_worst.png``); ``window`` splits local from revisit relations (s)."""
     import time
 
     from posekit.io.g2o import write_g2o
@@ -113,8 +124,12 @@ def write_results(results: ResultsDir, result: SlamResult, scans, config, *, tit
     from posekit.types.trajectory import Trajectory
 
     t0 = time.perf_counter()
-    traj = result.trajectory()
-    write_tum(traj, results.file("trajectory.tum"), header="posekit slam: optimised laser poses")
+    traj = result.trajectory("base")
+    mount = ", ".join(f"{v:g}" for v in result.laser_in_base_xytheta)
+    write_tum(traj, results.file("trajectory.tum"),
+              header=f"posekit slam: optimised robot (base_link) poses; laser in base [x y theta] = [{mount}]")
+    write_tum(result.trajectory("laser"), results.file("trajectory_laser.tum"),
+              header="posekit slam: optimised laser poses")
     write_kitti(traj, results.file("trajectory.kitti"))
     order = np.argsort(result.times, kind="stable")
     keep = np.concatenate(([True], np.diff(result.times[order]) > 0))
@@ -132,6 +147,17 @@ def write_results(results: ResultsDir, result: SlamResult, scans, config, *, tit
     write_map_png(grid, results.file("map.png"))
     write_map_server(grid, results.file("map.yaml"))
     metrics["timings_s"] = {**metrics["timings_s"], "map_render": time.perf_counter() - t_map}
+    if relations is not None:
+        from posekit.batch.slam_tasks import score_kummerle
+
+        from posekit.errors import DataError
+
+        try:
+            metrics["kummerle"] = score_kummerle(result, relations, window=window, grid=grid, title=title,
+                                                 figure=results.file("relations_worst.png"))
+        except DataError as exc:  # e.g. a run stopped before the first relation's second pose
+            log.warning("%s: not scored: %s", relations, exc)
+            result.messages.append(f"{relations}: not scored: {exc}")
     _plot_trajectory(results.file("trajectory.png"), result, title)
     metrics["timings_s"]["write_results"] = time.perf_counter() - t0
     results.write_json("metrics.json", metrics)
@@ -149,13 +175,34 @@ def _report(result: SlamResult, m: dict, title: str) -> str:
              f"- odometry status: {m['counts'].get('odometry_status')}",
              "", "## Timings (s)", "", "| stage | seconds |", "|---|---|"]
     lines += [f"| {k} | {v:.2f} |" for k, v in t.items()]
+    if "kummerle" in m:
+        lines += _kummerle_section(m["kummerle"], float(np.min(result.times)) if len(result.times) else 0.0)
     if "evaluation" in m:
         e = m["evaluation"]
-        lines += ["", "## Evaluation", "", "```", _json(e), "```"]
+        lines += ["", "## Evaluation against the GMapping-corrected log (diagnostic)", "", "```", _json(e), "```"]
     if result.messages:
         lines += ["", "## Input notes", ""] + [f"- {msg}" for msg in result.messages[:20]]
     lines += ["", "## Figures", "", "![map](map.png)", "", "![trajectory](trajectory.png)", ""]
+    if "kummerle" in m:
+        lines += ["![worst relations](relations_worst.png)", ""]
     return "\n".join(lines)
+
+
+def _kummerle_section(k: dict, t0: float) -> list[str]:
+    lines = ["", f"## Kümmerle relations ({Path(k['relations_file']).name}, robot frame)", "",
+             "| relations | count | translation (m) | rotation (°) | above 0.5 m |", "|---|---|---|---|---|"]
+    for name in ("all", "local", "revisit"):
+        g = k[name]
+        if g is None:
+            continue
+        label = {"all": "all", "local": f"local (≤ {k['window_s']:g} s)", "revisit": f"revisit (> {k['window_s']:g} s)"}[name]
+        lines.append(f"| {label} | {g['count']} | {g['trans_mean_m']:.4f} ± {g['trans_std_m']:.4f} | "
+                     f"{g['rot_mean_deg']:.3f} ± {g['rot_std_deg']:.3f} | {100 * g['share_over']:.1f} % |")
+    if k["skipped"]:
+        lines.append(f"\n{k['skipped']} relations had no pose at one of their times (not scored).")
+    lines += ["", "Worst relations (t1 → t2, seconds since the first scan):", ""]
+    lines += [f"- {w['t1'] - t0:.1f} → {w['t2'] - t0:.1f}: {w['trans_m']:.3f} m, {w['rot_deg']:.2f}°" for w in k["worst"][:10]]
+    return lines
 
 
 def _json(d) -> str:
