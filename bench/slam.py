@@ -32,6 +32,8 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
 
+import numpy as np
+
 from bench.harness import OUT_DIR, BenchTable, data_file
 
 # log -> (file, relations file, GMapping-corrected name, published (scan matching, GMapping, graph mapping) mean ± std)
@@ -92,12 +94,47 @@ def _run_log(name: str, limit: int | None, gmapping: bool) -> dict:
     return row
 
 
+def _large_map(width: float = 400.0, height: float = 200.0) -> dict:
+    """Peak memory of rendering and writing the map of a ``width`` x ``height`` m area (issue 16:
+    ≤ 500 MB): a lawn-mower path of 3,000 keyframes with 361-beam scans reaching 30 m (every
+    beam hits), the grid at the default 5 cm, then map.png and map.pgm + map.yaml."""
+    import tempfile
+    from pathlib import Path
+
+    from posekit.mapping.map_io import write_map_png, write_map_server
+    from posekit.mapping.occupancy_grid import OccupancyGrid
+    from posekit.slam import SlamConfig
+
+    cfg = SlamConfig().grid
+    rng = np.random.default_rng(0)
+    n = 3000
+    s = np.linspace(0.0, 1.0, n)
+    lanes = 6
+    lane = np.minimum((s * lanes).astype(int), lanes - 1)
+    u = s * lanes - lane
+    x = 20.0 + (width - 40.0) * np.where(lane % 2 == 0, u, 1.0 - u)
+    y = 20.0 + (height - 40.0) * lane / (lanes - 1)
+    poses = np.c_[x, y, rng.uniform(-np.pi, np.pi, n)]
+    angles = np.linspace(-np.pi / 2, np.pi / 2, 361)
+    ranges = rng.uniform(2.0, 30.0, (n, 361))
+    t0, c0 = time.perf_counter(), time.process_time()
+    grid = OccupancyGrid(cfg, bounds=(-10.0, -10.0, width + 10.0, height + 10.0))
+    grid.insert_scans(poses, ranges, angles, range_max=80.0)
+    with tempfile.TemporaryDirectory() as tmp:
+        write_map_png(grid, Path(tmp) / "map.png")
+        write_map_server(grid, Path(tmp) / "map.yaml")
+    return {"cells": int(grid.log_odds.size), "shape": list(grid.shape), "wall_s": time.perf_counter() - t0,
+            "cpu_s": time.process_time() - c0,
+            "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--logs", default=",".join([*LOGS, *SMOKE]),
                         help=f"comma-separated, of {', '.join([*LOGS, *SMOKE])}")
     parser.add_argument("--limit", type=int, default=None, help="first N scans only (quick runs)")
     parser.add_argument("--gmapping", action="store_true", help="also the GMapping-relation diagnostics")
+    parser.add_argument("--no-large-map", action="store_true", help="skip the 400 x 200 m map-memory row")
     args = parser.parse_args(argv)
     names = [n for n in args.logs.split(",") if n]
     unknown = [n for n in names if n not in LOGS and n not in SMOKE]
@@ -133,6 +170,15 @@ def main(argv: list[str] | None = None) -> int:
         out = table.add(f"{name} {row['scans']} scans", "posekit slam", {"median_s": row["total_cpu_s"], "runs": 1},
                         target_s=target, **fields)
         out["memory_passed"] = bool(row["peak_rss_mib"] <= PEAK_MIB)
+        print(lines[-1], flush=True)
+    if not args.no_large_map:
+        with ProcessPoolExecutor(max_workers=1, mp_context=get_context("spawn")) as pool:
+            big = pool.submit(_large_map).result()
+        row = table.add("map 400 x 200 m, 3000 scans", "posekit occupancy grid + map files",
+                        {"median_s": big["cpu_s"], "runs": 1}, **big)
+        row["memory_passed"] = bool(big["peak_rss_mib"] <= PEAK_MIB)
+        lines.append(f"| map 400 × 200 m ({big['shape'][1]} × {big['shape'][0]} cells, 3000 scans) | — | — | — | — | — | "
+                     f"{big['cpu_s']:.1f} s | {big['peak_rss_mib']:.0f} MiB |")
         print(lines[-1], flush=True)
     table.finish()
     print("\n| log | posekit slam (m) | published graph mapping / GMapping (m) | local ≤ 20 s (m) | "

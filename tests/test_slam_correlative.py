@@ -37,8 +37,10 @@ def test_recovers_large_offset_without_a_good_guess(rng):
     assert match.score > 0.8
 
 
-def test_branch_and_bound_equals_brute_force(rng):
-    cfg = CorrelativeConfig(depth=3, max_points=60)
+@pytest.mark.parametrize("engine", ["numpy", "numba"])
+def test_branch_and_bound_equals_brute_force(rng, engine):
+    pytest.importorskip("numba") if engine == "numba" else None
+    cfg = CorrelativeConfig(depth=3, max_points=60, engine=engine)
     submap = _room(rng)
     scan = transform_points_2d(se2_inverse(se2_from_xytheta([0.4, 0.2, 0.1])), _room(rng)[::3])
     grid = LikelihoodGrid(submap, resolution=cfg.resolution, sigma=cfg.sigma, margin=1.6, depth=cfg.depth)
@@ -94,3 +96,27 @@ def test_likelihood_levels_equal_the_whole_array_computation(rng):
         padded[:ny, :nx] = base
         want = np.max([padded[dy:dy + ny, dx:dx + nx] for dy in range(b) for dx in range(b)], axis=0)
         np.testing.assert_allclose(grid.levels[h].reshape(grid.shape), want, atol=1e-5)
+
+
+def test_compiled_and_numpy_search_agree_on_real_scans():
+    """The numba branch and bound finds the numpy loop's pose and score on real intel scans
+    (submaps of 5 scans, each scan matched 1-2 m off its true place)."""
+    pytest.importorskip("numba")
+    from conftest import intel_scan_points
+
+    scans = intel_scan_points(400)
+    found = 0
+    for k in range(40, 400, 45):
+        submap = np.concatenate(scans[k - 4:k + 1])  # nearly in one frame: the robot moved little
+        scan = scans[k]
+        guess = se2_from_xytheta([1.2, -0.8, 0.2])
+        out = [correlative_match(scan, submap, guess, window_xy=2.0, window_theta=0.3, min_score=0.5,
+                                 config=CorrelativeConfig(engine=e)) for e in ("numpy", "numba")]
+        assert out[0].found == out[1].found
+        if out[0].found:
+            found += 1
+            np.testing.assert_allclose(out[1].T_submap_scan, out[0].T_submap_scan, atol=1e-12)
+            assert out[1].score == pytest.approx(out[0].score, rel=1e-9)
+            assert out[1].ambiguity == pytest.approx(out[0].ambiguity, rel=1e-9)
+            assert out[1].nodes_expanded == out[0].nodes_expanded
+    assert found >= 6

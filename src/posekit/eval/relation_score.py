@@ -171,7 +171,9 @@ def plot_worst_relations(path: str | os.PathLike[str], trajectory: Trajectory, s
     fig, ax = plt.subplots(figsize=(9, 8), dpi=110)
     if grid is not None:
         x0, y0, x1, y1 = grid.extent
-        ax.imshow(1.0 - grid.probability(), cmap="gray", origin="lower", extent=(x0, x1, y0, y1), vmin=0, vmax=1,
+        stride = max(1, int(np.ceil(max(grid.shape) / 1500)))  # a figure needs no more pixels (and memory)
+        shade = (255.0 * (1.0 - grid.probability()[::stride, ::stride])).astype(np.uint8)
+        ax.imshow(shade, cmap="gray", origin="lower", extent=(x0, x1, y0, y1), vmin=0, vmax=255,
                   interpolation="nearest")
     ax.plot(xy[:, 0], xy[:, 1], color="0.6", lw=0.5, label="estimated path")
     order = np.argsort(-score.translation_errors, kind="stable")[:count]

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from posekit.errors import DataError, FormatError
-from posekit.mapping.occupancy_grid import OccupancyGrid
+from posekit.mapping.occupancy_grid import OccupancyGrid, probability_from_log_odds
 from posekit.util.atomic import atomic_write_bytes, atomic_write_text
 
 __all__ = [
@@ -54,15 +54,22 @@ def map_image(grid: OccupancyGrid, thresholds: MapThresholds | None = None, *,
     th = thresholds or MapThresholds()
     if 0 in grid.shape:
         raise DataError("the occupancy grid is empty (no scan was inserted): there is no map to write")
-    p = grid.probability()
-    if trinary:
-        img = np.full(p.shape, UNKNOWN_VALUE, dtype=np.uint8)
-        img[(p > th.occupied) & grid.observed] = OCCUPIED_VALUE
-        img[(p < th.free) & grid.observed] = FREE_VALUE
-    else:
-        img = np.round(255.0 * (1.0 - p)).astype(np.uint8)
-        img[~grid.observed] = UNKNOWN_VALUE
-    return np.ascontiguousarray(img[::-1])
+    ny, nx = grid.shape
+    img = np.empty((ny, nx), dtype=np.uint8)
+    rows = max(1, (1 << 20) // nx)  # a million cells at a time: no map-sized float copy
+    for r0 in range(0, ny, rows):
+        part = slice(r0, min(ny, r0 + rows))
+        p = probability_from_log_odds(grid.log_odds[part].astype(np.float64))
+        seen = grid.observed[part]
+        if trinary:
+            out = np.full(p.shape, UNKNOWN_VALUE, dtype=np.uint8)
+            out[(p > th.occupied) & seen] = OCCUPIED_VALUE
+            out[(p < th.free) & seen] = FREE_VALUE
+        else:
+            out = np.round(255.0 * (1.0 - p)).astype(np.uint8)
+            out[~seen] = UNKNOWN_VALUE
+        img[ny - part.stop:ny - part.start] = out[::-1]  # row 0 = top of the map
+    return img
 
 
 def encode_png(image: np.ndarray) -> bytes:

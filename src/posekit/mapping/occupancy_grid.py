@@ -367,10 +367,10 @@ class OccupancyGrid:
         hit_cells = end_cells[hit, 1] * nx + end_cells[hit, 0]
         free_bounds = np.searchsorted(scan_idx[ray], np.arange(S + 1))
         hit_bounds = np.searchsorted(scan_idx[hit], np.arange(S + 1))
-        self._apply_batch(S, free_cells, free_bounds, hit_cells, hit_bounds)
+        self._apply_batch(S, free_cells, free_bounds, hit_cells, hit_bounds, lo + shift, hi + shift)
 
     def _apply_batch(self, S: int, free_cells: np.ndarray, free_bounds: np.ndarray,
-                     hit_cells: np.ndarray, hit_bounds: np.ndarray) -> None:
+                     hit_cells: np.ndarray, hit_bounds: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
         """Add a batch's updates: once per (scan, cell), hits over misses, clamped per scan.
 
         ``free_cells``/``hit_cells`` are flat grid indices, scan by scan; scan ``s`` owns
@@ -382,12 +382,23 @@ class OccupancyGrid:
         to the area of the map.  A cell that receives both hits and misses in the batch and
         could reach a clamping bound is replayed scan by scan, so the result is identical to
         inserting the scans one at a time.
+
+        The stamp array covers only the batch's bounding box ``lo..hi`` (cells ``(ix, iy)``, every
+        ray step lies inside it), so its size is bounded by the usable range, not by the map:
+        ``stamp[key(c)]`` with ``key`` the cell's index inside that box.
         """
         cfg = self.config
-        size = self.log_odds.size
+        nx = self.shape[1]
+        bw = int(hi[0] - lo[0]) + 1
+        size = bw * (int(hi[1] - lo[1]) + 1)
+        base = int(lo[1]) * nx + int(lo[0])
         if self._stamp.shape[0] < size:
             self._stamp = np.empty(size, dtype=np.int32)
         stamp = self._stamp
+
+        def key(cells: np.ndarray) -> np.ndarray:  # flat grid index -> index inside the batch's box
+            rows = (cells - base) // nx
+            return cells - base - rows * (nx - bw)
         longest = int(max(np.diff(free_bounds).max(initial=0), np.diff(hit_bounds).max(initial=0)))
         if self._arange.shape[0] < longest:
             self._arange = np.arange(max(longest, 2 * self._arange.shape[0]), dtype=np.int32)
@@ -398,13 +409,16 @@ class OccupancyGrid:
         for s in range(S):
             fc = free_cells[free_bounds[s]:free_bounds[s + 1]]
             hc = hit_cells[hit_bounds[s]:hit_bounds[s + 1]]
+            kh = key(hc)
             if hc.size:
-                stamp[hc] = ar[:hc.size]
-                hc = hc[stamp[hc] == ar[:hc.size]]
+                stamp[kh] = ar[:hc.size]
+                first = stamp[kh] == ar[:hc.size]
+                hc, kh = hc[first], kh[first]
             if fc.size:
-                stamp[fc] = ar[:fc.size]
-                stamp[hc] = -1
-                fc = fc[stamp[fc] == ar[:fc.size]]
+                kf = key(fc)
+                stamp[kf] = ar[:fc.size]
+                stamp[kh] = -1
+                fc = fc[stamp[kf] == ar[:fc.size]]
             parts += (fc, hc)
             kinds += (np.zeros(fc.size, dtype=bool), np.ones(hc.size, dtype=bool))
             per_scan[s] = fc.size + hc.size
@@ -425,11 +439,12 @@ class OccupancyGrid:
         is_hit = np.concatenate(kinds)
         # distinct cells of the whole batch, and each element's position among them
         idx = np.arange(cells.size, dtype=np.int32)
-        stamp[cells] = idx
-        first = stamp[cells] == idx
+        keys = key(cells)
+        stamp[keys] = idx
+        first = stamp[keys] == idx
         unique = cells[first]
-        stamp[unique] = np.arange(unique.size, dtype=np.int32)
-        cid = stamp[cells]
+        stamp[keys[first]] = np.arange(unique.size, dtype=np.int32)
+        cid = stamp[keys]
         n_hit = np.bincount(cid[is_hit], minlength=unique.size).astype(np.float64)
         n_free = np.bincount(cid[~is_hit], minlength=unique.size).astype(np.float64)
         flat = self.log_odds.reshape(-1)

@@ -82,6 +82,9 @@ class CorrelativeConfig:
         ``acos(1 - res² / (2 r²))`` with ``r`` the farthest remaining point.
     min_angular_step
         Smallest angular step (rad).
+    engine
+        ``"auto"``: the compiled branch and bound (:mod:`posekit.slam.correlative_kernels`) when
+        numba imports, else the numpy loop; ``"numba"`` / ``"numpy"`` force one (the same search).
     """
 
     resolution: float = 0.05
@@ -90,6 +93,7 @@ class CorrelativeConfig:
     max_points: int = 200
     max_range: float = 15.0
     min_angular_step: float = 0.004
+    engine: str = "auto"
 
 
 @dataclass(frozen=True)

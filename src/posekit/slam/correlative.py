@@ -81,7 +81,10 @@ class LikelihoodGrid:
         occupied[cells[:, 1] - lo[1], cells[:, 0] - lo[0]] = True
         distance = _distance_to_occupied(occupied) * resolution
         grid = np.exp(-0.5 * (distance / sigma) ** 2).astype(np.float32)
-        self.levels = [self._embed(grid, crop)]
+        # every level in one (depth + 1, ny * nx) array (the compiled search takes it whole)
+        self.level_array = np.zeros((depth + 1, ny * nx), dtype=np.float32)
+        self.levels = [self.level_array[h] for h in range(depth + 1)]
+        self._embed(0, grid, crop)
         for h in range(1, depth + 1):
             step = 1 << (h - 1)
             pooled = grid.copy()
@@ -89,12 +92,10 @@ class LikelihoodGrid:
             pooled2 = pooled.copy()
             np.maximum(pooled[:-step, :], pooled[step:, :], out=pooled2[:-step, :])
             grid = pooled2
-            self.levels.append(self._embed(grid, crop))
+            self._embed(h, grid, crop)
 
-    def _embed(self, part: np.ndarray, crop: tuple[slice, slice]) -> np.ndarray:
-        full = np.zeros(self.shape, dtype=np.float32)
-        full[crop] = part
-        return full.ravel()
+    def _embed(self, level: int, part: np.ndarray, crop: tuple[slice, slice]) -> None:
+        self.level_array[level].reshape(self.shape)[crop] = part
 
     def cells(self, points: np.ndarray) -> np.ndarray:
         """``(N, 2)`` integer ``(ix, iy)`` cells of world points."""
@@ -230,6 +231,17 @@ def correlative_match(points_scan: np.ndarray, points_submap: np.ndarray | Likel
     for a in angles:
         c, s = np.cos(a), np.sin(a)
         cells.append(grid.flat_cells(pts @ np.array([[c, s], [-s, c]]) + t0))
+    kern = _kernels(cfg.engine)
+    if kern is not None:
+        counts = np.array([len(c) for c in cells], dtype=np.int64)
+        packed = np.zeros((len(cells), max(1, int(counts.max(initial=0)))), dtype=np.int64)
+        for k, c in enumerate(cells):
+            packed[k, :len(c)] = c
+        score, k, x, y, expanded = kern.branch_and_bound(grid.level_array, packed, counts, n_pts, w, depth,
+                                                         grid.shape[1], float(min_score))
+        best = (score, int(k), int(x), int(y))
+        return _finish(grid, cells, best, angles, t0, res, depth, ambiguity_radius, n_pts,
+                       T_submap_scan_center, int(expanded))
     coarse = 1 << depth
     offsets = np.arange(-w, w + 1, coarse)
     ox, oy = np.meshgrid(offsets, offsets, indexing="xy")
@@ -261,8 +273,29 @@ def correlative_match(points_scan: np.ndarray, points_submap: np.ndarray | Likel
         for idx in np.argsort(sc):
             if sc[idx] >= best[0]:
                 stack.append((float(sc[idx]), k, int(cx[idx]), int(cy[idx]), h - 1))
+    return _finish(grid, cells, best, angles, t0, res, depth, ambiguity_radius, n_pts, T_submap_scan_center, expanded)
+
+
+def _kernels(engine: str):
+    """The compiled search module for ``CorrelativeConfig.engine``, or None for the numpy loop."""
+    if engine not in ("auto", "numba", "numpy"):
+        raise DataError(f"correlative engine must be auto, numba or numpy, got {engine!r}")
+    if engine == "numpy":
+        return None
+    from posekit.registration.compiled import kernels
+
+    if kernels(required=engine == "numba") is None:  # numba missing or broken: the numpy loop
+        return None
+    from posekit.slam import correlative_kernels
+
+    return correlative_kernels
+
+
+def _finish(grid: LikelihoodGrid, cells: list, best: tuple, angles: np.ndarray, t0: np.ndarray, res: float,
+            depth: int, ambiguity_radius: float, n_pts: int, T_center: np.ndarray, expanded: int) -> CorrelativeMatch:
+    """The match of the best leaf ``(score, angle index, dx, dy)`` and its ambiguity."""
     if best[1] < 0:
-        return CorrelativeMatch(T_submap_scan_center.copy(), 0.0, False, len(angles), expanded)
+        return CorrelativeMatch(T_center.copy(), 0.0, False, len(angles), expanded)
     _, k, x, y = best
     T = _pose(float(angles[k]), t0[0] + x * res, t0[1] + y * res)
     r_in = max(1, round(ambiguity_radius / res))

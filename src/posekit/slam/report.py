@@ -56,17 +56,40 @@ def render_map(result: SlamResult, scans, config, *, every_scan: bool = False, p
     from posekit.mapping.occupancy_grid import OccupancyGrid
 
     idx = np.arange(len(result.times)) if every_scan else np.array([k.scan_index for k in result.keyframes])
-    grid = OccupancyGrid(config)
     groups: dict[tuple, list[int]] = {}
     for i in idx:
         s = scans[int(i)]
         groups.setdefault((s.beam_count, s.angle_min, s.angle_increment, s.range_min, s.range_max), []).append(int(i))
+    grid = OccupancyGrid(config, bounds=_map_bounds(result, scans, groups, config))
     for (_, _, _, rmin, rmax), members in groups.items():
         members = sorted(members)
         ranges = np.stack([np.asarray(scans[i].ranges) for i in members])
         grid.insert_scans(result.poses_xytheta[members], ranges, scans[members[0]].angles,
                           range_min=rmin, range_max=rmax, progress=progress)
     return grid
+
+
+def _map_bounds(result: SlamResult, scans, groups: dict, config) -> tuple[float, float, float, float] | None:
+    """World extent of every ray the map will hold (sensor positions and beam ends within the usable
+    range), so that the grid is allocated once instead of growing (each growth copies the map)."""
+    lo, hi = np.full(2, np.inf), np.full(2, -np.inf)
+    for (_, _, _, rmin, rmax), members in groups.items():
+        angles = scans[members[0]].angles
+        for c0 in range(0, len(members), 256):
+            part = members[c0:c0 + 256]
+            pose = result.poses_xytheta[part]
+            r = np.stack([np.asarray(scans[i].ranges, dtype=np.float64) for i in part])
+            with np.errstate(invalid="ignore"):
+                ok = np.isfinite(r) & (r >= rmin) & (r <= rmax)
+            r = np.where(ok, np.minimum(r, config.usable_range), 0.0)
+            a = pose[:, 2:3] + angles[None, :]
+            xy = np.stack([pose[:, 0:1] + r * np.cos(a), pose[:, 1:2] + r * np.sin(a)], axis=-1).reshape(-1, 2)
+            lo = np.minimum(lo, xy.min(axis=0))
+            hi = np.maximum(hi, xy.max(axis=0))
+    if not np.all(np.isfinite(np.r_[lo, hi])):
+        return None
+    pad = config.grow_margin
+    return (float(lo[0] - pad), float(lo[1] - pad), float(hi[0] + pad), float(hi[1] + pad))
 
 
 def _plot_trajectory(path: Path, result: SlamResult, title: str) -> None:
