@@ -11,7 +11,9 @@ So a verified closure whose χ² at the current estimate (:func:`innovation_chi2
 gate goes to the robust back-end at once, as before.  One above it is held as a *hypothesis*
 (:class:`PendingClosure`) until a second, independently matched closure of a later keyframe agrees
 with it (:func:`closure_disagreement`: the cycle ``Z_a O(q1, q2) Z_b⁻¹ O(p2, p1)`` of the two
-closures and the current estimates between their ends is close to identity).  The pipeline also
+closures and the current estimates between their ends is close to identity).  The second closure
+must be matched from other scans (``q2 - q1`` more than the ``source_nodes`` keyframes joined to
+the new scan), or one alias would confirm itself.  The pipeline also
 searches where the hypothesis says the robot now is (:func:`predicted_pose`), so the confirming
 closure is found while the estimate is still off.  Confirmed pairs enter the graph and are solved
 without the kernel once (least squares pulls the graph into their basin), after which the

@@ -49,6 +49,10 @@ class ClosureResult:
         accepted).
     score, fitness, rmse
         Correlative score, ICP inlier fraction and RMSE (m); NaN when not reached.
+    sigma_xy, sigma_theta
+        Standard deviation of the ICP pose along its weakest translation axis (m, the square root
+        of the largest eigenvalue of the translation block of the Censi covariance, inflated
+        along unobservable directions) and in rotation (rad); NaN when not reached.
     seconds
         Wall time of the verification.
     """
@@ -60,6 +64,8 @@ class ClosureResult:
     fitness: float = float("nan")
     rmse: float = float("nan")
     seconds: float = 0.0
+    sigma_xy: float = float("nan")
+    sigma_theta: float = float("nan")
 
 
 def refinement_icp_config() -> IcpConfig:
@@ -117,6 +123,10 @@ def verify_closure(points_new: np.ndarray, points_submap: np.ndarray, T_candidat
     except DataError as exc:
         return done(False, f"icp: {exc}", match.T_submap_scan, score=match.score)
     kw = {"score": match.score, "fitness": icp.fitness, "rmse": icp.rmse}
+    if icp.covariance is not None:
+        cov = np.asarray(icp.covariance, dtype=np.float64)
+        kw["sigma_xy"] = float(np.sqrt(max(np.linalg.eigvalsh(cov[:2, :2]).max(), 0.0)))
+        kw["sigma_theta"] = float(np.sqrt(max(cov[2, 2], 0.0)))
     if not icp:
         return done(False, f"icp: {icp.reason}", match.T_submap_scan, **kw)
     if icp.fitness < loop.min_icp_fitness:

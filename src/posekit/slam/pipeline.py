@@ -75,6 +75,8 @@ class ClosureAttempt:
     T_candidate_new: np.ndarray
     seconds: float
     in_graph: bool = False  # finally accepted by the robust back-end (set by result())
+    sigma_xy: float = float("nan")  # ICP std along the weakest translation axis (m)
+    sigma_theta: float = float("nan")  # ICP rotation std (rad)
 
 
 @dataclass
@@ -330,7 +332,8 @@ class SlamPipeline:
         if res.accepted and cfg.local_check:
             res = self._local_check(j, new, src, res)
         self.attempts.append(ClosureAttempt(j, new, res.accepted, res.reason, res.score, res.fitness,
-                                            res.T_candidate_new, res.seconds))
+                                            res.T_candidate_new, res.seconds, sigma_xy=res.sigma_xy,
+                                            sigma_theta=res.sigma_theta))
         return res, len(self.attempts) - 1
 
     def _closure_information(self) -> np.ndarray:
@@ -348,6 +351,8 @@ class SlamPipeline:
             return True
         candidate = PendingClosure(j, new, T, info, attempt, chi2)
         for other in self._waiting:
+            if new - other.new <= cfg.source_nodes:  # shares source scans: not independent evidence
+                continue
             dxy, dth = closure_disagreement(other, j, new, T, est)
             if dxy <= cfg.confirm_max_xy and dth <= cfg.confirm_max_theta:
                 self._confirm(other, candidate)
@@ -367,6 +372,8 @@ class SlamPipeline:
         old = np.arange(0, max(0, new - cfg.min_node_gap + 1))
         old = old[path[new] - path[old] >= cfg.min_path_length]
         for pending in list(self._waiting):
+            if new - pending.new <= cfg.source_nodes:  # would share source scans with it
+                continue
             P = predicted_pose(pending, est, new)
             d = np.hypot(*(est[old, :2] - P[:2]).T) if len(old) else np.zeros(0)
             taken: list[int] = []
