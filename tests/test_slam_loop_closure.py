@@ -20,7 +20,7 @@ from posekit.geometry.se2 import (
 )
 from posekit.io.carmen import read_carmen
 from posekit.slam.config import CorrelativeConfig, LoopClosureConfig
-from posekit.slam.loop_candidates import find_candidates, path_variances
+from posekit.slam.loop_candidates import find_candidates, path_uncertainty, path_variances
 from posekit.slam.loop_closure import verify_closure
 
 
@@ -95,6 +95,27 @@ def test_path_variance_is_the_cheapest_path():
     var = np.array([1.0, 1.0, 1.0, 1.0, 0.5])
     d = path_variances(5, edges, var, 3)
     np.testing.assert_allclose(d, [1.5, 2.0, 1.0, 0.0, 1.0])
+
+
+def test_path_uncertainty_grows_with_the_loop_length():
+    # a chain 0-1-2-3-4 and a shortcut 0-4; from node 3, node 0 is reached through 4 (cheaper)
+    edges = np.array([[0, 1], [1, 2], [2, 3], [3, 4], [0, 4]])
+    v_xy = np.array([1.0, 1.0, 1.0, 1.0, 0.5])
+    v_th = np.array([0.01, 0.01, 0.01, 0.01, 0.001])
+    length = np.array([1.0, 1.0, 1.0, 1.0, 0.5])
+    u = path_uncertainty(5, edges, v_xy, v_th, length, 3)
+    # node 0 via 4: V_xy 1.5, V_theta 0.011, L 1.5 -> sigma^2 = 1.5 + 0.011 * 1.5^2 / 12
+    np.testing.assert_allclose(u.sigma_xy[0], np.sqrt(1.5 + 0.011 * 1.5**2 / 12), rtol=1e-9)
+    np.testing.assert_allclose(u.sigma_theta, np.sqrt([0.011, 0.02, 0.01, 0.0, 0.01]), atol=1e-5)
+    assert u.sigma_xy[3] == pytest.approx(0.0, abs=1e-5)
+    # a 100-m chain of 0.5-m edges with the default keyframe noise is searched metres wide
+    n = 201
+    chain = np.c_[np.arange(n - 1), np.arange(1, n)]
+    u = path_uncertainty(n, chain, np.full(n - 1, 0.035**2), np.full(n - 1, 0.01**2), np.full(n - 1, 0.5), n - 1)
+    assert 3.0 < u.sigma_xy[0] < 5.0 and u.sigma_theta[0] == pytest.approx(0.1 * np.sqrt(2), rel=1e-4)
+    # unreachable nodes are infinitely uncertain
+    u = path_uncertainty(3, np.array([[0, 1]]), np.ones(1), np.ones(1), np.ones(1), 0)
+    assert np.isinf(u.sigma_xy[2]) and np.isinf(u.sigma_theta[2])
 
 
 def test_candidates_come_from_uncertainty_and_distance():

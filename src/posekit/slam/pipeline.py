@@ -48,7 +48,7 @@ from posekit.odometry.pipeline import OdometryInputs
 from posekit.slam.closure_gate import PendingClosure, closure_disagreement, innovation_chi2, predicted_pose
 from posekit.slam.config import SlamConfig
 from posekit.slam.keyframes import Keyframe, KeyframeSelector, odometry_edge_information, scan_poses
-from posekit.slam.loop_candidates import edge_variance, find_candidates, path_variances
+from posekit.slam.loop_candidates import edge_variances, find_candidates, path_uncertainty
 from posekit.slam.loop_closure import refinement_icp_config, verify_closure
 from posekit.types.posegraph import PoseGraph
 from posekit.types.scan import LaserScan
@@ -164,7 +164,7 @@ class SlamPipeline:
         self.keyframes: list[Keyframe] = []
         self.estimates: list[np.ndarray] = []  # (3,) current estimate per node
         self.edges: list[tuple[int, int]] = []
-        self.edge_var: list[float] = []
+        self.edge_var: list[tuple[float, float, float]] = []  # per edge: (var_xy m², var_theta rad², length m)
         self.attempts: list[ClosureAttempt] = []
         self.times: list[float] = []
         self.odo_poses: list[np.ndarray] = []
@@ -252,7 +252,7 @@ class SlamPipeline:
         self.backend.add_edge(node - 1, node, se2_from_xytheta(delta), info, is_loop=False)
         self.estimates.append(xytheta_compose(self.estimates[-1], delta))
         self.edges.append((node - 1, node))
-        self.edge_var.append(edge_variance(info))
+        self.edge_var.append((*edge_variances(info), float(np.hypot(delta[0], delta[1]))))
         if cfg.loop.enabled:
             t0 = time.perf_counter()
             self._search_loops(node)
@@ -302,10 +302,11 @@ class SlamPipeline:
         src: np.ndarray | None = None
         if self._waiting and self._search_predicted(new, est):
             return
-        var = path_variances(len(est), np.array(self.edges, dtype=np.int64).reshape(-1, 2),
-                             np.array(self.edge_var), new)
+        ev = np.array(self.edge_var, dtype=np.float64).reshape(-1, 3)
+        unc = path_uncertainty(len(est), np.array(self.edges, dtype=np.int64).reshape(-1, 2), ev[:, 0], ev[:, 1],
+                               ev[:, 2], new)
         path = np.array([k.path_length for k in self.keyframes])
-        cands = find_candidates(new, est, path, var, cfg)
+        cands = find_candidates(new, est, path, unc.sigma_xy**2, cfg)
         self.counts["candidates"] += len(cands)
         if not cands:
             return
@@ -314,7 +315,7 @@ class SlamPipeline:
             j = cand.node
             T_guess = se2_inverse(se2_from_xytheta(est[j])) @ se2_from_xytheta(est[new])
             win = float(np.clip(cfg.sigma_gate * cand.sigma, cfg.min_window_xy, cfg.max_window_xy))
-            win_th = float(np.clip(cfg.sigma_gate * cand.sigma / 3.0, cfg.min_window_theta, cfg.max_window_theta))
+            win_th = float(np.clip(cfg.sigma_gate * unc.sigma_theta[j], cfg.min_window_theta, cfg.max_window_theta))
             res, k = self._verify(j, new, src, T_guess, win, win_th)
             if res.accepted and self._admit(j, new, res.T_candidate_new, k, est):
                 return
@@ -418,7 +419,7 @@ class SlamPipeline:
         self.counts["verified"] += 1
         self.backend.add_edge(j, new, T, info, is_loop=True)
         self.edges.append((j, new))
-        self.edge_var.append(edge_variance(info))
+        self.edge_var.append((*edge_variances(info), float(np.hypot(T[0, 2], T[1, 2]))))
         self._pending += 1
         self._skip = self.config.loop.skip_after_accept
 
