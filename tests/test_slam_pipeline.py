@@ -108,3 +108,19 @@ def test_result_midway_is_consistent(intel):
 def test_empty_input_is_a_clear_error():
     with pytest.raises(DataError, match="at least one scan"):
         run_slam(OdometryInputs(np.zeros(0), (), None, "none"), SlamConfig())
+
+
+def test_scans_whose_time_jumps_back_are_skipped_and_jitter_is_kept():
+    scans = tuple(LaserScan(np.full(10, 2.0), -0.5, 0.1) for _ in range(6))
+    times = np.array([10.0, 10.2, 10.1, 3.0, 10.4, 10.6])  # 10.1: jitter; 3.0: a clock jump
+    odo = np.c_[np.arange(6.0), np.zeros(6), np.zeros(6)]
+    inputs = OdometryInputs(times, scans, odo, "test").without_backward_times()
+    np.testing.assert_array_equal(inputs.times, [10.0, 10.2, 10.1, 10.4, 10.6])
+    np.testing.assert_array_equal(inputs.odometry_xytheta[:, 0], [0, 1, 2, 4, 5])
+    assert len(inputs.notes) == 2
+    assert "1 scan(s) are stamped up to 0.100 s before" in inputs.notes[0]
+    assert "scan 3 (t=3.000 s, 7.200 s before scan 2's)" in inputs.notes[1]
+    tidy = OdometryInputs(np.arange(3.0), scans[:3], None, "none")
+    assert tidy.without_backward_times() is tidy
+    res = run_slam(inputs, SlamConfig())
+    assert any("goes backwards" in m for m in res.messages) and len(res.times) == 5

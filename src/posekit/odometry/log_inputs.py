@@ -17,7 +17,8 @@ __all__ = ["read_odometry_inputs"]
 def read_odometry_inputs(path: str | os.PathLike[str], *, fmt: str | None = None, odometry: str = "auto",
                          first: int = 0, limit: int | None = None, progress: Progress | None = None):
     """Read a laser log of any registered format (``fmt`` skips detection) into odometry inputs
-    cut to ``first`` / ``limit`` scans; returns ``(format spec, laserlog, inputs)``.
+    cut to ``first`` / ``limit`` scans, without the scans whose time goes backwards (named in
+    ``inputs.notes``); returns ``(format spec, laserlog, inputs)``.
 
     Raises
     ------
@@ -34,7 +35,7 @@ def read_odometry_inputs(path: str | os.PathLike[str], *, fmt: str | None = None
         raise DataError(f"{p}: format {spec.name} holds no laser scans")
     laserlog = spec.readers["laserlog"](p, progress=progress)
     inputs: OdometryInputs = odometry_inputs(laserlog, odometry=odometry)
-    inputs = inputs.subset(first, None if limit is None else first + limit)
+    inputs = inputs.subset(first, None if limit is None else first + limit).without_backward_times()
     if len(inputs) == 0:
         raise DataError(f"{p}: no scans left after --first {first} --limit {limit}")
     return spec, laserlog, inputs

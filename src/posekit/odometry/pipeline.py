@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -73,6 +73,7 @@ class OdometryInputs:
     odometry_xytheta: np.ndarray | None
     odometry_source: str
     laser_in_base_xytheta: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    notes: tuple[str, ...] = ()
 
     def __len__(self) -> int:
         return len(self.scans)
@@ -80,7 +81,37 @@ class OdometryInputs:
     def subset(self, start: int = 0, stop: int | None = None) -> OdometryInputs:
         odo = None if self.odometry_xytheta is None else self.odometry_xytheta[start:stop]
         return OdometryInputs(self.times[start:stop], self.scans[start:stop], odo, self.odometry_source,
-                              self.laser_in_base_xytheta)
+                              self.laser_in_base_xytheta, self.notes)
+
+    def without_backward_times(self, tolerance: float = 5.0) -> OdometryInputs:
+        """These inputs without the scans whose time lies more than ``tolerance`` seconds before an
+        earlier scan's (a clock reset or a corrupt stamp); each dropped scan is named in
+        :attr:`notes` (the first three) with the count.  Smaller steps back are jitter of the
+        logger (intel.clf has 1,612 of up to 0.9 s: its messages are in file order, not in
+        ``ipc_ts`` order) and stay, processed in file order, with a note."""
+        t = np.asarray(self.times, dtype=np.float64)
+        with np.errstate(invalid="ignore"):
+            latest = np.maximum.accumulate(np.where(np.isfinite(t), t, -np.inf))
+        behind = np.zeros(len(t))
+        behind[1:] = latest[:-1] - t[1:]
+        with np.errstate(invalid="ignore"):
+            back = behind > tolerance
+            jitter = (behind > 0) & ~back
+        notes = list(self.notes)
+        if jitter.any():
+            notes.append(f"{int(jitter.sum())} scan(s) are stamped up to {behind[jitter].max():.3f} s before an "
+                         "earlier scan: processed in file order, trajectories sorted by time")
+        if not back.any():
+            return replace(self, notes=tuple(notes)) if jitter.any() else self
+        keep = np.flatnonzero(~back)
+        idx = np.flatnonzero(back)
+        named = ", ".join(f"scan {k} (t={t[k]:.3f} s, {latest[k - 1] - t[k]:.3f} s before scan {k - 1}'s)"
+                          for k in idx[:3])
+        note = (f"{len(idx)} scan(s) whose time goes backwards were skipped: {named}"
+                + (", ..." if len(idx) > 3 else ""))
+        odo = None if self.odometry_xytheta is None else self.odometry_xytheta[keep]
+        return OdometryInputs(t[keep], tuple(self.scans[k] for k in keep), odo, self.odometry_source,
+                              self.laser_in_base_xytheta, (*notes, note))
 
 
 def _frontlaser_offset(params: dict[str, str]) -> np.ndarray:

@@ -553,6 +553,7 @@ def run_slam(inputs: OdometryInputs, config: SlamConfig | None = None, *, progre
     slam = pipeline or SlamPipeline(config, has_odometry=odo is not None)
     slam.total_scans = n
     slam.laser_in_base_xytheta = np.asarray(inputs.laser_in_base_xytheta, dtype=np.float64)
+    slam.messages.extend(inputs.notes)
     if odo is None:
         slam.messages.append("the log has no odometry: scan matching only (constant-velocity prediction)")
     for k, scan in enumerate(inputs.scans):
