@@ -80,3 +80,19 @@ def test_cli_slam_bad_relations_file_names_the_line(shared_data, tmp_path):
     assert p.returncode == 1
     assert "bad.relations:2: expected 8 numbers" in p.stderr
     assert "Traceback" not in p.stderr
+
+
+def test_eval_slam_scores_logs_on_relations_files(shared_data, tmp_path):
+    from posekit.cli.main import main
+
+    spec = f"{shared_data('laser/fr079.clf.bz2')}={shared_data('laser/relations/fr079.relations')}"
+    assert main(["-q", "eval-slam", spec, "--limit", "300", "--workers", "1", "--out", str(tmp_path)]) == 0
+    summary = json.loads((tmp_path / "eval-slam/latest/summary.json").read_text())
+    row = summary["logs"][0]
+    assert row["reference"].endswith("fr079.relations") and row["relations"] > 30
+    assert row["trans_mean"] < 0.04 and row["over_0_5_m"] == 0 and row["local_trans_mean"] is not None
+    # the written trajectory is the robot's (base_link): 4 cm ahead of the FR079 laser
+    from posekit.io.tum import read_tum
+
+    traj = read_tum(tmp_path / "eval-slam/latest/fr079.clf.bz2.tum")
+    assert len(traj) == 300

@@ -133,7 +133,8 @@ def summarize(values: list[dict[str, Any]]) -> dict[str, Any]:
                         "closure_precision": ev["closures"]["precision"], "closure_recall": ev["closures"]["recall"]})
         rows.append(row)
     mean = {k: float(np.mean([r[k] for r in rows])) for k in SUMMARY_KEYS}
-    for k in ("trans_mean", "rot_mean_deg", "closure_precision", "closure_recall"):
+    for k in ("trans_mean", "local_trans_mean", "revisit_trans_mean", "rot_mean_deg", "closure_precision",
+              "closure_recall"):
         vals = [r[k] for r in rows if r.get(k) is not None]
         if vals:
             mean[k] = float(np.mean(vals))

@@ -102,23 +102,33 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _print_table(out, summary: dict) -> None:
+    from rich import box
     from rich.table import Table
 
-    table = Table(title="eval-slam")
-    cols = [("log", "log"), ("scans", "scans"), ("keyframes", "keyframes"), ("closures", "closures_in_graph"),
-            ("trans err (m)", "trans_mean"), ("local (m)", "local_trans_mean"), ("revisit (m)", "revisit_trans_mean"),
-            ("> 0.5 m", "over_0_5_m"), ("rot err (deg)", "rot_mean_deg"), ("precision", "closure_precision"),
-            ("recall", "closure_recall"), ("cpu (s)", "slam_cpu_s")]
-    for title, _ in cols:
-        table.add_column(title, justify="left" if title == "log" else "right")
+    table = Table(title="eval-slam: relation errors (m), rotation (°), CPU (s)", box=box.SIMPLE_HEAD,
+                  padding=(0, 1), pad_edge=False)
+    cols = [("scans", "scans"), ("loops", "closures_in_graph"),
+            ("err", "trans_mean"), ("local", "local_trans_mean"), ("revisit", "revisit_trans_mean"),
+            (">0.5m", "over_0_5_m"), ("rot", "rot_mean_deg"), ("prec.", "closure_precision"),
+            ("recall", "closure_recall"), ("cpu", "slam_cpu_s")]
+    # only the columns some log has (Kümmerle relations or a corrected log give different ones)
+    cols = [c for c in cols if any(r.get(c[1]) is not None for r in summary["logs"])]
 
     def fmt(v):
         if v is None:
             return "-"
-        return f"{v:.3f}" if isinstance(v, float) else str(v)
+        if isinstance(v, float):
+            return f"{v:.0f}" if abs(v) >= 100 else (f"{v:.1f}" if abs(v) >= 1 else f"{v:.3f}")
+        return str(v)
 
-    for r in summary["logs"]:
-        table.add_row(Path(r["log"]).name, *[fmt(r.get(k)) for _, k in cols[1:]])
     m = summary["mean"]
-    table.add_row("[bold]mean", *[fmt(m.get(k)) for _, k in cols[1:]])
+    rows = [[Path(r["log"]).name, *[fmt(r.get(k)) for _, k in cols]] for r in summary["logs"]]
+    rows.append(["mean", *[fmt(m.get(k)) for _, k in cols]])
+    # every number whole: the log names give way first (truncated with …) on a narrow terminal
+    table.add_column("log", no_wrap=True, overflow="ellipsis")
+    for i, (title, _) in enumerate(cols, start=1):
+        width = max(len(title), *(len(row[i]) for row in rows))
+        table.add_column(title, justify="right", no_wrap=True, min_width=width)
+    for row in rows:
+        table.add_row(*row)
     out.print(table)
