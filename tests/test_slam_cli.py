@@ -76,3 +76,29 @@ def test_ctrl_c_leaves_a_consistent_folder(shared_data, tmp_path, monkeypatch):
     assert json.loads((out / "metrics.json").read_text())["interrupted"] is True
     assert "interrupted" in (out / "report.md").read_text()
     assert not list(out.glob("*.tmp*"))  # atomic writes leave no partial files
+
+
+def test_real_sigint_stops_at_a_scan_boundary(shared_data, tmp_path):
+    """A real Ctrl-C (SIGINT) in the middle of the run: exit 130, every file of the folder written
+    for the scans processed so far (the first Ctrl-C is honoured between two scans)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-m", "posekit", "-q", "slam", str(shared_data("laser/intel.clf.bz2")),
+                             "--limit", "5000", "--out", str(tmp_path)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    deadline = time.monotonic() + 120
+    while not list(tmp_path.glob("slam/*/config.yml")) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    time.sleep(2.0)  # inside the SLAM loop (5,000 scans take ~10 s)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    out = tmp_path / "slam" / "latest"
+    status = json.loads((out / "status.json").read_text())
+    assert status["state"] == "interrupted" and 0 < status["scans_processed"] < 5000
+    assert len(read_tum(out / "trajectory.tum")) == status["scans_processed"]
+    assert (out / "map.png").exists() and (out / "report.md").exists()

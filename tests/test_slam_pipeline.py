@@ -124,3 +124,39 @@ def test_scans_whose_time_jumps_back_are_skipped_and_jitter_is_kept():
     assert tidy.without_backward_times() is tidy
     res = run_slam(inputs, SlamConfig())
     assert any("goes backwards" in m for m in res.messages) and len(res.times) == 5
+
+
+def test_interrupt_inside_a_keyframe_leaves_out_the_half_recorded_scan(intel, monkeypatch):
+    """Ctrl-C lands wherever it lands: here inside the loop search of keyframe 12, after the node
+    and its edge were added but before the scan's keyframe index was recorded."""
+    inputs, _ = intel
+    slam = SlamPipeline(SlamConfig())
+    real = SlamPipeline._search_loops
+
+    def search(self, new):
+        if new == 12:
+            raise KeyboardInterrupt
+        return real(self, new)
+
+    monkeypatch.setattr(SlamPipeline, "_search_loops", search)
+    with pytest.raises(KeyboardInterrupt):
+        run_slam(inputs, SlamConfig(), pipeline=slam)
+    assert len(slam.odo_poses) == len(slam.scan_keyframe) + 1  # the half-recorded scan
+    res = slam.result()
+    assert res.interrupted and len(res.times) == len(slam.scan_keyframe)
+    assert res.poses_xytheta.shape == (len(res.times), 3) and np.all(np.isfinite(res.poses_xytheta))
+    assert len(res.keyframes) == 12 and res.graph.num_nodes == 12
+    assert res.scan_keyframe.max() == 11
+
+
+def test_stop_request_ends_the_run_between_scans(intel):
+    inputs, _ = intel
+    asked = []
+
+    def stop():
+        asked.append(1)
+        return len(asked) >= 150
+
+    res = run_slam(inputs, SlamConfig(), stop=stop)
+    assert res.interrupted and len(res.times) == 150
+    assert any("stopped on request after 150" in m for m in res.messages)

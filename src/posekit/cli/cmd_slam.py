@@ -66,6 +66,7 @@ def run(args: argparse.Namespace) -> int:
     from posekit.results import ResultsDir
     from posekit.slam import SlamPipeline, run_slam
     from posekit.slam.report import write_results
+    from posekit.util.interrupt import graceful_interrupt
 
     cfg = _settings(args)
     if args.relations is not None:  # read first: a bad file fails before the run, naming its line
@@ -83,15 +84,19 @@ def run(args: argparse.Namespace) -> int:
     t0, c0 = time.perf_counter(), time.process_time()
     interrupted = False
     try:
-        with progress_bar(args, "slam", unit="scans") as bar:
-            result = run_slam(inputs, cfg, progress=bar, pipeline=pipeline)
+        # the first Ctrl-C stops between two scans (a consistent state to write), a second at once
+        with graceful_interrupt("Ctrl-C: stopping after the current scan (again to abort at once)") as stop, \
+                progress_bar(args, "slam", unit="scans") as bar:
+            result = run_slam(inputs, cfg, progress=bar, pipeline=pipeline, stop=stop)
+        interrupted = result.interrupted
     except KeyboardInterrupt:
         interrupted = True
-        console().print("[yellow]interrupted: writing the results of the scans processed so far[/]")
         if not pipeline.odo_poses:
             results.finish("interrupted", scans_processed=0)
             raise
         result = pipeline.result()
+    if interrupted:
+        console().print("[yellow]interrupted: writing the results of the scans processed so far[/]")
     seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
     extra = {"log": str(args.log), "format": spec.name, "odometry_source": inputs.odometry_source,
              "reader_skipped": skipped, "slam_wall_s": seconds, "slam_cpu_s": cpu}

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -483,20 +484,40 @@ class SlamPipeline:
         self.timings["optimization"] += time.perf_counter() - t0
 
     # ------------------------------------------------------------------ result
+    def _consistent_prefix(self) -> tuple[int, int]:
+        """``(scans, keyframes)`` whose state is complete: a ``KeyboardInterrupt`` that lands inside
+        :meth:`process` (between two appends, or between a keyframe's node and its edge) leaves the
+        last scan or keyframe half recorded; the result leaves it out."""
+        n = min(len(self.times), len(self.odo_poses), len(self.scan_keyframe))
+        k = min(len(self.estimates), self.backend.num_nodes,
+                sum(1 for kf in self.keyframes if kf.scan_index < n))
+        have = {(a, b) for a, b in self.edges if b == a + 1}
+        joined = 1 if k else 0
+        while joined < k and (joined - 1, joined) in have:
+            joined += 1
+        return n, joined
+
     def result(self) -> SlamResult:
-        """Final robust optimisation and every scan's pose (may be called at any time)."""
+        """Final robust optimisation and every scan's pose (may be called at any time, also after a
+        ``KeyboardInterrupt`` inside :meth:`process`: a half-recorded last scan is left out)."""
         cfg = self.config
-        n = len(self.odo_poses)
+        n, n_kf = self._consistent_prefix()
         interrupted = self.total_scans is not None and n < self.total_scans
         if n == 0:
             raise DataError("SLAM processed no scan")
+        keyframes = list(self.keyframes[:n_kf])
         graph = None
         accepted = np.zeros(0, dtype=bool)
-        attempts = list(self.attempts)
+        attempts = [a for a in self.attempts if a.new < n_kf]
         t0 = time.perf_counter()
-        if len(self.keyframes) >= 2:
+        if n_kf >= 2:
             graph = self.backend.graph()
-            graph = graph.with_poses(np.array([se2_from_xytheta(p) for p in self.estimates]))
+            if graph.num_nodes > n_kf or len(self.estimates) > n_kf:
+                keep = np.all(graph.edges < n_kf, axis=1)
+                graph = PoseGraph(dim=2, ids=graph.ids[:n_kf], poses=graph.poses[:n_kf], edges=graph.edges[keep],
+                                  measurements=graph.measurements[keep], information=graph.information[keep],
+                                  is_loop=graph.is_loop[keep])
+            graph = graph.with_poses(np.array([se2_from_xytheta(p) for p in self.estimates[:n_kf]]))
             if graph.num_loops and cfg.backend.robust != "none":
                 # from the online estimate: the closures confirmed online are already in their basin
                 rr: RobustResult = robust_optimize(graph, RobustOptions(
@@ -513,22 +534,22 @@ class SlamPipeline:
                         for a in attempts]
             key_poses = xytheta_from_se2(graph.poses)
         else:
-            key_poses = np.array(self.estimates).reshape(-1, 3)
+            key_poses = np.array(self.estimates[:n_kf]).reshape(-1, 3)
         self.timings["final_optimization"] = time.perf_counter() - t0
-        odo = np.array(self.odo_poses)
-        kf_of = np.array(self.scan_keyframe, dtype=np.int64)
+        odo = np.array(self.odo_poses[:n])
+        kf_of = np.minimum(np.array(self.scan_keyframe[:n], dtype=np.int64), n_kf - 1)
         poses = odo.copy()
-        if len(self.keyframes):
-            poses = scan_poses(odo, kf_of, self.keyframes, key_poses, interpolate=cfg.keyframes.interpolate_scans)
+        if n_kf:
+            poses = scan_poses(odo, kf_of, keyframes, key_poses, interpolate=cfg.keyframes.interpolate_scans)
         counts = {**self.counts, "odometry_status": dict(self._status),
                   "closures_in_graph": int(sum(a.in_graph for a in attempts))}
-        return SlamResult(np.array(self.times), poses, odo, list(self.keyframes), graph, accepted, attempts,
+        return SlamResult(np.array(self.times[:n]), poses, odo, keyframes, graph, accepted, attempts,
                           counts, list(self.messages), dict(self.timings), interrupted, kf_of,
                           np.array(self.laser_in_base_xytheta, dtype=np.float64))
 
 
 def run_slam(inputs: OdometryInputs, config: SlamConfig | None = None, *, progress: Progress | None = None,
-             pipeline: SlamPipeline | None = None) -> SlamResult:
+             pipeline: SlamPipeline | None = None, stop: Callable[[], bool] | None = None) -> SlamResult:
     """SLAM over a whole log.
 
     Parameters
@@ -543,6 +564,10 @@ def run_slam(inputs: OdometryInputs, config: SlamConfig | None = None, *, progre
     pipeline
         A pipeline to fill (so that the caller can take :meth:`SlamPipeline.result` of a run
         stopped by ``KeyboardInterrupt``).
+    stop
+        Asked before every scan; when it returns True the run ends there and the result of the
+        scans so far comes back (``interrupted=True``), e.g. the flag of
+        :func:`posekit.util.interrupt.graceful_interrupt` for Ctrl-C at a safe point.
     """
     odo = inputs.odometry_xytheta
     n = len(inputs)
@@ -557,6 +582,9 @@ def run_slam(inputs: OdometryInputs, config: SlamConfig | None = None, *, progre
     if odo is None:
         slam.messages.append("the log has no odometry: scan matching only (constant-velocity prediction)")
     for k, scan in enumerate(inputs.scans):
+        if stop is not None and k and stop():
+            slam.messages.append(f"stopped on request after {k} of {n} scans")
+            break
         inc = None if odo is None else (xytheta_between(odo[k - 1], odo[k]) if k else np.zeros(3))
         slam.process(k, float(inputs.times[k]), scan, inc)
         report(progress, k + 1, n)

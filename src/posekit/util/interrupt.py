@@ -1,0 +1,55 @@
+"""Ctrl-C that stops a long run at a safe point instead of wherever the signal lands.
+
+A ``KeyboardInterrupt`` raised in the middle of a SLAM step (between two appends of its state, or
+inside a compiled kernel, where numba turns it into a ``SystemError``) leaves nothing consistent
+to write.  :func:`graceful_interrupt` catches the first SIGINT and only sets a flag that the loop
+checks between steps; a second Ctrl-C interrupts at once, as usual.
+"""
+
+from __future__ import annotations
+
+import logging
+import signal
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+__all__ = ["StopRequest", "graceful_interrupt"]
+
+log = logging.getLogger(__name__)
+
+
+class StopRequest:
+    """Set by the first Ctrl-C inside :func:`graceful_interrupt`; call it to ask whether to stop."""
+
+    def __init__(self) -> None:
+        self.requested = False
+
+    def __call__(self) -> bool:
+        return self.requested
+
+
+@contextmanager
+def graceful_interrupt(message: str = "stopping after the current step (Ctrl-C again to abort at once)"
+                       ) -> Iterator[StopRequest]:
+    """Within the block, the first SIGINT sets ``request.requested`` (and logs ``message``); the
+    second raises ``KeyboardInterrupt``.  Outside the main thread (where handlers cannot be set)
+    the block runs with the usual behaviour and the request is never set."""
+    request = StopRequest()
+    if threading.current_thread() is not threading.main_thread():
+        yield request
+        return
+    previous = signal.getsignal(signal.SIGINT)
+
+    def handler(signum, frame):  # noqa: ARG001 - signal handler signature
+        if request.requested:
+            signal.signal(signal.SIGINT, previous if callable(previous) else signal.default_int_handler)
+            raise KeyboardInterrupt
+        request.requested = True
+        log.warning(message)
+
+    signal.signal(signal.SIGINT, handler)
+    try:
+        yield request
+    finally:
+        signal.signal(signal.SIGINT, previous)
