@@ -54,7 +54,7 @@ def _run_log(name: str, limit: int | None, gmapping: bool) -> dict:
     from posekit.odometry.log_inputs import read_odometry_inputs
     from posekit.results import ResultsDir
     from posekit.slam import SlamConfig, run_slam
-    from posekit.slam.report import write_results
+    from posekit.slam.report import unmatched_scans, write_results
 
     path = data_file(f"laser/{LOGS[name][0]}" if name in LOGS else f"laser/{SMOKE[name]}")
     load0 = os.getloadavg()[0]
@@ -83,7 +83,7 @@ def _run_log(name: str, limit: int | None, gmapping: bool) -> dict:
            "keyframes": len(result.keyframes), "closures_in_graph": len(result.loop_closures),
            "closures_confirmed": result.counts.get("closures_confirmed", 0),
            "closures_unconfirmed": result.counts.get("closures_unconfirmed", 0),
-           "scans_unmatched": int(sum(v for k, v in status.items() if k not in ("first", "matched"))),
+           "scans_unmatched": unmatched_scans(result),
            "odometry_status": status, "timings": result.timings, "map": str(results.file("map.png"))}
     if "kummerle" in metrics:
         row["kummerle"] = metrics["kummerle"]

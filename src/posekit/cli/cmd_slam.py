@@ -111,8 +111,10 @@ def run(args: argparse.Namespace) -> int:
     results.finish("interrupted" if interrupted else "complete", scans_processed=len(result.times),
                    scans_total=len(inputs))
     out = console()
-    out.print(f"[bold]{len(result.times)}[/] scans, {len(result.keyframes)} keyframes, "
-              f"{metrics['closures_in_graph']} loop closures in {seconds:.1f} s (cpu {cpu:.1f} s)")
+    unmatched = metrics["scans_unmatched"]
+    out.print(f"[bold]{len(result.times)}[/] scans ({unmatched} not matched by the front end), "
+              f"{len(result.keyframes)} keyframes, {metrics['closures_in_graph']} loop closures in {seconds:.1f} s "
+              f"(cpu {cpu:.1f} s)")
     for msg in result.messages[:8]:
         out.print(f"[yellow]note:[/] {msg}")
     if "evaluation" in extra:

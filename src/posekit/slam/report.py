@@ -38,7 +38,7 @@ from posekit.util.figures import save_plan_view
 
 log = logging.getLogger(__name__)
 
-__all__ = ["render_map", "slam_metrics", "write_results"]
+__all__ = ["render_map", "slam_metrics", "unmatched_scans", "write_results"]
 
 
 def render_map(result: SlamResult, scans, config, *, every_scan: bool = False, progress=None):
@@ -121,10 +121,18 @@ def _closures_csv(result: SlamResult) -> str:
     return buffer.getvalue()
 
 
+def unmatched_scans(result: SlamResult) -> int:
+    """Scans the front end could not register (odometry status ``failed`` or ``skipped``): their poses
+    come from the odometry / constant-velocity prediction."""
+    status = result.counts.get("odometry_status", {})
+    return int(sum(v for k, v in status.items() if k in ("failed", "skipped")))
+
+
 def slam_metrics(result: SlamResult) -> dict:
     """Counts and timings of a run as a JSON-friendly dict."""
     path = float(np.sum(np.hypot(*np.diff(result.poses_xytheta[:, :2], axis=0).T))) if len(result.times) > 1 else 0.0
     return {"scans": len(result.times), "keyframes": len(result.keyframes), "path_length_m": path,
+            "scans_unmatched": unmatched_scans(result),
             "counts": result.counts, "timings_s": result.timings,
             "closures_verified": sum(a.verified for a in result.attempts),
             "closures_in_graph": len(result.loop_closures),
@@ -195,7 +203,8 @@ def _report(result: SlamResult, m: dict, title: str) -> str:
              f"- scans processed: {m['scans']}, keyframes: {m['keyframes']}, path {m['path_length_m']:.1f} m",
              (f"- loop closures: {m['candidates_tried']} candidates verified by correlative search, "
               f"{m['closures_verified']} passed verification, {m['closures_in_graph']} kept by the robust back-end"),
-             f"- odometry status: {m['counts'].get('odometry_status')}",
+             f"- odometry status: {m['counts'].get('odometry_status')} ({m['scans_unmatched']} scans the front end "
+             "could not match: their poses come from the odometry prediction)",
              "", "## Timings (s)", "", "| stage | seconds |", "|---|---|"]
     lines += [f"| {k} | {v:.2f} |" for k, v in t.items()]
     if "kummerle" in m:
