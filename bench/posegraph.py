@@ -5,7 +5,9 @@ Run::
     cd /work/main && .venv/bin/python -m bench.posegraph            # every section
     .venv/bin/python -m bench.posegraph optima speed3d ate kitti    # chosen sections
 
-Sections: ``optima`` (2D reference optima + time vs GTSAM LM), ``speed3d`` (sphere2500, garage,
+Sections: ``command`` (``posekit optimize`` with its defaults end to end -- auto initialisation,
+certificate -- on every shared graph and on synthetic SE-Sync-style cubes, next to GTSAM LM's solve
+from the file's poses), ``optima`` (2D reference optima + time vs GTSAM LM), ``speed3d`` (sphere2500, garage,
 SE-Sync F), ``sesync`` (SE-Sync objective of posekit's optimum vs the published optimum), ``ate``
 (M3500 / ring / ringCity against ground truth), ``robust`` (M3500 and city10000 with 10/30/50 %
 seeded false closures; ``robust-m3500`` / ``robust-city10000`` for one graph), ``kitti`` (KITTI
@@ -166,6 +168,63 @@ def section_speed3d(gtsam) -> None:
     table.finish()
 
 
+COMMAND_GRAPHS = {  # name -> (file, reference optimum: g2o chi2 from SOURCES.md, or None)
+    "csail": ("csail_pose_graph/csail.g2o", 38.956),
+    "intel_carlone_1728": ("intel_pose_graph/intel_carlone_1728.g2o", 45.005),
+    "intel_g2o_943": ("intel_pose_graph/intel_g2o_943.g2o", 546.461),
+    "M3500": ("manhattan_M3500/manhattanOlson3500_g2o.g2o", 146.077),
+    "manhattan 5453": ("manhattan_M3500/manhattan_carlone_5453edges.g2o", 3549.04),
+    "city10000": ("city10000/city10000.g2o", 511.985),
+    "ring": ("ring/ring.g2o", 11.163),
+    "ringCity": ("ringCity/ringCity.g2o", 262.818),
+    "MIT_carlone": ("mit_killian_pose_graph/MIT_carlone.g2o", 770.66),
+    "sphere2500": ("sphere2500/sphere2500.g2o", None),
+    "parking garage": ("parking_garage/parking-garage.g2o", None),
+}
+
+
+def section_command(gtsam) -> None:
+    """``posekit optimize GRAPH -o OUT`` with every default, timed end to end (read, initialisation,
+    solve, certificate, plot, files), on the shared graphs and on synthetic cubes (posekit.sim.pose_graphs)."""
+    import json
+    import tempfile
+    from pathlib import Path
+
+    from posekit.cli.main import main as posekit_main
+    from posekit.io.g2o import write_g2o
+    from posekit.sim.pose_graphs import grid_graph
+
+    table = BenchTable("posegraph_command", description="posekit optimize with its defaults, end to end, vs GTSAM LM's "
+                       "solve alone (file initialisation)")
+    with tempfile.TemporaryDirectory() as tmp:
+        cases = [(name, data_file(PG + rel), ref) for name, (rel, ref) in COMMAND_GRAPHS.items()]
+        for side, sigma_r in ((8, 0.05), (8, 0.2)):
+            graph, _ = grid_graph(side, 3, p_loop=0.3, sigma_t=0.1, sigma_r=sigma_r, seed=1)
+            path = Path(tmp) / f"cube{side}_r{sigma_r}.g2o"
+            write_g2o(graph, path)
+            cases.append((f"synthetic cube {side}^3, sigma_r {sigma_r}", path, None))
+        for name, path, ref in cases:
+            out = Path(tmp) / "out.g2o"
+            c0, t0 = time.process_time(), time.perf_counter()
+            posekit_main(["-q", "optimize", str(path), "-o", str(out)])
+            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+            summary = json.loads(out.with_suffix(".json").read_text())
+            cert = summary["certificate"] or {}
+            row = table.add(name, "posekit optimize (defaults)", {"median_s": wall, "runs": 1}, cpu_s=cpu,
+                            solve_s=summary["solve_s"], chi2=summary["chi2_final"], reference_chi2=ref,
+                            rel_gap=None if ref is None else (summary["chi2_final"] - ref) / ref,
+                            sesync_F=summary["sesync_objective"], initialisation=summary["initialisation"],
+                            certified=cert.get("certified"), certificate_s=cert.get("seconds"),
+                            lambda_min=cert.get("lambda_min"))
+            if gtsam is not None:
+                is3d = summary["sesync_objective"] is not None and "VERTEX_SE3" in path.read_text()[:20000]
+                chi2, its = _gtsam_lm(gtsam, path, is3d)
+                timing = _gtsam_timing(gtsam, path, is3d)
+                table.add(name, "gtsam LM solve (file init)", timing, chi2=chi2, iterations=its)
+                row["command_vs_gtsam_solve"] = wall / timing["median_s"]
+    table.finish()
+
+
 def section_sesync() -> None:
     table = BenchTable("posegraph_sesync", description="SE-Sync objective F at posekit's (geodesic, full-information) "
                        "optimum vs SE-Sync's published global optimum of F")
@@ -301,11 +360,13 @@ def section_memory() -> None:
 
 
 def main(argv: list[str]) -> int:
-    sections = argv or ["optima", "speed3d", "sesync", "ate", "robust", "kitti", "memory"]
-    gtsam = optional_peer("gtsam") if {"optima", "speed3d"} & set(sections) else None
+    sections = argv or ["command", "optima", "speed3d", "sesync", "ate", "robust", "kitti", "memory"]
+    gtsam = optional_peer("gtsam") if {"optima", "speed3d", "command"} & set(sections) else None
     t0 = time.perf_counter()
     for name in sections:
-        if name == "optima":
+        if name == "command":
+            section_command(gtsam)
+        elif name == "optima":
             section_optima(gtsam)
         elif name == "speed3d":
             section_speed3d(gtsam)

@@ -86,7 +86,7 @@ def test_isam_3d_matches_g2o_measurements(shared_data):
 def test_bad_input_names_file_and_line(tmp_path, text, message, line):
     path = _write(tmp_path, text)
     with pytest.raises(FormatError) as info:
-        read_g2o(path)
+        read_g2o(path, information="strict")  # the default repairs indefinite information instead
     assert message in str(info.value)
     assert info.value.line == line
     assert str(path) in str(info.value)

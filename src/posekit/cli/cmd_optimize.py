@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 from pathlib import Path
 
@@ -13,7 +14,9 @@ log = logging.getLogger(__name__)
 
 EXAMPLES = """\
   posekit optimize M3500.g2o -o M3500_opt.g2o
-  posekit optimize sphere2500.g2o --init chordal --method lm -o sphere_opt.g2o
+  posekit optimize torus3D.g2o -o torus_opt.g2o              # global start + optimality certificate
+  posekit optimize cubicle.g2o --information isotropic -o cubicle_opt.g2o
+  posekit optimize sphere2500.g2o --init file --method lm --no-certify -o sphere_opt.g2o
   posekit optimize kitti_00_alpha_0.00.g2o --robust switchable --robust-scale 1e4 --incremental -o out.g2o
   posekit optimize city10000.g2o --init lago --plot before_after.png -o city_opt.g2o
 """
@@ -23,16 +26,26 @@ def register(subparsers) -> None:
     parser = add_subcommand(
         subparsers, "optimize", help="optimise a pose graph (g2o / iSAM)",
         description="Optimise the poses of GRAPH (SE(2) or SE(3)) with sparse Gauss-Newton, "
-                    "Levenberg-Marquardt or dog-leg, optionally with a global initialisation and a "
-                    "robust treatment of loop closures; write OUT.g2o, print a summary and save a "
-                    "before/after plot.",
+                    "Levenberg-Marquardt or dog-leg from the better of the file's poses and a global "
+                    "initialisation (LAGO in 2D, chordal in 3D), optionally with a robust treatment of loop "
+                    "closures; then certify global optimality (SE-Sync's dual certificate of the isotropic "
+                    "problem) and, when it fails, restart from the global initialisation and keep the better. "
+                    "Writes OUT.g2o, OUT.json (costs, certificate) and a before/after plot.",
         examples=EXAMPLES,
     )
     parser.add_argument("graph", type=Path, metavar="GRAPH")
     parser.add_argument("-o", "--output", type=Path, required=True, metavar="OUT.g2o")
     parser.add_argument("--method", choices=("gn", "lm", "dogleg"), default="gn")
-    parser.add_argument("--init", choices=("file", "odometry", "lago", "chordal"), default="file",
-                        help="initial poses: as read, odometry chaining, or global (lago 2D / chordal 3D)")
+    parser.add_argument("--init", choices=("auto", "file", "odometry", "lago", "chordal"), default="auto",
+                        help="initial poses: auto (default: the file's poses or the global initialisation, whichever "
+                             "costs less; with --robust the robust seeding), as read, odometry chaining, or global "
+                             "(lago 2D / chordal 3D)")
+    parser.add_argument("--information", choices=("nearest-pd", "isotropic", "strict"), default="nearest-pd",
+                        help="g2o information blocks that are not positive definite: repair to the nearest "
+                             "positive-definite one with a warning (default), use SE-Sync's isotropic weights for "
+                             "every edge, or refuse the file (strict)")
+    parser.add_argument("--no-certify", dest="certify", action="store_false",
+                        help="skip the global-optimality certificate (and the restart when it fails)")
     parser.add_argument("--robust", choices=("none", "huber", "cauchy", "dcs", "switchable", "max-mixture", "gnc"),
                         default="none", help="robust treatment of loop closures")
     parser.add_argument("--robust-scale", type=float, default=None,
@@ -43,15 +56,28 @@ def register(subparsers) -> None:
     parser.add_argument("--max-iterations", type=int, default=100)
     parser.add_argument("--plot", type=Path, default=None, metavar="PNG",
                         help="before/after plot (default: OUT with .png)")
+    parser.add_argument("--no-plot", dest="draw", action="store_false", help="write no plot")
     parser.add_argument("--from", dest="fmt", choices=("g2o", "isam"), default=None)
     parser.set_defaults(func=run)
 
 
-def _read(path: Path, fmt: str | None):
+def _read(path: Path, fmt: str | None, information: str = "nearest-pd"):
     from posekit.io.registry import detect, get_format
 
     spec = get_format(fmt) if fmt else detect(path, kind="posegraph")
+    if spec.name == "g2o":
+        return spec.readers["posegraph"](path, information=information)
     return spec.readers["posegraph"](path)
+
+
+def _global_init(graph):
+    if graph.dim == 2:
+        from posekit.graph.init_lago import lago_initialize
+
+        return lago_initialize(graph)
+    from posekit.graph.init_chordal import chordal_initialize
+
+    return chordal_initialize(graph)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -60,7 +86,11 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
     from rich.table import Table
 
+    from posekit.errors import DataError
     from posekit.graph.incremental import replay_incremental
+    from posekit.graph.solver import evaluate_chi2
+    from posekit.results import to_jsonable
+    from posekit.util.atomic import atomic_write_text
     from posekit.graph.init_chain import chain_initialize
     from posekit.graph.metrics import sesync_objective
     from posekit.graph.robust import RobustOptions, robust_optimize
@@ -68,24 +98,36 @@ def run(args: argparse.Namespace) -> int:
     from posekit.io.g2o import write_g2o
 
     t0 = time.perf_counter()
-    graph = _read(args.graph, args.fmt)
+    graph = _read(args.graph, args.fmt, args.information)
     graph.check_connected(str(args.graph))
     before = graph.poses.copy()
+    solver = SolverOptions(method=args.method, max_iterations=args.max_iterations, se3_residual=args.se3_residual)
     t_init = time.perf_counter()
+    init_used = args.init
+    global_poses = None
     if args.init == "odometry":
         # with a robust back-end, chain the odometry only: false closures must not shape the start
         base = graph.subset_edges(~graph.is_loop) if args.robust != "none" else graph
         graph = graph.with_poses(chain_initialize(base))
-    elif args.init == "lago":
-        from posekit.graph.init_lago import lago_initialize
-
-        graph = graph.with_poses(lago_initialize(graph))
-    elif args.init == "chordal":
-        from posekit.graph.init_chordal import chordal_initialize
-
-        graph = graph.with_poses(chordal_initialize(graph))
+    elif args.init in ("lago", "chordal"):
+        if (args.init == "lago") != (graph.dim == 2):
+            raise DataError(f"--init {args.init} is for {'2D' if args.init == 'lago' else '3D'} graphs; "
+                            f"{args.graph} is {graph.dim}D (use --init {'chordal' if graph.dim == 3 else 'lago'} or auto)")
+        global_poses = _global_init(graph)
+        graph = graph.with_poses(global_poses)
+    elif args.init == "auto" and args.robust == "none":
+        # a global start wherever it costs less than the file's poses (false closures cannot mislead
+        # it here: without --robust every edge is trusted anyway)
+        global_poses = _global_init(graph)
+        file_cost = evaluate_chi2(graph, se3_residual=args.se3_residual)
+        global_cost = evaluate_chi2(graph.with_poses(global_poses), se3_residual=args.se3_residual)
+        init_used = "auto: " + ("global" if global_cost < file_cost else "file") + \
+            f" (chi2 {min(global_cost, file_cost):.6g} vs {max(global_cost, file_cost):.6g})"
+        if global_cost < file_cost:
+            graph = graph.with_poses(global_poses)
+    elif args.init == "auto":
+        init_used = "auto: robust seeding"
     t_init = time.perf_counter() - t_init
-    solver = SolverOptions(method=args.method, max_iterations=args.max_iterations, se3_residual=args.se3_residual)
     kwargs = {}
     if args.robust_scale is not None:
         kwargs = {"dcs_phi": args.robust_scale, "switch_prior": args.robust_scale, "gnc_c2": args.robust_scale}
@@ -96,38 +138,91 @@ def run(args: argparse.Namespace) -> int:
         else:
             out = robust_optimize(graph, ropts, progress=bar)
     res = out.result
+    solve_s = out.time_s
+    cert = None
+    cert_note = "skipped (--no-certify)" if not args.certify else "skipped (robust back-end: closures may be wrong)"
+    if args.certify and args.robust == "none":
+        cert, restarted = _certify_or_restart(graph, res, solver, global_poses)
+        if restarted is not None:
+            res = restarted
+        cert_note = cert.line() + " of SE-Sync's isotropic problem" + \
+            ("; restarted from the global initialisation" if restarted is not None else "")
     write_g2o(res.graph, args.output)
-    plot = args.plot or args.output.with_suffix(".png")
-    _plot(before, res.graph.poses, graph, out.accepted, plot)
+    plot = None
+    if args.draw:
+        plot = args.plot or args.output.with_suffix(".png")
+        _plot(before, res.graph.poses, graph, out.accepted, plot)
+    summary = {"graph": str(args.graph), "poses": graph.num_nodes, "edges": graph.num_edges,
+               "loop_closures": int(graph.is_loop.sum()), "initialisation": init_used, "method": args.method,
+               "robust": args.robust, "information": args.information, "chi2_initial": res.chi2_initial,
+               "chi2_final": res.chi2_final, "sesync_objective": sesync_objective(res.graph),
+               "iterations": res.iterations, "converged": bool(res.converged), "reason": res.reason,
+               "solve_s": solve_s, "total_s": time.perf_counter() - t0,
+               "certificate": None if cert is None else {
+                   "certified": cert.certified, "epsilon": cert.epsilon, "lambda_min": cert.lambda_min,
+                   "sesync_objective": cert.objective, "stationarity": cert.stationarity, "seconds": cert.seconds}}
+    atomic_write_text(args.output.with_suffix(".json"), json.dumps(to_jsonable(summary), indent=2) + "\n")
     if not args.quiet:
         loops = graph.is_loop
         table = Table(title=f"posekit optimize {args.graph.name}")
         table.add_column("quantity", style="bold")
         table.add_column("value")
         rows = [("poses / edges / loop closures", f"{graph.num_nodes} / {graph.num_edges} / {int(loops.sum())}"),
-                ("initialisation", f"{args.init} ({t_init:.3f} s)"),
+                ("initialisation", f"{init_used} ({t_init:.3f} s)"),
                 ("method / robust", f"{args.method} / {args.robust}"),
                 ("chi2 before (g2o convention)", f"{res.chi2_initial:.6g}"),
                 ("chi2 after", f"{res.chi2_final:.6g}"),
                 ("chi2 after, accepted edges", f"{out.chi2_inliers:.6g}"),
                 ("SE-Sync objective after", f"{sesync_objective(res.graph):.6g}"),
+                ("global optimum", cert_note + (f" ({cert.seconds:.3f} s)" if cert is not None else "")),
                 ("iterations", f"{out.inner_iterations}" + (f" ({out.outer_iterations} GNC steps)" if out.outer_iterations else "")),
                 ("converged", f"{res.converged} ({res.reason})"),
                 ("rejected loop closures", f"{int(np.sum(loops & ~out.accepted))} of {int(loops.sum())}"),
-                ("time", f"{time.perf_counter() - t0:.3f} s (solve {out.time_s:.3f} s)"),
-                ("output", f"{args.output}, {plot}")]
+                ("time", f"{time.perf_counter() - t0:.3f} s (solve {solve_s:.3f} s)"),
+                ("output", f"{args.output}, {args.output.with_suffix('.json')}" + (f", {plot}" if plot else ""))]
         for key, value in rows:
             table.add_row(key, value)
         console().print(table)
     return 0
 
 
+def _certify_or_restart(graph, res, solver, global_poses):
+    """The certificate of ``res`` (SE-Sync's problem polished from it); when it fails, the solve again
+    from the global initialisation, kept when its cost is lower.  Returns ``(certificate, new result
+    or None)``."""
+    from dataclasses import replace
+
+    from posekit.graph.certificate import certify
+    from posekit.graph.solver import optimize
+
+    def check(result):
+        # a critical point of SE-Sync's problem next to the solution (a few Gauss-Newton steps: city10000
+        # 2, sphere2500 9), where the certificate is meaningful
+        polish = optimize(result.graph, replace(solver, se3_residual="sesync", method="gn", max_iterations=10,
+                                                rel_tol=1e-6))
+        return certify(polish.graph)
+
+    cert = check(res)
+    if cert.certified:
+        return cert, None
+    start = global_poses if global_poses is not None else _global_init(graph)
+    again = optimize(graph.with_poses(start), solver)
+    if again.chi2_final < res.chi2_final * (1 - 1e-9):
+        log.warning("the solution was not certified globally optimal; the solve from the global initialisation "
+                    "reached a lower cost (%.6g < %.6g) and is kept", again.chi2_final, res.chi2_final)
+        return check(again), again
+    return cert, None
+
+
 def _plot(before, after, graph, accepted, path: Path) -> None:
+    """Before/after plan view: one ``LineCollection`` per kind of edge (loop closures, rejected ones)
+    and one line for the odometry path -- a few artists however many edges (city10000: 21,378)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
+    from matplotlib.collections import LineCollection
 
     d = graph.dim
     fig, axes = plt.subplots(1, 2, figsize=(12, 6))
@@ -135,12 +230,10 @@ def _plot(before, after, graph, accepted, path: Path) -> None:
         xy = poses[:, :2, d]
         loops = graph.edges[graph.is_loop & (accepted if title == "after" else True)]
         rejected = graph.edges[graph.is_loop & ~accepted]
-        if len(loops):
-            seg = np.stack([xy[loops[:, 0]], xy[loops[:, 1]]], axis=1)
-            ax.plot(seg[:, :, 0].T, seg[:, :, 1].T, color="tab:green", lw=0.3, alpha=0.5)
-        if len(rejected) and title == "after":
-            seg = np.stack([xy[rejected[:, 0]], xy[rejected[:, 1]]], axis=1)
-            ax.plot(seg[:, :, 0].T, seg[:, :, 1].T, color="tab:red", lw=0.3, alpha=0.5)
+        for edges, colour in ((loops, "tab:green"), (rejected if title == "after" else rejected[:0], "tab:red")):
+            if len(edges):
+                ax.add_collection(LineCollection(np.stack([xy[edges[:, 0]], xy[edges[:, 1]]], axis=1),
+                                                 colors=colour, linewidths=0.3, alpha=0.5))
         ax.plot(xy[:, 0], xy[:, 1], color="tab:blue", lw=0.6)
         ax.set_title(f"{title} ({'green: loop closures, red: rejected' if title == 'after' else 'green: loop closures'})")
         ax.set_aspect("equal", adjustable="datalim")

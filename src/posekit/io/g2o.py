@@ -37,7 +37,8 @@ from posekit.types.posegraph import PoseGraph, loop_mask_from_ids
 from posekit.util.atomic import atomic_write
 from posekit.util.progress import Progress, report
 
-__all__ = ["FORMATS", "information_from_upper", "read_g2o", "upper_from_information", "write_g2o"]
+__all__ = ["FORMATS", "INFORMATION_POLICIES", "information_from_upper", "read_g2o", "repair_information",
+           "upper_from_information", "write_g2o"]
 
 log = logging.getLogger(__name__)
 
@@ -103,6 +104,66 @@ def _is_float(text: str) -> bool:
     return True
 
 
+INFORMATION_POLICIES = ("strict", "nearest-pd", "isotropic")
+
+
+def repair_information(path: Path, info: np.ndarray, lines: np.ndarray, what: str, policy: str) -> np.ndarray:
+    """Information matrices ``(M, t, t)`` under ``policy`` (see :func:`read_g2o`).
+
+    ``strict``: unchanged (then :func:`_check_information` refuses a bad block); ``nearest-pd``:
+    each block that is not positive definite (or not symmetric) is replaced by the nearest
+    positive-definite matrix of its symmetric part -- eigenvalues clipped to ``1e-9`` times the
+    largest absolute one -- with one warning giving the count and the first lines; ``isotropic``:
+    every block becomes SE-Sync's ``diag(τ I_d, 2κ I)`` (``τ = d / tr(Σ_tt)``, ``κ`` from the
+    rotation block as SE-Sync reads it; the translation and rotation blocks are inverted
+    separately, so a block whose full matrix is indefinite still gives weights).
+    """
+    if policy not in INFORMATION_POLICIES:
+        raise DataError(f"information policy must be one of {', '.join(INFORMATION_POLICIES)}, got {policy!r}")
+    if len(info) == 0 or policy == "strict":
+        return info
+    t = info.shape[1]
+    d = 2 if t == 3 else 3
+    if policy == "isotropic":
+        out = np.zeros_like(info)
+        sym = 0.5 * (info + np.swapaxes(info, 1, 2))
+        with np.errstate(all="ignore"):
+            try:
+                tau = d / np.trace(np.linalg.inv(sym[:, :d, :d]), axis1=1, axis2=2)
+                if d == 2:
+                    kappa = sym[:, 2, 2]
+                else:
+                    kappa = 3.0 / (2.0 * np.trace(np.linalg.inv(sym[:, 3:, 3:]), axis1=1, axis2=2))
+            except np.linalg.LinAlgError as exc:
+                raise FormatError(path, f"{what} information: a translation or rotation block is singular ({exc})") from exc
+        bad = ~(np.isfinite(tau) & np.isfinite(kappa) & (tau > 0) & (kappa > 0))
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            raise FormatError(path, f"{what} information gives no positive isotropic weights (tau {tau[k]:.4g}, "
+                                    f"kappa {kappa[k]:.4g})", line=int(lines[k]))
+        idx = np.arange(d)
+        out[:, idx, idx] = tau[:, None]
+        rot = np.arange(d, t)
+        out[:, rot, rot] = 2.0 * kappa[:, None]
+        return out
+    sym = 0.5 * (info + np.swapaxes(info, 1, 2))
+    asym = np.abs(info - sym).max(axis=(1, 2)) > 1e-9 * np.maximum(np.abs(info).max(axis=(1, 2)), 1e-300)
+    eig, vec = np.linalg.eigh(sym)
+    scale = np.maximum(np.abs(eig).max(axis=1), 1e-300)
+    floor = 1e-9 * scale
+    bad = (eig[:, 0] <= 0) | asym  # what strict refuses (tiny positive eigenvalues are legal, if ill-conditioned)
+    if not bad.any():
+        return info
+    clipped = np.maximum(eig[bad], floor[bad, None])
+    out = info.copy()
+    out[bad] = np.einsum("mij,mj,mkj->mik", vec[bad], clipped, vec[bad])
+    first = ", ".join(str(int(v)) for v in lines[np.flatnonzero(bad)[:5]])
+    log.warning("%s: %d %s information matrices are not symmetric positive definite (first at lines %s): "
+                "replaced by the nearest positive-definite ones (information='nearest-pd'; 'strict' refuses them, "
+                "'isotropic' uses SE-Sync's weights)", path, int(bad.sum()), what, first)
+    return out
+
+
 def _check_information(path: Path, info: np.ndarray, lines: np.ndarray, what: str) -> None:
     """Raise FormatError at the first line whose information matrix is not positive definite."""
     if len(info) == 0:
@@ -127,7 +188,7 @@ def _quat_to_matrix(path: Path, q_xyzw: np.ndarray, lines: np.ndarray) -> np.nda
     return matrix_from_quaternion_xyzw(q_xyzw / norm[:, None])
 
 
-def read_g2o(path: str | PathLike[str], *, skip_unknown: bool = False,
+def read_g2o(path: str | PathLike[str], *, skip_unknown: bool = False, information: str = "nearest-pd",
              progress: Progress | None = None) -> PoseGraph:
     """Read a g2o SE(2) or SE(3) pose graph.
 
@@ -137,6 +198,12 @@ def read_g2o(path: str | PathLike[str], *, skip_unknown: bool = False,
         ``.g2o`` file (optionally ``.gz``/``.bz2``).
     skip_unknown
         Skip unknown tags with a warning instead of raising :class:`FormatError`.
+    information
+        What to do with edge and prior information matrices that are not symmetric positive
+        definite (some published graphs have thousands): ``"nearest-pd"`` (default) repairs them
+        with a warning naming the count and the first lines, ``"isotropic"`` replaces every block
+        by SE-Sync's isotropic weights, ``"strict"`` refuses the file at the first bad line
+        (:func:`repair_information`).
 
     Returns
     -------
@@ -202,13 +269,13 @@ def read_g2o(path: str | PathLike[str], *, skip_unknown: bool = False,
         raise FormatError(path, "no VERTEX or EDGE lines: not a g2o pose graph")
     edges_arr = np.array(edge_vals, dtype=np.float64) if edge_vals else np.zeros((0, 30))
     lines_arr = np.array(edge_lines, dtype=np.int64)
-    graph = _build(path, dim, vertices, edges_arr, lines_arr, prior_vals, prior_lines, fixed)
+    graph = _build(path, dim, vertices, edges_arr, lines_arr, prior_vals, prior_lines, fixed, information)
     report(progress, 1, 1)
     return graph
 
 
 def _build(path: Path, dim: int, vertices: dict, edges_arr: np.ndarray, lines_arr: np.ndarray,
-           prior_vals: list, prior_lines: list, fixed: list) -> PoseGraph:
+           prior_vals: list, prior_lines: list, fixed: list, information: str = "nearest-pd") -> PoseGraph:
     from posekit.geometry.se2 import se2_from_xytheta
 
     t = 3 if dim == 2 else 6
@@ -245,6 +312,7 @@ def _build(path: Path, dim: int, vertices: dict, edges_arr: np.ndarray, lines_ar
             meas[:, :3, :3] = _quat_to_matrix(path, edges_arr[:, 5:9], lines_arr)
             meas[:, :3, 3] = edges_arr[:, 2:5]
         info = information_from_upper(edges_arr[:, 9:30], 6)
+    info = repair_information(path, info, lines_arr, "edge", information)
     _check_information(path, info, lines_arr, "edge")
 
     if has_vertices:
@@ -272,6 +340,7 @@ def _build(path: Path, dim: int, vertices: dict, edges_arr: np.ndarray, lines_ar
             ppose[:, :3, :3] = _quat_to_matrix(path, pv[:, 4:8], pl)
             ppose[:, :3, 3] = pv[:, 1:4]
             pinfo = information_from_upper(pv[:, 8:29], 6)
+        pinfo = repair_information(path, pinfo, pl, "prior", information)
         _check_information(path, pinfo, pl, "prior")
     else:
         pn = np.zeros(0, np.int64)
