@@ -50,7 +50,7 @@ PEAK_MIB = 500.0
 
 def _run_log(name: str, limit: int | None, gmapping: bool) -> dict:
     """One log in this (fresh) process: SLAM, scores, results folder; returns the row's fields."""
-    from posekit.batch.slam_tasks import score_kummerle, score_slam
+    from posekit.batch.slam_tasks import score_slam
     from posekit.odometry.log_inputs import read_odometry_inputs
     from posekit.results import ResultsDir
     from posekit.slam import SlamConfig, run_slam

@@ -53,7 +53,7 @@ def test_relations_files_are_told_from_corrected_logs():
 
 def _posekit(*args, cwd):
     return subprocess.run([sys.executable, "-m", "posekit", *map(str, args)], capture_output=True, text=True,
-                          cwd=cwd, timeout=600)
+                          cwd=cwd, timeout=600, check=False)
 
 
 def test_cli_slam_relations_writes_the_score_and_the_figure(shared_data, tmp_path):

@@ -88,14 +88,13 @@ def run(args: argparse.Namespace) -> int:
 
     from posekit.errors import DataError
     from posekit.graph.incremental import replay_incremental
-    from posekit.graph.solver import evaluate_chi2
-    from posekit.results import to_jsonable
-    from posekit.util.atomic import atomic_write_text
     from posekit.graph.init_chain import chain_initialize
     from posekit.graph.metrics import sesync_objective
     from posekit.graph.robust import RobustOptions, robust_optimize
-    from posekit.graph.solver import SolverOptions
+    from posekit.graph.solver import SolverOptions, evaluate_chi2
     from posekit.io.g2o import write_g2o
+    from posekit.results import to_jsonable
+    from posekit.util.atomic import atomic_write_text
 
     t0 = time.perf_counter()
     graph = _read(args.graph, args.fmt, args.information)

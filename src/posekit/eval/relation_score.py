@@ -100,8 +100,8 @@ class RelationScore:
     def line(self) -> str:
         """One line for a terminal: mean ± std, local / revisit means and the share over threshold."""
         a = self.all
-        parts = [f"{a.trans_mean_m:.3f} ± {a.trans_std_m:.3f} m, {a.rot_mean_deg:.2f} ± {a.rot_std_deg:.2f}° "
-                 f"over {a.count} relations"]
+        parts = [(f"{a.trans_mean_m:.3f} ± {a.trans_std_m:.3f} m, {a.rot_mean_deg:.2f} ± {a.rot_std_deg:.2f}° "
+                  f"over {a.count} relations")]
         if self.local is not None:
             parts.append(f"local (≤ {self.window_s:g} s) {self.local.trans_mean_m:.3f} m ({self.local.count})")
         if self.revisit is not None:
@@ -148,7 +148,7 @@ def score_relations(trajectory: Trajectory, relations: PoseRelations, *, window:
         local=RelationGroup.of(trans[local], rot[local], threshold),
         revisit=RelationGroup.of(trans[~local], rot[~local], threshold),
         window_s=float(window), threshold_m=float(threshold), over_threshold=int(np.sum(trans > threshold)),
-        skipped=int(len(r.skipped)),
+        skipped=len(r.skipped),
         worst=[(float(t1[k]), float(t2[k]), float(trans[k]), float(np.degrees(rot[k]))) for k in order],
         translation_errors=trans, rotation_errors=rot, t1=t1, t2=t2)
 

@@ -9,7 +9,7 @@ the Lagrange multipliers of the constraints ``R_iᵀ R_i = I`` are
 ``Λ_i = sym(R_iᵀ (X* M)_i)`` (the rotation blocks; translations are unconstrained, their
 multipliers are 0), and ``X*`` is a *global* minimiser -- of ``F`` and of its semidefinite
 relaxation -- when the certificate matrix ``S = M − blkdiag(0, Λ)`` is positive semidefinite
-(Rosen et al. 2019, Theorem 7; keeping the translations in ``S`` instead of eliminating them is
+(Rosen et al. 2019; keeping the translations in ``S`` instead of eliminating them is
 equivalent, since ``M`` leaves the translations' common shift free).
 
 :func:`certify` tests that by factorising ``S + εI`` with the sparse Cholesky of
@@ -169,7 +169,7 @@ def certify(graph: PoseGraph, *, rel_tol: float = 1e-7, backend: str = "auto") -
     S.sort_indices()
     scale = float(np.abs(M.diagonal()).max()) if size else 1.0
     eps = rel_tol * scale
-    stationarity = float(np.linalg.norm(np.asarray((S @ X.T)).ravel()) / max(scale, 1e-300))
+    stationarity = float(np.linalg.norm(np.asarray(S @ X.T).ravel()) / max(scale, 1e-300))
     shifted = (S + eps * identity(size, format="csr")).tocsr()
     shifted.sum_duplicates()
     shifted.sort_indices()

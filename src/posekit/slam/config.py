@@ -110,8 +110,10 @@ class LoopClosureConfig:
         ... and at least this far back along the path (m).
     sigma_gate
         A candidate is an older node whose estimated distance to the new node is below
-        ``search_radius + sigma_gate * σ``, σ the relative translation uncertainty drawn from
-        the graph (smallest accumulated edge covariance along any path).
+        ``search_radius + sigma_gate * σ``, σ the relative translation uncertainty along the
+        graph's most certain path, growing with the loop's length
+        (:func:`posekit.slam.loop_candidates.path_uncertainty`); the rotation window is
+        ``sigma_gate`` times the relative rotation uncertainty.
     search_radius
         Base distance (m) within which older nodes are candidates.
     max_window_xy, min_window_xy

@@ -24,7 +24,8 @@ from scipy.sparse.csgraph import dijkstra
 
 from posekit.slam.config import LoopClosureConfig
 
-__all__ = ["Candidate", "PathUncertainty", "edge_variance", "edge_variances", "find_candidates", "path_uncertainty", "path_variances"]
+__all__ = ["Candidate", "PathUncertainty", "edge_variance", "edge_variances", "find_candidates", "path_uncertainty",
+           "path_variances"]
 
 LEVER_ARM_M = 3.0  # distance at which an edge's rotation noise is turned into translation variance
 
@@ -74,7 +75,8 @@ class PathUncertainty:
 
 
 def _pair_matrix(num_nodes: int, edges: np.ndarray, weight: np.ndarray, values: list[np.ndarray]) -> list[csr_matrix]:
-    """Symmetric sparse matrices of ``values`` per node pair, keeping the lowest-``weight`` edge of a pair."""
+    """Sparse matrices of ``values`` at ``(min, max)`` of each node pair (read as undirected), keeping the
+    lowest-``weight`` edge of a pair."""
     a = np.minimum(edges[:, 0], edges[:, 1])
     b = np.maximum(edges[:, 0], edges[:, 1])
     order = np.lexsort((weight, b, a))

@@ -7,15 +7,18 @@ Per scan (in log order):
    constant-velocity guess when the log has no odometry (scan matching only);
 2. when the matched pose moved far enough since the last keyframe the scan becomes a node,
    joined to the previous node by the odometry edge (:mod:`posekit.slam.keyframes`);
-3. candidates among older nodes are drawn from the graph's relative uncertainty and the
-   estimated distance (:mod:`posekit.slam.loop_candidates`), verified by branch-and-bound
-   correlative matching against a submap and refined by ICP (:mod:`posekit.slam.loop_closure`),
-   then re-fitted against the candidate's own neighbourhood only (the *local check*: a closure
-   fitted to a bent submap moves and is rejected);
-4. accepted closures enter the graph and it is re-optimised incrementally (warm start,
-   max-mixture kernel on loop edges by default, :class:`~posekit.graph.incremental.IncrementalOptimizer`);
-5. at the end (or when stopped) a final robust optimisation gives the keyframe poses and the
-   verdict on each closure; every scan's pose is its keyframe's pose composed with the odometry
+3. candidates among older nodes are drawn from the graph's relative uncertainty, which grows
+   with the loop, and the estimated distance (:mod:`posekit.slam.loop_candidates`), verified by
+   branch-and-bound correlative matching against a submap over a window of that uncertainty and
+   refined by ICP (:mod:`posekit.slam.loop_closure`), then re-fitted against the candidate's own
+   neighbourhood only (the *local check*: a closure fitted to a bent submap moves and is rejected);
+4. a verified closure with a small correction enters the graph at once; one with a large
+   correction (the end of a long loop) waits for an independent second closure that agrees with
+   it (:mod:`posekit.slam.closure_gate`), and the pair is solved once without the kernel; the
+   graph is re-optimised incrementally (warm start, max-mixture kernel on loop edges by default,
+   :class:`~posekit.graph.incremental.IncrementalOptimizer`);
+5. at the end (or when stopped) a final robust optimisation from the online estimate gives the
+   keyframe poses and the verdict on each closure; every scan's pose is its keyframe's pose composed with the odometry
    motion since that keyframe and a share of the correction of the edge to the next keyframe
    (:func:`~posekit.slam.keyframes.scan_poses`).
 
@@ -300,7 +303,6 @@ class SlamPipeline:
         if new % max(cfg.every_n_nodes, 1):
             return
         est = np.array(self.estimates)
-        src: np.ndarray | None = None
         if self._waiting and self._search_predicted(new, est):
             return
         ev = np.array(self.edge_var, dtype=np.float64).reshape(-1, 3)

@@ -180,7 +180,6 @@ def write_results(results: ResultsDir, result: SlamResult, scans, config, *, tit
     metrics["timings_s"] = {**metrics["timings_s"], "map_render": time.perf_counter() - t_map}
     if relations is not None:
         from posekit.batch.slam_tasks import score_kummerle
-
         from posekit.errors import DataError
 
         try:
@@ -203,8 +202,8 @@ def _report(result: SlamResult, m: dict, title: str) -> str:
              f"- scans processed: {m['scans']}, keyframes: {m['keyframes']}, path {m['path_length_m']:.1f} m",
              (f"- loop closures: {m['candidates_tried']} candidates verified by correlative search, "
               f"{m['closures_verified']} passed verification, {m['closures_in_graph']} kept by the robust back-end"),
-             f"- odometry status: {m['counts'].get('odometry_status')} ({m['scans_unmatched']} scans the front end "
-             "could not match: their poses come from the odometry prediction)",
+             (f"- odometry status: {m['counts'].get('odometry_status')} ({m['scans_unmatched']} scans the front end "
+              "could not match: their poses come from the odometry prediction)"),
              "", "## Timings (s)", "", "| stage | seconds |", "|---|---|"]
     lines += [f"| {k} | {v:.2f} |" for k, v in t.items()]
     if "kummerle" in m:

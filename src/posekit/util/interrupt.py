@@ -41,7 +41,7 @@ def graceful_interrupt(message: str = "stopping after the current step (Ctrl-C a
         return
     previous = signal.getsignal(signal.SIGINT)
 
-    def handler(signum, frame):  # noqa: ARG001 - signal handler signature
+    def handler(signum, frame):
         if request.requested:
             signal.signal(signal.SIGINT, previous if callable(previous) else signal.default_int_handler)
             raise KeyboardInterrupt
