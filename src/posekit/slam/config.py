@@ -117,7 +117,9 @@ class LoopClosureConfig:
     search_radius
         Base distance (m) within which older nodes are candidates.
     max_window_xy, min_window_xy
-        Half-size (m) of the correlative search window (``sigma_gate * σ`` clipped to these).
+        Half-size (m) of the correlative search window (``sigma_gate * σ`` clipped to these).  8 m:
+        wide enough for the drift of a few hundred metres of laser odometry; on intel, fr079
+        and mit-csail it changed no result and no time against 4 m (their windows stay smaller).
     max_window_theta, min_window_theta
         Half-size (rad) of its angular window.
     max_candidates
@@ -177,7 +179,7 @@ class LoopClosureConfig:
     min_path_length: float = 8.0
     sigma_gate: float = 3.0
     search_radius: float = 2.0
-    max_window_xy: float = 4.0
+    max_window_xy: float = 8.0
     min_window_xy: float = 1.0
     max_window_theta: float = 0.5
     min_window_theta: float = 0.2
