@@ -139,8 +139,11 @@ def run(args: argparse.Namespace) -> int:
     res = out.result
     solve_s = out.time_s
     cert = None
-    cert_note = "skipped (--no-certify)" if not args.certify else "skipped (robust back-end: closures may be wrong)"
-    if args.certify and args.robust == "none":
+    has_priors = len(graph.prior_nodes) > 0
+    cert_note = ("skipped (--no-certify)" if not args.certify else
+                 "skipped (robust back-end: closures may be wrong)" if args.robust != "none" else
+                 "skipped (the graph has priors, which SE-Sync's problem does not)")
+    if args.certify and args.robust == "none" and not has_priors:
         cert, restarted = _certify_or_restart(graph, res, solver, global_poses)
         if restarted is not None:
             res = restarted
