@@ -30,9 +30,11 @@ def register(subparsers) -> None:
         description=("Local-map laser odometry makes keyframes; older keyframes near the new one (by the "
                      "graph's uncertainty) are verified as loop closures by branch-and-bound correlative "
                      "matching and ICP; a max-mixture pose graph is re-optimised online. Writes "
-                     "trajectory.tum/.kitti (the robot's base_link poses), trajectory_laser.tum, odometry.tum, graph.g2o, map.png, map.pgm+map.yaml, "
-                     "trajectory.png, closures.csv, metrics.json, report.md, config.yml. Ctrl-C stops the "
-                     "run and writes the results of the scans processed so far (status.json: interrupted)."),
+                     "trajectory.tum/.kitti (the robot's base_link poses), trajectory_laser.tum, odometry.tum, "
+                     "graph.g2o, map.png, map.pgm+map.yaml, trajectory.png, closures.csv, metrics.json, "
+                     "report.md, config.yml (and relations_worst.png with --relations). Ctrl-C stops the run "
+                     "after the current scan and writes the results of the scans processed so far "
+                     "(status.json: interrupted)."),
         examples=EXAMPLES,
     )
     parser.add_argument("log", type=Path, metavar="LOG", help="laser log (any format posekit reads as a laserlog)")
