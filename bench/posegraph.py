@@ -33,6 +33,7 @@ from posekit.geometry.se2 import se2_from_xytheta
 from posekit.graph.incremental import replay_incremental
 from posekit.graph.init_chain import chain_initialize
 from posekit.graph.init_chordal import chordal_initialize
+from posekit.graph.init_global import global_initialize
 from posekit.graph.init_lago import lago_initialize
 from posekit.graph.metrics import loop_closure_precision_recall, pose_graph_ate, sesync_objective
 from posekit.graph.outliers import add_false_loop_closures
@@ -169,14 +170,9 @@ def section_speed3d(gtsam) -> None:
 
 
 COMMAND_GRAPHS = {  # name -> (file, reference optimum: g2o chi2 from SOURCES.md, or None)
-    "csail": ("csail_pose_graph/csail.g2o", 38.956),
-    "intel_carlone_1728": ("intel_pose_graph/intel_carlone_1728.g2o", 45.005),
+    **{("M3500" if name == "manhattanOlson3500_g2o" else name): spec for name, spec in OPTIMA_2D.items()},
     "intel_g2o_943": ("intel_pose_graph/intel_g2o_943.g2o", 546.461),
-    "M3500": ("manhattan_M3500/manhattanOlson3500_g2o.g2o", 146.077),
     "manhattan 5453": ("manhattan_M3500/manhattan_carlone_5453edges.g2o", 3549.04),
-    "city10000": ("city10000/city10000.g2o", 511.985),
-    "ring": ("ring/ring.g2o", 11.163),
-    "ringCity": ("ringCity/ringCity.g2o", 262.818),
     "MIT_carlone": ("mit_killian_pose_graph/MIT_carlone.g2o", 770.66),
     "sphere2500": ("sphere2500/sphere2500.g2o", None),
     "parking garage": ("parking_garage/parking-garage.g2o", None),
@@ -217,7 +213,7 @@ def section_command(gtsam) -> None:
                             certified=cert.get("certified"), certificate_s=cert.get("seconds"),
                             lambda_min=cert.get("lambda_min"))
             if gtsam is not None:
-                is3d = summary["sesync_objective"] is not None and "VERTEX_SE3" in path.read_text()[:20000]
+                is3d = read_g2o(path).dim == 3
                 chi2, its = _gtsam_lm(gtsam, path, is3d)
                 timing = _gtsam_timing(gtsam, path, is3d)
                 table.add(name, "gtsam LM solve (file init)", timing, chi2=chi2, iterations=its)
@@ -230,7 +226,7 @@ def section_sesync() -> None:
                        "optimum vs SE-Sync's published global optimum of F")
     for name, (rel, published) in SESYNC.items():
         graph = read_g2o(data_file(PG + rel))
-        init = lago_initialize(graph) if graph.dim == 2 else chordal_initialize(graph)
+        init = global_initialize(graph)
         res = optimize(graph.with_poses(init))
         value = sesync_objective(res.graph)
         table.add(name, "posekit geodesic optimum", None, sesync_F=value, published_F=published,

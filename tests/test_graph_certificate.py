@@ -61,13 +61,12 @@ def test_optimum_is_certified_and_a_local_minimum_is_not():
 
 
 def test_real_graphs_at_the_published_sesync_optima_are_certified(shared_data):
-    from posekit.graph.init_chordal import chordal_initialize
-    from posekit.graph.init_lago import lago_initialize
+    from posekit.graph.init_global import global_initialize
 
     for name, published, rel in (("posegraph/csail_pose_graph/csail.g2o", 31.70, 2e-3),
                                  ("posegraph/parking_garage/parking-garage.g2o", 1.263, 2e-3)):
         g = read_g2o(shared_data(name))
-        start = lago_initialize(g) if g.dim == 2 else chordal_initialize(g)
+        start = global_initialize(g)
         opt = optimize(g.with_poses(start), SolverOptions(se3_residual="sesync", max_iterations=100, rel_tol=1e-12))
         assert sesync_objective(opt.graph) == pytest.approx(published, rel=rel), name
         assert certify(opt.graph).certified, name

@@ -70,16 +70,6 @@ def _read(path: Path, fmt: str | None, information: str = "nearest-pd"):
     return spec.readers["posegraph"](path)
 
 
-def _global_init(graph):
-    if graph.dim == 2:
-        from posekit.graph.init_lago import lago_initialize
-
-        return lago_initialize(graph)
-    from posekit.graph.init_chordal import chordal_initialize
-
-    return chordal_initialize(graph)
-
-
 def run(args: argparse.Namespace) -> int:
     import time
 
@@ -87,11 +77,13 @@ def run(args: argparse.Namespace) -> int:
     from rich.table import Table
 
     from posekit.errors import DataError
+    from posekit.graph.certificate import certify_or_restart
     from posekit.graph.incremental import replay_incremental
     from posekit.graph.init_chain import chain_initialize
+    from posekit.graph.init_global import choose_start, global_initialize
     from posekit.graph.metrics import sesync_objective
     from posekit.graph.robust import RobustOptions, robust_optimize
-    from posekit.graph.solver import SolverOptions, evaluate_chi2
+    from posekit.graph.solver import SolverOptions
     from posekit.io.g2o import write_g2o
     from posekit.results import to_jsonable
     from posekit.util.atomic import atomic_write_text
@@ -112,18 +104,16 @@ def run(args: argparse.Namespace) -> int:
         if (args.init == "lago") != (graph.dim == 2):
             raise DataError(f"--init {args.init} is for {'2D' if args.init == 'lago' else '3D'} graphs; "
                             f"{args.graph} is {graph.dim}D (use --init {'chordal' if graph.dim == 3 else 'lago'} or auto)")
-        global_poses = _global_init(graph)
+        global_poses = global_initialize(graph)
         graph = graph.with_poses(global_poses)
     elif args.init == "auto" and args.robust == "none":
         # a global start wherever it costs less than the file's poses (false closures cannot mislead
         # it here: without --robust every edge is trusted anyway)
-        global_poses = _global_init(graph)
-        file_cost = evaluate_chi2(graph, se3_residual=args.se3_residual)
-        global_cost = evaluate_chi2(graph.with_poses(global_poses), se3_residual=args.se3_residual)
-        init_used = "auto: " + ("global" if global_cost < file_cost else "file") + \
-            f" (chi2 {min(global_cost, file_cost):.6g} vs {max(global_cost, file_cost):.6g})"
-        if global_cost < file_cost:
-            graph = graph.with_poses(global_poses)
+        choice = choose_start(graph, se3_residual=args.se3_residual)
+        global_poses = choice.global_poses
+        low, high = sorted((choice.file_chi2, choice.global_chi2))
+        init_used = f"auto: {'global' if choice.is_global else 'file'} (chi2 {low:.6g} vs {high:.6g})"
+        graph = graph.with_poses(choice.poses)
     elif args.init == "auto":
         init_used = "auto: robust seeding"
     t_init = time.perf_counter() - t_init
@@ -144,7 +134,7 @@ def run(args: argparse.Namespace) -> int:
                  "skipped (robust back-end: closures may be wrong)" if args.robust != "none" else
                  "skipped (the graph has priors, which SE-Sync's problem does not)")
     if args.certify and args.robust == "none" and not has_priors:
-        cert, restarted = _certify_or_restart(graph, res, solver, global_poses)
+        cert, restarted = certify_or_restart(graph, res, solver, global_poses)
         if restarted is not None:
             res = restarted
         cert_note = cert.line() + " of SE-Sync's isotropic problem" + \
@@ -186,34 +176,6 @@ def run(args: argparse.Namespace) -> int:
             table.add_row(key, value)
         console().print(table)
     return 0
-
-
-def _certify_or_restart(graph, res, solver, global_poses):
-    """The certificate of ``res`` (SE-Sync's problem polished from it); when it fails, the solve again
-    from the global initialisation, kept when its cost is lower.  Returns ``(certificate, new result
-    or None)``."""
-    from dataclasses import replace
-
-    from posekit.graph.certificate import certify
-    from posekit.graph.solver import optimize
-
-    def check(result):
-        # a critical point of SE-Sync's problem next to the solution (a few Gauss-Newton steps: city10000
-        # 2, sphere2500 9), where the certificate is meaningful
-        polish = optimize(result.graph, replace(solver, se3_residual="sesync", method="gn", max_iterations=10,
-                                                rel_tol=1e-6))
-        return certify(polish.graph)
-
-    cert = check(res)
-    if cert.certified:
-        return cert, None
-    start = global_poses if global_poses is not None else _global_init(graph)
-    again = optimize(graph.with_poses(start), solver)
-    if again.chi2_final < res.chi2_final * (1 - 1e-9):
-        log.warning("the solution was not certified globally optimal; the solve from the global initialisation "
-                    "reached a lower cost (%.6g < %.6g) and is kept", again.chi2_final, res.chi2_final)
-        return check(again), again
-    return cert, None
 
 
 def _plot(before, after, graph, accepted, path: Path) -> None:

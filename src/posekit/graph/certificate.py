@@ -12,26 +12,37 @@ relaxation -- when the certificate matrix ``S = M − blkdiag(0, Λ)`` is positi
 (Rosen et al. 2019; keeping the translations in ``S`` instead of eliminating them is
 equivalent, since ``M`` leaves the translations' common shift free).
 
-:func:`certify` tests that by factorising ``S + εI`` with the sparse Cholesky of
-:class:`~posekit.graph.linear.SPDSolver`: it succeeds exactly when ``λ_min(S) > −ε``, with
+:func:`certify` tests that by an ``LDLᵀ`` factorisation of ``S + εI`` (SciPy's SuperLU in
+symmetric mode without pivoting, as :class:`~posekit.graph.linear.SPDSolver` uses it): every
+pivot is positive exactly when ``λ_min(S) > −ε``, with
 ``ε = rel_tol · max |diag M|`` -- a test with no eigen-solver tolerance to tune, and about the cost
 of one Gauss-Newton step.  The smallest eigenvalue itself is then estimated by shift-invert
-Lanczos around ``−ε`` (reported, not needed for the verdict).  ``S Xᵀ = 0`` always holds at a
+Lanczos around ``−ε`` on the same factor (reported, not needed for the verdict).  ``S Xᵀ = 0`` always holds at a
 critical point (the ``d`` rows of ``X*`` and the translations' shift span its null space), so a
 certified ``S`` has ``λ_min ≈ 0``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import logging
+import time
+import warnings
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.sparse import coo_matrix, csr_matrix, identity
+from scipy.sparse.linalg import ArpackNoConvergence, LinearOperator, MatrixRankWarning, eigsh, splu
 
 from posekit.errors import DataError
+from posekit.graph.init_global import global_initialize
+from posekit.graph.metrics import sesync_objective
+from posekit.graph.residuals_sesync import sesync_precisions
+from posekit.graph.solver import OptimizeResult, SolverOptions, optimize
 from posekit.types.posegraph import PoseGraph
 
-__all__ = ["Certificate", "certify", "data_matrix"]
+__all__ = ["Certificate", "certify", "certify_or_restart", "data_matrix"]
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -72,16 +83,10 @@ class Certificate:
 
 
 def _weights(graph: PoseGraph) -> tuple[np.ndarray, np.ndarray]:
-    d = graph.dim
     try:
-        cov = np.linalg.inv(graph.information)
+        kappa, tau = sesync_precisions(graph)
     except np.linalg.LinAlgError as exc:
         raise DataError(f"an edge information matrix is singular: {exc}") from exc
-    tau = d / np.trace(cov[:, :d, :d], axis1=1, axis2=2)
-    if d == 2:
-        kappa = graph.information[:, 2, 2].astype(np.float64)
-    else:
-        kappa = 3.0 / (2.0 * np.trace(cov[:, 3:, 3:], axis1=1, axis2=2))
     if not (np.all(np.isfinite(kappa)) and np.all(np.isfinite(tau)) and np.all(kappa > 0) and np.all(tau > 0)):
         raise DataError("SE-Sync's weights need positive, finite rotation and translation precisions on every edge")
     return kappa, tau
@@ -131,7 +136,7 @@ def _stacked(graph: PoseGraph) -> np.ndarray:
     return np.concatenate([t, R], axis=1)
 
 
-def certify(graph: PoseGraph, *, rel_tol: float = 1e-7, backend: str = "auto") -> Certificate:
+def certify(graph: PoseGraph, *, rel_tol: float = 1e-7) -> Certificate:
     """Check whether ``graph.poses`` globally minimise SE-Sync's problem (see the module text).
 
     Parameters
@@ -141,15 +146,7 @@ def certify(graph: PoseGraph, *, rel_tol: float = 1e-7, backend: str = "auto") -
         :func:`posekit.graph.solver.optimize` with ``se3_residual="sesync"``.
     rel_tol
         ``ε = rel_tol · max |diag M|``.
-    backend
-        Sparse Cholesky backend (:class:`~posekit.graph.linear.SPDSolver`).
     """
-    import time
-
-    from scipy.sparse.linalg import ArpackNoConvergence, eigsh, splu
-
-    from posekit.graph.linear import SPDSolver
-
     t0 = time.perf_counter()
     d, n = graph.dim, graph.num_nodes
     M = data_matrix(graph)
@@ -165,36 +162,63 @@ def certify(graph: PoseGraph, *, rel_tol: float = 1e-7, backend: str = "auto") -
     size = n * (d + 1)
     Lam = coo_matrix((lam_blocks.ravel(), (r.ravel(), c.ravel())), shape=(size, size)).tocsr()
     S = (M - Lam).tocsr()
-    S.sum_duplicates()
-    S.sort_indices()
     scale = float(np.abs(M.diagonal()).max()) if size else 1.0
     eps = rel_tol * scale
     stationarity = float(np.linalg.norm(np.asarray(S @ X.T).ravel()) / max(scale, 1e-300))
-    shifted = (S + eps * identity(size, format="csr")).tocsr()
-    shifted.sum_duplicates()
-    shifted.sort_indices()
+    shifted = (S + eps * identity(size, format="csr")).tocsc()
+    # one LDL^T factorisation (symmetric ordering, no pivoting, Cholesky's fill) gives both the
+    # verdict -- every pivot positive exactly when S + eps I is positive definite -- and the solves
+    # of the shift-invert Lanczos estimate of lambda_min
     try:
-        SPDSolver(backend).solve(shifted, np.ones(size))
-        certified = True
-    except DataError:
-        certified = False
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", MatrixRankWarning)
+            lu = splu(shifted, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+        pivots = lu.U.diagonal()
+        certified = bool(np.all(np.isfinite(pivots)) and np.all(pivots > 0))
+    except (RuntimeError, MatrixRankWarning):  # exactly singular: not positive definite
+        lu, certified = None, False
     lam_min = float("nan")
-    try:
-        # symmetric ordering, no pivoting: LDL^T at Cholesky's fill (partial pivoting fills 100x more)
-        lu = splu(shifted.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
-        from scipy.sparse.linalg import LinearOperator
-
-        op = LinearOperator((size, size), matvec=lu.solve, dtype=np.float64)
-        # eigenvalues of S nearest -eps: with S + eps I = shifted, those of shifted nearest 0
-        vals = eigsh(shifted, k=1, sigma=0.0, which="LM", OPinv=op, tol=1e-8, return_eigenvectors=False,
-                     maxiter=500)
-        lam_min = float(np.min(vals) - eps)
-    except (ArpackNoConvergence, RuntimeError, ValueError) as exc:  # the verdict does not depend on it
-        import logging
-
-        logging.getLogger(__name__).info("smallest eigenvalue of the certificate not estimated: %s", exc)
+    if lu is not None:
+        try:
+            op = LinearOperator((size, size), matvec=lu.solve, dtype=np.float64)
+            # the eigenvalue of S nearest -eps: that of S + eps I nearest 0
+            vals = eigsh(shifted, k=1, sigma=0.0, which="LM", OPinv=op, tol=1e-8, return_eigenvectors=False,
+                         maxiter=500)
+            lam_min = float(np.min(vals) - eps)
+        except (ArpackNoConvergence, RuntimeError, ValueError) as exc:  # the verdict does not depend on it
+            log.info("smallest eigenvalue of the certificate not estimated: %s", exc)
     if not certified and not lam_min < -eps:  # the Lanczos estimate found a nearer eigenvalue: say only the bound
         lam_min = float("nan")
-    from posekit.graph.metrics import sesync_objective
-
     return Certificate(certified, eps, lam_min, sesync_objective(graph), stationarity, time.perf_counter() - t0)
+
+
+def certify_or_restart(graph: PoseGraph, result: OptimizeResult, solver: SolverOptions,
+                       global_poses: np.ndarray | None = None) -> tuple[Certificate, OptimizeResult | None]:
+    """Certify the solution ``result`` (an :class:`~posekit.graph.solver.OptimizeResult` of ``graph``
+    under ``solver``) and, when that fails, solve again from the global initialisation and keep the
+    lower cost.
+
+    The certificate is that of SE-Sync's isotropic problem at a critical point next to the
+    solution (≤ 10 Gauss-Newton steps on it: city10000 2, sphere2500 9), where it is meaningful.
+
+    Returns
+    -------
+    certificate, restarted
+        The certificate of the kept solution, and the new result when the restart was kept (else
+        ``None``).
+    """
+    def check(res):
+        polish = optimize(res.graph, replace(solver, se3_residual="sesync", method="gn", max_iterations=10,
+                                             rel_tol=1e-6))
+        return certify(polish.graph)
+
+    cert = check(result)
+    if cert.certified:
+        return cert, None
+    start = global_poses if global_poses is not None else global_initialize(graph)
+    again = optimize(graph.with_poses(start), solver)
+    if again.chi2_final < result.chi2_final * (1 - 1e-9):
+        log.warning("the solution was not certified globally optimal; the solve from the global initialisation "
+                    "reached a lower cost (%.6g < %.6g) and is kept", again.chi2_final, result.chi2_final)
+        return check(again), again
+    return cert, None

@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from posekit.errors import DataError
+from posekit.graph.residuals_sesync import sesync_precisions
 from posekit.types.posegraph import PoseGraph
 
 __all__ = ["g2o_chi2", "loop_closure_precision_recall", "pose_graph_ate", "sesync_objective"]
@@ -33,12 +34,7 @@ def g2o_chi2(graph: PoseGraph, *, se3_residual: str = "geodesic") -> float:
 def sesync_objective(graph: PoseGraph) -> float:
     """SE-Sync's objective ``F`` at the graph's poses (see module docstring)."""
     d = graph.dim
-    cov = np.linalg.inv(graph.information)
-    tau = d / np.trace(cov[:, :d, :d], axis1=1, axis2=2)
-    if d == 2:
-        kappa = graph.information[:, 2, 2]
-    else:
-        kappa = 3.0 / (2.0 * np.trace(cov[:, 3:, 3:], axis1=1, axis2=2))
+    kappa, tau = sesync_precisions(graph)
     i, j = graph.edges[:, 0], graph.edges[:, 1]
     R = graph.poses[:, :d, :d]
     t = graph.poses[:, :d, d]

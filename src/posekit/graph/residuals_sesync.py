@@ -19,19 +19,29 @@ import numpy as np
 from posekit.geometry.so3 import so3_hat
 from posekit.types.posegraph import PoseGraph
 
-__all__ = ["sesync_residuals_se2", "sesync_residuals_se3", "sesync_weights"]
+__all__ = ["sesync_precisions", "sesync_residuals_se2", "sesync_residuals_se3", "sesync_weights"]
+
+
+def sesync_precisions(graph: PoseGraph) -> tuple[np.ndarray, np.ndarray]:
+    """SE-Sync's isotropic precisions ``(kappa, tau)`` ``(M,)`` of every edge: ``tau = d / tr(Σ_tt)``,
+    ``kappa = Ω_θθ`` in 2D and ``3 / (2 tr(Σ_RR))`` in 3D (``Σ`` the edge covariance)."""
+    d = graph.dim
+    cov = np.linalg.inv(graph.information)
+    tau = d / np.trace(cov[:, :d, :d], axis1=1, axis2=2)
+    if d == 2:
+        kappa = graph.information[:, 2, 2].astype(np.float64)
+    else:
+        kappa = 3.0 / (2.0 * np.trace(cov[:, 3:, 3:], axis1=1, axis2=2))
+    return kappa, tau
 
 
 def sesync_weights(graph: PoseGraph) -> np.ndarray:
     """Diagonal weight matrices ``(M, r, r)``: kappa on rotation rows, tau on translation rows."""
     d = graph.dim
-    cov = np.linalg.inv(graph.information)
-    tau = d / np.trace(cov[:, :d, :d], axis1=1, axis2=2)
+    kappa, tau = sesync_precisions(graph)
     if d == 2:
-        kappa = graph.information[:, 2, 2]
         diag = np.column_stack([2 * kappa, 2 * kappa, tau, tau])
     else:
-        kappa = 3.0 / (2.0 * np.trace(cov[:, 3:, 3:], axis1=1, axis2=2))
         diag = np.column_stack([np.repeat(kappa[:, None], 9, axis=1), np.repeat(tau[:, None], 3, axis=1)])
     W = np.zeros(diag.shape + (diag.shape[1],))
     idx = np.arange(diag.shape[1])
