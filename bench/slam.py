@@ -4,7 +4,7 @@ Headline: for every shared log with Kümmerle et al. (2009) ground-truth relatio
 (``laser/relations/{intel,fr079,mit-csail}.relations``), ``posekit.slam.run_slam`` with the
 default :class:`~posekit.slam.SlamConfig` -- one setting for every log -- over the whole log, the
 robot (``base_link``) trajectory scored on every relation
-(:func:`posekit.batch.slam_tasks.score_kummerle`): mean ± std of translation (m) and rotation
+(:func:`posekit.slam.evaluate.score_kummerle`): mean ± std of translation (m) and rotation
 (°), local (≤ 20 s) and revisit (> 20 s) relations, the share above 0.5 m, next to the published
 figures of Kümmerle et al. (2009) (scan matching / GMapping / graph mapping).
 
@@ -118,7 +118,7 @@ def _large_map(width: float = 400.0, height: float = 200.0) -> dict:
     angles = np.linspace(-np.pi / 2, np.pi / 2, 361)
     ranges = rng.uniform(2.0, 30.0, (n, 361))
     t0, c0 = time.perf_counter(), time.process_time()
-    grid = OccupancyGrid(cfg, bounds=(-10.0, -10.0, width + 10.0, height + 10.0))
+    grid = OccupancyGrid(cfg)  # grows once to the rays' extent (insert_scans)
     grid.insert_scans(poses, ranges, angles, range_max=80.0)
     with tempfile.TemporaryDirectory() as tmp:
         write_map_png(grid, Path(tmp) / "map.png")

@@ -14,9 +14,10 @@ import sys
 import numpy as np
 import pytest
 
-from posekit.batch.slam_tasks import is_relations_file, score_kummerle
+from posekit.batch.slam_tasks import is_relations_file
 from posekit.odometry.log_inputs import read_odometry_inputs
 from posekit.slam import SlamConfig, run_slam
+from posekit.slam.evaluate import score_kummerle
 
 
 @pytest.mark.slow

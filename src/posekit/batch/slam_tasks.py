@@ -15,8 +15,9 @@ from posekit.errors import DataError
 from posekit.geometry.se2 import xytheta_from_se2
 from posekit.odometry.log_inputs import read_odometry_inputs
 from posekit.slam import SlamConfig, run_slam
+from posekit.slam.evaluate import score_kummerle
 
-__all__ = ["eval_slam_task", "is_relations_file", "parse_log_spec", "score_kummerle", "score_slam", "summarize"]
+__all__ = ["eval_slam_task", "is_relations_file", "parse_log_spec", "score_slam", "summarize"]
 
 
 def is_relations_file(path: str | os.PathLike[str]) -> bool:
@@ -26,23 +27,6 @@ def is_relations_file(path: str | os.PathLike[str]) -> bool:
     for ext in (".gz", ".bz2"):
         name = name.removesuffix(ext)
     return name.endswith(".relations")
-
-
-def score_kummerle(result, relations: str | os.PathLike[str], *, window: float = 20.0,
-                   figure: str | os.PathLike[str] | None = None, grid=None, title: str = "") -> dict[str, Any]:
-    """The field's reference score of a SLAM result: the Kümmerle et al. (2009) relations of
-    ``relations`` against the robot (``base``) trajectory, all / local (≤ ``window`` s) /
-    revisit, the share above 0.5 m and the worst relations
-    (:func:`posekit.eval.relation_score.score_relations`); with ``figure``, the worst relations
-    drawn on the map (``grid``, optional) there."""
-    from posekit.eval.relation_score import plot_worst_relations, score_relations
-    from posekit.io.relations import read_relations
-
-    trajectory = result.trajectory("base")
-    score = score_relations(trajectory, read_relations(relations), window=window)
-    if figure is not None:
-        plot_worst_relations(figure, trajectory, score, title=title or Path(relations).name, grid=grid)
-    return {"relations_file": str(relations), "frame": "base", **score.summary(), "line": score.line()}
 
 
 def parse_log_spec(spec: str) -> tuple[Path, Path | None]:

@@ -71,13 +71,14 @@ def run(args: argparse.Namespace) -> int:
     from posekit.util.interrupt import graceful_interrupt
 
     cfg = _settings(args)
+    relations = None
     if args.relations is not None:  # read first: a bad file fails before the run, naming its line
         from posekit.errors import DataError
         from posekit.io.relations import read_relations
 
         if not args.relations.is_file():
             raise DataError(f"{args.relations}: relations file not found")
-        read_relations(args.relations)
+        relations = read_relations(args.relations)
     spec, laserlog, inputs = read_laser_inputs(args)
     skipped = dict(getattr(laserlog, "skipped", {}) or {})
     results = ResultsDir.create(args.out, "slam")
@@ -109,7 +110,9 @@ def run(args: argparse.Namespace) -> int:
     scans = inputs.scans[: len(result.times)]
     with progress_bar(args, "map") as bar:
         metrics = write_results(results, result, scans, cfg, title=f"{args.log.name}: {len(result.times)} scans",
-                                extra_metrics=extra, progress=bar, relations=args.relations, window=args.window)
+                                extra_metrics=extra, progress=bar, relations=relations,
+                                relations_source=None if relations is None else str(args.relations),
+                                window=args.window)
     results.finish("interrupted" if interrupted else "complete", scans_processed=len(result.times),
                    scans_total=len(inputs))
     out = console()

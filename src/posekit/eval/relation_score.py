@@ -16,6 +16,7 @@ import numpy as np
 
 from posekit.errors import DataError
 from posekit.eval.trajectory_metrics import relation_error
+from posekit.mapping.map_io import map_image
 from posekit.types.laserlog import PoseRelations
 from posekit.types.trajectory import Trajectory
 
@@ -172,9 +173,8 @@ def plot_worst_relations(path: str | os.PathLike[str], trajectory: Trajectory, s
     if grid is not None:
         x0, y0, x1, y1 = grid.extent
         stride = max(1, int(np.ceil(max(grid.shape) / 1500)))  # a figure needs no more pixels (and memory)
-        shade = (255.0 * (1.0 - grid.probability()[::stride, ::stride])).astype(np.uint8)
-        ax.imshow(shade, cmap="gray", origin="lower", extent=(x0, x1, y0, y1), vmin=0, vmax=255,
-                  interpolation="nearest")
+        ax.imshow(map_image(grid, trinary=False)[::stride, ::stride], cmap="gray", origin="upper",
+                  extent=(x0, x1, y0, y1), vmin=0, vmax=255, interpolation="nearest")
     ax.plot(xy[:, 0], xy[:, 1], color="0.6", lw=0.5, label="estimated path")
     order = np.argsort(-score.translation_errors, kind="stable")[:count]
     if len(order):

@@ -317,6 +317,7 @@ class OccupancyGrid:
             bad = int(np.flatnonzero(~np.all(np.isfinite(poses), axis=1))[0])
             raise DataError(f"pose {bad} is not finite: {poses[bad]}")
         n = poses.shape[0]
+        self._grow_for(poses, ranges, angles, range_min, range_max)
         step = self.config.scans_per_batch
         for s0 in range(0, n, step):
             s1 = min(n, s0 + step)
@@ -324,10 +325,27 @@ class OccupancyGrid:
             self._insert_batch(poses[s0:s1], ranges[s0:s1], a, range_min, range_max)
             report(progress, s1, n)
 
-    def _insert_batch(self, poses: np.ndarray, ranges: np.ndarray, angles: np.ndarray,
-                      range_min: float, range_max: float) -> None:
+    def _grow_for(self, poses: np.ndarray, ranges: np.ndarray, angles: np.ndarray, range_min: float,
+                  range_max: float, chunk: int = 256) -> None:
+        """Grow once to hold every ray of the scans: growing batch by batch copies the whole map
+        each time the path leaves it (a 400 x 200 m map peaked at 3x its size)."""
+        lo = np.full(2, np.iinfo(np.int64).max)
+        hi = np.full(2, np.iinfo(np.int64).min)
+        for s0 in range(0, poses.shape[0], chunk):
+            a = angles if angles.ndim == 1 else angles[s0:s0 + chunk]
+            scan_idx, ends, _ = self._rays(poses[s0:s0 + chunk], ranges[s0:s0 + chunk], a, range_min, range_max)
+            if len(ends) == 0:  # as _insert_batch: scans that cast no ray do not grow the grid
+                continue
+            cells = self.cell_of(np.concatenate([ends, poses[s0:s0 + chunk, :2][np.unique(scan_idx)]]))
+            lo = np.minimum(lo, cells.min(axis=0))
+            hi = np.maximum(hi, cells.max(axis=0))
+        if np.all(lo <= hi):
+            self._ensure_contains(lo, hi)
+
+    def _rays(self, poses: np.ndarray, ranges: np.ndarray, angles: np.ndarray, range_min: float,
+              range_max: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Scan index, end point (world) and hit flag of every ray that is cast."""
         cfg = self.config
-        S = ranges.shape[0]
         with np.errstate(invalid="ignore"):
             valid = np.isfinite(ranges) & (ranges >= range_min) & (ranges <= range_max)
         is_hit = valid & (ranges <= cfg.usable_range)
@@ -342,7 +360,12 @@ class OccupancyGrid:
         ang = poses[scan_idx, 2] + (angles[beam_idx] if angles.ndim == 1 else angles[scan_idx, beam_idx])
         lengths = length[scan_idx, beam_idx]
         ends = poses[scan_idx, :2] + lengths[:, None] * np.column_stack((np.cos(ang), np.sin(ang)))
-        hit = is_hit[scan_idx, beam_idx]
+        return scan_idx, ends, is_hit[scan_idx, beam_idx]
+
+    def _insert_batch(self, poses: np.ndarray, ranges: np.ndarray, angles: np.ndarray,
+                      range_min: float, range_max: float) -> None:
+        S = ranges.shape[0]
+        scan_idx, ends, hit = self._rays(poses, ranges, angles, range_min, range_max)
         self.scans_inserted += S
         if ends.shape[0] == 0:
             return

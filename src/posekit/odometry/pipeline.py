@@ -80,8 +80,7 @@ class OdometryInputs:
 
     def subset(self, start: int = 0, stop: int | None = None) -> OdometryInputs:
         odo = None if self.odometry_xytheta is None else self.odometry_xytheta[start:stop]
-        return OdometryInputs(self.times[start:stop], self.scans[start:stop], odo, self.odometry_source,
-                              self.laser_in_base_xytheta, self.notes)
+        return replace(self, times=self.times[start:stop], scans=self.scans[start:stop], odometry_xytheta=odo)
 
     def without_backward_times(self, tolerance: float = 5.0) -> OdometryInputs:
         """These inputs without the scans whose time lies more than ``tolerance`` seconds before an
@@ -110,8 +109,8 @@ class OdometryInputs:
         note = (f"{len(idx)} scan(s) whose time goes backwards were skipped: {named}"
                 + (", ..." if len(idx) > 3 else ""))
         odo = None if self.odometry_xytheta is None else self.odometry_xytheta[keep]
-        return OdometryInputs(t[keep], tuple(self.scans[k] for k in keep), odo, self.odometry_source,
-                              self.laser_in_base_xytheta, (*notes, note))
+        return replace(self, times=t[keep], scans=tuple(self.scans[k] for k in keep), odometry_xytheta=odo,
+                       notes=(*notes, note))
 
 
 def _frontlaser_offset(params: dict[str, str]) -> np.ndarray:

@@ -19,11 +19,14 @@ ICP's shift from GMapping's pose on the kept relations measures the reference's 
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from posekit.errors import DataError
+from posekit.eval.relation_score import plot_worst_relations, score_relations
 from posekit.geometry.se2 import (
     se2_from_xytheta,
     se2_inverse,
@@ -31,10 +34,12 @@ from posekit.geometry.se2 import (
     xytheta_compose,
     xytheta_from_se2,
 )
+from posekit.io.relations import read_relations
 from posekit.slam.closure_evidence import closure_measurement, pair_verdict, placement_verdict
+from posekit.types.laserlog import PoseRelations
 
 __all__ = ["ReferencePoses", "VerifiedRelations", "closure_truth", "icp_verified_relations", "match_keyframes",
-           "reference_from_corrected"]
+           "reference_from_corrected", "score_kummerle"]
 
 
 def _range_keys(scans) -> list[bytes]:
@@ -400,3 +405,23 @@ def _overlap(points_a: np.ndarray, points_b: np.ndarray, T_ab_xytheta: np.ndarra
     d, _ = cKDTree(points_a).query(transform_points_2d(se2_from_xytheta(T_ab_xytheta), points_b),
                                    distance_upper_bound=radius)
     return float(np.mean(np.isfinite(d)))
+
+
+def score_kummerle(result, relations: PoseRelations | str | os.PathLike[str], *, window: float = 20.0,
+                   source: str | None = None, figure: str | os.PathLike[str] | None = None, grid=None,
+                   title: str = "") -> dict[str, Any]:
+    """The field's reference score of a :class:`~posekit.slam.pipeline.SlamResult`: Kümmerle et al.
+    (2009) relations (a ``.relations`` file or relations already read) against the robot
+    (``base``) trajectory -- all / local (≤ ``window`` s) / revisit, the share above 0.5 m and the
+    worst relations (:func:`posekit.eval.relation_score.score_relations`); with ``figure``, the
+    worst relations drawn on the map (``grid``, optional) there.  ``source`` names the relations in
+    the summary (default: the file's path)."""
+    if not isinstance(relations, PoseRelations):
+        source = source or str(relations)
+        relations = read_relations(relations)
+    source = source or "relations"
+    trajectory = result.trajectory("base")
+    score = score_relations(trajectory, relations, window=window)
+    if figure is not None:
+        plot_worst_relations(figure, trajectory, score, title=title or os.path.basename(source), grid=grid)
+    return {"relations_file": source, "frame": "base", **score.summary(), "line": score.line()}

@@ -24,7 +24,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from posekit.slam.config import LoopClosureConfig
 
-__all__ = ["Candidate", "PathUncertainty", "edge_variance", "edge_variances", "find_candidates", "path_uncertainty",
+__all__ = ["Candidate", "PathUncertainty", "edge_variances", "find_candidates", "path_uncertainty",
            "path_variances"]
 
 LEVER_ARM_M = 3.0  # distance at which an edge's rotation noise is turned into translation variance
@@ -129,12 +129,6 @@ def edge_variances(information: np.ndarray) -> tuple[float, float]:
     """Translation (m², mean of the two axes) and rotation (rad²) variance of an edge with ``(3, 3)`` information."""
     cov = np.linalg.inv(information)
     return float(0.5 * (cov[0, 0] + cov[1, 1])), float(cov[2, 2])
-
-
-def edge_variance(information: np.ndarray) -> float:
-    """Translation-equivalent variance (m²) of an edge with ``(3, 3)`` information."""
-    cov = np.linalg.inv(information)
-    return float(0.5 * (cov[0, 0] + cov[1, 1]) + cov[2, 2] * LEVER_ARM_M**2)
 
 
 def find_candidates(new: int, poses_xytheta: np.ndarray, path_length: np.ndarray, variance: np.ndarray,

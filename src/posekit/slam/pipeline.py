@@ -43,6 +43,7 @@ from posekit.geometry.se2 import (
     xytheta_between,
     xytheta_compose,
     xytheta_from_se2,
+    xytheta_inverse,
 )
 from posekit.graph.incremental import IncrementalOptimizer
 from posekit.graph.robust import RobustOptions, RobustResult, robust_optimize
@@ -144,7 +145,7 @@ class SlamResult:
         keep = np.concatenate(([True], np.diff(times) > 0))
         poses = self.poses_xytheta[order][keep]
         if frame == "base":
-            poses = xytheta_compose(poses, xytheta_from_se2(se2_inverse(se2_from_xytheta(self.laser_in_base_xytheta))))
+            poses = xytheta_compose(poses, xytheta_inverse(self.laser_in_base_xytheta))
         return Trajectory.from_xytheta(times[keep], poses)
 
     @property
@@ -355,10 +356,7 @@ class SlamPipeline:
             return True
         candidate = PendingClosure(j, new, T, info, attempt, chi2)
         for other in self._waiting:
-            if new - other.new <= cfg.source_nodes:  # shares source scans: not independent evidence
-                continue
-            dxy, dth = closure_disagreement(other, j, new, T, est)
-            if dxy <= cfg.confirm_max_xy and dth <= cfg.confirm_max_theta:
+            if new - other.new > cfg.source_nodes and self._agrees(other, j, new, T, est)[0]:
                 self._confirm(other, candidate)
                 return True
         self.counts["closures_waiting"] = self.counts.get("closures_waiting", 0) + 1
@@ -367,34 +365,35 @@ class SlamPipeline:
         self._waiting.append(candidate)
         return False
 
+    def _agrees(self, pending: PendingClosure, j: int, new: int, T: np.ndarray, est: np.ndarray):
+        """``(agrees, dxy, dtheta)``: the cycle of ``pending`` and the closure ``j -> new`` (``T``)."""
+        cfg = self.config.loop
+        dxy, dth = closure_disagreement(pending, j, new, T, est)
+        return dxy <= cfg.confirm_max_xy and dth <= cfg.confirm_max_theta, dxy, dth
+
     def _search_predicted(self, new: int, est: np.ndarray) -> bool:
         """Verify ``new`` against the older nodes where a waiting closure says it now is; True when
         a closure was confirmed."""
         cfg = self.config.loop
         src = self._points_in(new, range(max(0, new - cfg.source_nodes), new + 1))
         path = np.array([k.path_length for k in self.keyframes])
-        old = np.arange(0, max(0, new - cfg.min_node_gap + 1))
-        old = old[path[new] - path[old] >= cfg.min_path_length]
         for pending in list(self._waiting):
             if new - pending.new <= cfg.source_nodes:  # would share source scans with it
                 continue
             P = predicted_pose(pending, est, new)
-            d = np.hypot(*(est[old, :2] - P[:2]).T) if len(old) else np.zeros(0)
-            taken: list[int] = []
-            for k in np.argsort(d):
-                if d[k] > cfg.search_radius or len(taken) >= cfg.max_candidates:
-                    break
-                j = int(old[k])
-                if any(abs(j - t) <= cfg.submap_nodes for t in taken):
-                    continue
-                taken.append(j)
-                self.counts["candidates"] += 1
+            # the usual candidate rules around the predicted pose, within search_radius of it
+            moved = est.copy()
+            moved[new] = P
+            cands = find_candidates(new, moved, path, np.zeros(len(est)), cfg)
+            self.counts["candidates"] += len(cands)
+            for cand in cands:
+                j = cand.node
                 T_guess = se2_inverse(se2_from_xytheta(est[j])) @ se2_from_xytheta(P)
                 res, a = self._verify(j, new, src, T_guess, cfg.confirm_window_xy, cfg.confirm_window_theta)
                 if not res.accepted:
                     continue
-                dxy, dth = closure_disagreement(pending, j, new, res.T_candidate_new, est)
-                if dxy <= cfg.confirm_max_xy and dth <= cfg.confirm_max_theta:
+                agrees, dxy, dth = self._agrees(pending, j, new, res.T_candidate_new, est)
+                if agrees:
                     info = self._closure_information()
                     chi2 = innovation_chi2(est[j], est[new], res.T_candidate_new, info)
                     self._confirm(pending, PendingClosure(j, new, res.T_candidate_new, info, a, chi2))

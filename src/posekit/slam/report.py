@@ -32,7 +32,9 @@ from pathlib import Path
 
 import numpy as np
 
+from posekit.errors import DataError
 from posekit.results import ResultsDir
+from posekit.slam.evaluate import score_kummerle
 from posekit.slam.pipeline import SlamResult
 from posekit.util.figures import save_plan_view
 
@@ -60,36 +62,13 @@ def render_map(result: SlamResult, scans, config, *, every_scan: bool = False, p
     for i in idx:
         s = scans[int(i)]
         groups.setdefault((s.beam_count, s.angle_min, s.angle_increment, s.range_min, s.range_max), []).append(int(i))
-    grid = OccupancyGrid(config, bounds=_map_bounds(result, scans, groups, config))
+    grid = OccupancyGrid(config)  # insert_scans grows it once per beam layout
     for (_, _, _, rmin, rmax), members in groups.items():
         members = sorted(members)
         ranges = np.stack([np.asarray(scans[i].ranges) for i in members])
         grid.insert_scans(result.poses_xytheta[members], ranges, scans[members[0]].angles,
                           range_min=rmin, range_max=rmax, progress=progress)
     return grid
-
-
-def _map_bounds(result: SlamResult, scans, groups: dict, config) -> tuple[float, float, float, float] | None:
-    """World extent of every ray the map will hold (sensor positions and beam ends within the usable
-    range), so that the grid is allocated once instead of growing (each growth copies the map)."""
-    lo, hi = np.full(2, np.inf), np.full(2, -np.inf)
-    for (_, _, _, rmin, rmax), members in groups.items():
-        angles = scans[members[0]].angles
-        for c0 in range(0, len(members), 256):
-            part = members[c0:c0 + 256]
-            pose = result.poses_xytheta[part]
-            r = np.stack([np.asarray(scans[i].ranges, dtype=np.float64) for i in part])
-            with np.errstate(invalid="ignore"):
-                ok = np.isfinite(r) & (r >= rmin) & (r <= rmax)
-            r = np.where(ok, np.minimum(r, config.usable_range), 0.0)
-            a = pose[:, 2:3] + angles[None, :]
-            xy = np.stack([pose[:, 0:1] + r * np.cos(a), pose[:, 1:2] + r * np.sin(a)], axis=-1).reshape(-1, 2)
-            lo = np.minimum(lo, xy.min(axis=0))
-            hi = np.maximum(hi, xy.max(axis=0))
-    if not np.all(np.isfinite(np.r_[lo, hi])):
-        return None
-    pad = config.grow_margin
-    return (float(lo[0] - pad), float(lo[1] - pad), float(hi[0] + pad), float(hi[1] + pad))
 
 
 def _plot_trajectory(path: Path, result: SlamResult, title: str) -> None:
@@ -141,10 +120,12 @@ def slam_metrics(result: SlamResult) -> dict:
 
 
 def write_results(results: ResultsDir, result: SlamResult, scans, config, *, title: str,
-                  extra_metrics: dict | None = None, progress=None, relations=None, window: float = 20.0) -> dict:
+                  extra_metrics: dict | None = None, progress=None, relations=None, relations_source: str | None = None,
+                  window: float = 20.0) -> dict:
     """Write every file of the folder (see the module text); returns the metrics written.
 
-    ``relations``: a Kümmerle ``.relations`` file to score the run on (``metrics["kummerle"]``,
+    ``relations``: Kümmerle relations (a ``.relations`` file, or :class:`~posekit.types.laserlog.PoseRelations`
+    read from ``relations_source``) to score the run on (``metrics["kummerle"]``,
     ``relations_worst.png``); ``window`` splits local from revisit relations (s)."""
     import time
 
@@ -179,15 +160,13 @@ def write_results(results: ResultsDir, result: SlamResult, scans, config, *, tit
     write_map_server(grid, results.file("map.yaml"))
     metrics["timings_s"] = {**metrics["timings_s"], "map_render": time.perf_counter() - t_map}
     if relations is not None:
-        from posekit.batch.slam_tasks import score_kummerle
-        from posekit.errors import DataError
-
+        name = relations_source or str(relations)
         try:
             metrics["kummerle"] = score_kummerle(result, relations, window=window, grid=grid, title=title,
-                                                 figure=results.file("relations_worst.png"))
+                                                 source=name, figure=results.file("relations_worst.png"))
         except DataError as exc:  # e.g. a run stopped before the first relation's second pose
-            log.warning("%s: not scored: %s", relations, exc)
-            result.messages.append(f"{relations}: not scored: {exc}")
+            log.warning("%s: not scored: %s", name, exc)
+            result.messages.append(f"{name}: not scored: {exc}")
     _plot_trajectory(results.file("trajectory.png"), result, title)
     metrics["timings_s"]["write_results"] = time.perf_counter() - t0
     results.write_json("metrics.json", metrics)
