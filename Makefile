@@ -1,6 +1,6 @@
 # The two set-up commands of posekit (see README):
 #   make demo   create/refresh .venv and run the built-in scenario (no data needed)
-#   make test   create/refresh .venv and run the test suite
+#   make test   create/refresh .venv, type-check src/posekit (mypy) and run the test suite
 PYTHON ?= python3
 VENV   ?= .venv
 BIN    := $(VENV)/bin
@@ -19,6 +19,7 @@ demo: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/posekit demo
 
 test: $(STAMP)
+	$(BIN)/python -m mypy
 	MPLBACKEND=Agg $(BIN)/python -m pytest -q
 
 peers: $(STAMP)

@@ -31,7 +31,7 @@ import numpy as np
 from bench.harness import BenchTable, data_file, optional_peer, peak_memory
 from posekit.geometry.se2 import se2_from_xytheta
 from posekit.graph.incremental import replay_incremental
-from posekit.graph.init_chain import chain_initialize
+from posekit.graph.init_chain import chain_initialize, fill_missing_poses
 from posekit.graph.init_chordal import chordal_initialize
 from posekit.graph.init_global import global_initialize
 from posekit.graph.init_lago import lago_initialize
@@ -180,7 +180,7 @@ COMMAND_GRAPHS = {  # name -> (file, reference optimum: g2o chi2 from SOURCES.md
 
 
 def section_command(gtsam) -> None:
-    """``posekit optimize GRAPH -o OUT`` with every default, timed end to end (read, initialisation,
+    """``posekit optimize GRAPH`` with every default, timed end to end (read, initialisation,
     solve, certificate, plot, files), on the shared graphs and on synthetic cubes (posekit.sim.pose_graphs)."""
     import json
     import tempfile
@@ -200,11 +200,11 @@ def section_command(gtsam) -> None:
             write_g2o(graph, path)
             cases.append((f"synthetic cube {side}^3, sigma_r {sigma_r}", path, None))
         for name, path, ref in cases:
-            out = Path(tmp) / "out.g2o"
             c0, t0 = time.process_time(), time.perf_counter()
-            posekit_main(["-q", "optimize", str(path), "-o", str(out)])
+            if posekit_main(["-q", "optimize", str(path), "-o", tmp]) != 0:
+                raise RuntimeError(f"posekit optimize {path} failed")
             wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-            summary = json.loads(out.with_suffix(".json").read_text())
+            summary = json.loads((Path(tmp) / "optimize" / "latest" / "metrics.json").read_text())
             cert = summary["certificate"] or {}
             row = table.add(name, "posekit optimize (defaults)", {"median_s": wall, "runs": 1}, cpu_s=cpu,
                             solve_s=summary["solve_s"], chi2=summary["chi2_final"], reference_chi2=ref,
@@ -225,7 +225,7 @@ def section_sesync() -> None:
     table = BenchTable("posegraph_sesync", description="SE-Sync objective F at posekit's (geodesic, full-information) "
                        "optimum vs SE-Sync's published global optimum of F")
     for name, (rel, published) in SESYNC.items():
-        graph = read_g2o(data_file(PG + rel))
+        graph = fill_missing_poses(read_g2o(data_file(PG + rel)))
         init = global_initialize(graph)
         res = optimize(graph.with_poses(init))
         value = sesync_objective(res.graph)
@@ -308,11 +308,11 @@ def section_kitti(alphas=("0.00", "0.25", "0.50", "0.75", "1.00")) -> None:
     table = BenchTable("posegraph_kitti00", description="KITTI 00 (libviso2 odometry + real place-recognition closures): "
                        "precision/recall of accepted closures vs *_GT_LC.txt, ATE vs kitti_00_GT.g2o")
     base = PG + "kitti_robust_lc/00/"
-    truth = read_g2o(data_file(base + "kitti_00_GT.g2o")).poses
+    truth = fill_missing_poses(read_g2o(data_file(base + "kitti_00_GT.g2o"))).poses  # files: edges only
     ref = read_g2o(data_file(base + "kitti_00_odom_GT_LC.g2o"))
     ref_res = optimize(ref.with_poses(chain_initialize(ref.subset_edges(~ref.is_loop))))
     ref_ate = pose_graph_ate(ref_res.graph, truth)["rmse"]
-    odo = read_g2o(data_file(base + "kitti_00_odom.g2o"))
+    odo = fill_missing_poses(read_g2o(data_file(base + "kitti_00_odom.g2o")))
     table.add("reference", "odometry + correct closures only (L2)", None, ate_m=ref_ate, time_s=ref_res.time_s)
     table.add("reference", "odometry only", None, ate_m=pose_graph_ate(odo, truth)["rmse"])
     for alpha in alphas:

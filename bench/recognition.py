@@ -140,7 +140,7 @@ def bench_lmo(table: BenchTable) -> None:
     tilts on two held-out layouts (:func:`_other_layout`), a check that the settings were
     not fitted to the five scenes above."""
     import posekit.recognition.evaluate as ev_mod
-    from posekit.recognition.model_files import read_model
+    from posekit.apps.model_files import read_model
 
     models = [read_model(data_file(f"objects/lmo/models/{o}.ply"), units="mm") for o in LMO_OBJECTS]
     load0 = os.getloadavg()[0]

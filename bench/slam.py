@@ -50,11 +50,12 @@ PEAK_MIB = 500.0
 
 def _run_log(name: str, limit: int | None, gmapping: bool) -> dict:
     """One log in this (fresh) process: SLAM, scores, results folder; returns the row's fields."""
-    from posekit.batch.slam_tasks import score_slam
-    from posekit.odometry.log_inputs import read_odometry_inputs
+    from posekit.apps.log_inputs import read_odometry_inputs
+    from posekit.apps.run_folder import finish_run
+    from posekit.apps.slam_report import unmatched_scans, write_results
+    from posekit.apps.slam_scoring import score_slam
     from posekit.results import ResultsDir
     from posekit.slam import SlamConfig, run_slam
-    from posekit.slam.report import unmatched_scans, write_results
 
     path = data_file(f"laser/{LOGS[name][0]}" if name in LOGS else f"laser/{SMOKE[name]}")
     load0 = os.getloadavg()[0]
@@ -75,14 +76,14 @@ def _run_log(name: str, limit: int | None, gmapping: bool) -> dict:
     relations = data_file(f"laser/relations/{LOGS[name][1]}") if name in LOGS else None
     metrics = write_results(results, result, inputs.scans, cfg, title=f"{path.name}: {len(inputs)} scans",
                             extra_metrics=extra, relations=relations)
-    results.finish("complete")
-    status = result.counts.get("odometry_status", {})
+    finish_run(results, metrics)
+    status = result.counts.odometry_status
     row = {"scans": len(inputs), "read_cpu_s": read_cpu, "slam_wall_s": slam_s, "slam_cpu_s": slam_cpu,
            "total_cpu_s": read_cpu + slam_cpu, "read_s": read_s, "load_1min_before": load0, "load_1min_after": load1,
            "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
            "keyframes": len(result.keyframes), "closures_in_graph": len(result.loop_closures),
-           "closures_confirmed": result.counts.get("closures_confirmed", 0),
-           "closures_unconfirmed": result.counts.get("closures_unconfirmed", 0),
+           "closures_confirmed": result.counts.closures_confirmed,
+           "closures_unconfirmed": result.counts.closures_unconfirmed,
            "scans_unmatched": unmatched_scans(result),
            "odometry_status": status, "timings": result.timings, "map": str(results.file("map.png"))}
     if "kummerle" in metrics:

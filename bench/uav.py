@@ -15,13 +15,14 @@ import time
 from dataclasses import replace
 
 from bench.harness import BenchTable
-from posekit.uav.mission import MissionConfig, run_mission
+from posekit.apps.uav_mission import MissionSettings, run_mission
 from posekit.uav.pipeline import EstimatorConfig
 
 
-def _row(table: BenchTable, case: str, impl: str, config: MissionConfig) -> None:
+def _row(table: BenchTable, case: str, impl: str, config: MissionSettings,
+         estimator: EstimatorConfig | None = None) -> None:
     t0 = time.perf_counter()
-    out = run_mission(config)
+    out = run_mission(config, estimator)
     e = out.errors
     tm = out.result.timings
     table.add(case, impl, {"median_s": tm["estimator_s"], "runs": 1},
@@ -45,21 +46,20 @@ def main() -> None:
     parts = {"worlds"} if args.quick else ({"seeds", "worlds", "faults", "ablation"} if args.part == "all" else {args.part})
     if "worlds" in parts:
         for world in ("office", "warehouse"):
-            _row(table, f"{world} seed 0", "posekit", MissionConfig(world=world, seed=0))
+            _row(table, f"{world} seed 0", "posekit", MissionSettings(world=world, seed=0))
     if "seeds" in parts:
         for seed in range(1, 11):
-            _row(table, f"office seed {seed}", "posekit", MissionConfig(world="office", seed=seed))
+            _row(table, f"office seed {seed}", "posekit", MissionSettings(world="office", seed=seed))
     if "faults" in parts:
-        for fault in ("laser-dropout", "mirror-occluded", "baro-step", "imu-bias"):
-            _row(table, f"office fault {fault}", "posekit", MissionConfig(world="office", seed=0, fault=fault))
+        for fault in ("laser_dropout", "mirror_occluded", "baro_step", "imu_bias"):
+            _row(table, f"office fault {fault}", "posekit", MissionSettings(world="office", seed=0, fault=fault))
     if "ablation" in parts:
         base = EstimatorConfig()
         for name, est in (("boxing search (default: k-d tree)", replace(base, search="boxing")),
                           ("ICP alone (no EKF)", replace(base, use_ekf=False)),
                           ("no variance gate (mirror occluded)", replace(base, variance_gate=False))):
-            fault = "mirror-occluded" if "gate" in name else "none"
-            _row(table, f"ablation: {name}", "posekit", MissionConfig(world="office", seed=0, fault=fault,
-                                                                        estimator=est))
+            fault = "mirror_occluded" if "gate" in name else "none"
+            _row(table, f"ablation: {name}", "posekit", MissionSettings(world="office", seed=0, fault=fault), est)
     table.finish()
 
 

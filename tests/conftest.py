@@ -1,4 +1,17 @@
-"""Shared test fixtures: the real data folder and helpers."""
+"""Shared test fixtures: the real data folder and helpers; the tiers as markers.
+
+The tests come in three tiers, one folder each, marked by folder so that ``pytest -m unit`` (and
+``real_data``, ``cli``) selects one:
+
+- ``tests/unit``: one module's behaviour: known answers, round trips, properties, simulated data,
+  and its checks on a small real file where one exists (those skip without ../shared);
+- ``tests/real_data``: modules whose tests are mostly error bounds and reference values on the
+  recordings in ../shared/data (each skips with the reason when the file is absent);
+- ``tests/cli``: the commands end to end on small inputs, the batch commands, and the grammar
+  of the command line (a domain's own command test may sit with its domain's tests).
+
+Tests that take more than ~5 s are also marked ``slow``: ``pytest -m "not slow"`` is the quick loop.
+"""
 
 from __future__ import annotations
 
@@ -89,3 +102,18 @@ def intel_prefix(n_scans: int):
     inputs = intel_prefix_inputs(n_scans)
     corrected = read_carmen(data_path("laser/radish_corrected/intel-corrected.log.gz"))
     return inputs, reference_from_corrected(inputs.scans, inputs.times, corrected, window=20.0)
+
+
+TIERS = ("unit", "real_data", "cli")
+
+
+def pytest_collection_modifyitems(config, items):
+    """Mark every test with its tier (the folder it lives in)."""
+    here = Path(__file__).resolve().parent
+    for item in items:
+        try:
+            tier = Path(str(item.fspath)).resolve().relative_to(here).parts[0]
+        except ValueError:  # a test outside tests/
+            continue
+        if tier in TIERS:
+            item.add_marker(getattr(pytest.mark, tier))

@@ -59,7 +59,7 @@ def _convert(value: Any, annotation: Any, where: str) -> Any:
         if value not in args:
             raise ConfigError(f"{where}: expected one of {list(args)}, got {value!r}")
         return value
-    if dataclasses.is_dataclass(annotation):
+    if isinstance(annotation, type) and dataclasses.is_dataclass(annotation):
         if not isinstance(value, Mapping):
             raise ConfigError(f"{where}: expected a mapping of {annotation.__name__} settings, got {value!r}")
         return _build(annotation, value, where)
@@ -100,7 +100,7 @@ def _convert(value: Any, annotation: Any, where: str) -> Any:
 
 def _build(cls: type[C], data: Mapping[str, Any], where: str) -> C:
     hints = typing.get_type_hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}  # type: ignore[arg-type]
     unknown = sorted(set(data) - set(fields))
     if unknown:
         raise ConfigError(

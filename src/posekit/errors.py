@@ -11,12 +11,15 @@ from os import PathLike
 from pathlib import Path
 
 __all__ = [
-    "PosekitError",
-    "FormatError",
+    "ArgumentError",
+    "ArgumentTypeError",
     "ConfigError",
+    "ConvergenceError",
     "DataError",
     "DependencyError",
-    "ConvergenceError",
+    "FormatError",
+    "PosekitError",
+    "UsageError",
 ]
 
 
@@ -85,6 +88,19 @@ class DependencyError(PosekitError):
 
 class ConvergenceError(PosekitError):
     """An iterative solver could not produce a usable answer (and a flagged result is impossible)."""
+
+
+class ArgumentError(PosekitError, ValueError):
+    """An argument of a library function is outside its domain: an array of the wrong shape, an
+    unknown mode name, a zero quaternion.  Also a :class:`ValueError`, as numpy's own are."""
+
+
+class ArgumentTypeError(ArgumentError, TypeError):
+    """An argument of a library function has a type it cannot take.  Also a :class:`TypeError`."""
+
+
+class UsageError(PosekitError):
+    """A command was called with arguments that do not fit together (the CLI exits with 2)."""
 
 
 def display_path(path: str | PathLike[str] | None) -> str:

@@ -29,6 +29,7 @@ import time
 import traceback
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -280,12 +281,11 @@ class LocalExecutor(Executor):
         if n < 1:
             raise ConfigError(f"--workers must be >= 1, got {n}")
         self.workers = n
-        self._pool = None
+        self._pool: ProcessPoolExecutor | None = None
         self._start()
 
     def _start(self) -> None:
         import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
 
         self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
                                          initializer=_init_local_worker)
@@ -304,7 +304,7 @@ class LocalExecutor(Executor):
             # a dead worker breaks the whole pool: every task in flight comes back as crashed
             wait(handles, timeout=10.0)
             return [(f, None, "a worker process terminated abruptly") for f in handles]
-        out = []
+        out: list[tuple[Any, Any, str | None]] = []
         for fut in done:
             try:
                 out.append((fut, fut.result(), None))

@@ -78,7 +78,7 @@ class RayExecutor(Executor):
             more, _ = ray.wait([h for h in handles if h not in ready], num_returns=len(handles) - len(ready),
                                timeout=0) if len(handles) > len(ready) else ([], [])
             ready = ready + more
-        out = []
+        out: list[tuple[Any, Any, str | None]] = []
         for ref in ready:
             try:
                 out.append((ref, ray.get(ref), None))

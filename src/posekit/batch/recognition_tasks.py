@@ -3,16 +3,21 @@ repeat), each loading the database and meshes by path, merged into one evaluatio
 
 from __future__ import annotations
 
+import os
+import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from posekit.config import load_config
-from posekit.errors import DataError
+from posekit.apps.model_files import read_model
+from posekit.config import load_config, read_yaml_mapping
+from posekit.errors import DataError, FormatError
+from posekit.io.registry import detect
 from posekit.recognition.database import ViewDatabase, load_database
-from posekit.recognition.evaluate import score_scene
+from posekit.recognition.evaluate import SceneScore, score_detections, score_scene
 from posekit.recognition.pipeline_config import RecognitionConfig
+from posekit.recognition.recognize import recognize
 from posekit.types.cloud import UNIT_SCALE_TO_M, TriangleMesh
 
 __all__ = ["eval_recorded_scene_task", "eval_scene_task", "load_eval_meshes", "read_truth"]
@@ -23,8 +28,6 @@ def load_eval_meshes(models: list[str], db: ViewDatabase, units: str | None = No
     """The models a database was trained on, in metres, by the database's object names: meshes
     (the scene generator renders surfaces), or with ``points_ok`` also point models as (N, 3)
     arrays (enough to score recorded scenes)."""
-    from posekit.recognition.model_files import read_model
-
     meshes: dict[str, TriangleMesh | np.ndarray] = {}
     for p in models:
         if not Path(p).is_file():
@@ -42,11 +45,8 @@ def load_eval_meshes(models: list[str], db: ViewDatabase, units: str | None = No
     return meshes
 
 
-def read_truth(path: str | Path) -> dict[str, np.ndarray]:
+def read_truth(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
     """Ground truth of a recorded scene: a YAML mapping object name → 4×4 ``T_camera_object`` (m)."""
-    from posekit.config import read_yaml_mapping
-    from posekit.errors import FormatError
-
     p = Path(path)
     data = read_yaml_mapping(p, "ground-truth file")
     if not data:
@@ -62,13 +62,8 @@ def read_truth(path: str | Path) -> dict[str, np.ndarray]:
 
 def eval_recorded_scene_task(db: str, models: list[str], units: str | None, config: dict[str, Any], scene: str,
                              truth: str) -> dict[str, Any]:
-    """Task: recognise a recorded scene (any point-cloud file) and score it against ``truth``."""
-    import time
-
-    from posekit.io.registry import detect
-    from posekit.recognition.evaluate import score_detections
-    from posekit.recognition.recognize import recognize
-
+    """Task: recognise a recorded scene (any point-cloud file) and score it against ``truth``
+    (:meth:`~posekit.recognition.evaluate.SceneScore.to_dict`)."""
     for f in (db, scene, truth):
         if not Path(f).is_file():
             raise DataError(f"{f}: file not found")
@@ -84,15 +79,16 @@ def eval_recorded_scene_task(db: str, models: list[str], units: str | None, conf
     seconds = time.perf_counter() - t0
     verts = {n: (np.asarray(m.vertices) if isinstance(m, TriangleMesh) else m) for n, m in models_m.items()}
     objects = score_detections(r.detections, gt, verts, {o["name"]: o["diameter_m"] for o in database.objects})
-    return {"scene": scene, "time_s": seconds, "objects": objects}
+    return SceneScore(objects=objects, time_s=seconds, scene=scene).to_dict()
 
 
 def eval_scene_task(db: str, models: list[str], units: str | None, config: dict[str, Any], tilt: float,
                     index: int, seed: int = 0, distance: float = 0.9) -> dict[str, Any]:
-    """Task: render, recognise and score scene ``index`` at ``tilt`` degrees."""
+    """Task: render, recognise and score scene ``index`` at ``tilt`` degrees
+    (:meth:`~posekit.recognition.evaluate.SceneScore.to_dict`)."""
     if not Path(db).is_file():
         raise DataError(f"{db}: database file not found")
     database = load_database(db)
     cfg = load_config(RecognitionConfig, config)
     return score_scene(load_eval_meshes(models, database, units), database, cfg, tilt, index,  # type: ignore[arg-type]
-                       distance=distance, seed=seed)
+                       distance=distance, seed=seed).to_dict()

@@ -61,7 +61,8 @@ def encode_value(value: dict[str, Any]) -> bytes:
             raise DataError(f"task result {k!r}: object arrays cannot be stored without pickle")
     meta = {k: v for k, v in value.items() if not isinstance(v, np.ndarray)}
     buf = io.BytesIO()
-    np.savez(buf, **arrays, **{_META: np.frombuffer(json.dumps(to_jsonable(meta)).encode(), dtype=np.uint8)})
+    members: dict[str, Any] = {**arrays, _META: np.frombuffer(json.dumps(to_jsonable(meta)).encode(), dtype=np.uint8)}
+    np.savez(buf, **members)
     return buf.getvalue()
 
 

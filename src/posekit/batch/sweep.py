@@ -1,64 +1,67 @@
-"""``posekit sweep CONFIG.yaml``: a grid or random search over named parameters of a command.
+"""``posekit sweep CONFIG.yaml``: a grid or random search over named parameters of a job.
 
 The sweep file::
 
-    command: eval-slam                 # a posekit command that writes a results folder
-    args: [intel.clf.bz2=intel-corrected.log.gz, --limit, "1500"]
+    command: eval-slam                 # a command with a job (posekit.batch.jobs.JOBS)
+    inputs:                            # the job's inputs, by keyword (paths relative to the cwd)
+      logs: [intel.clf.bz2]
+      truth: [intel.relations]
+      limit: 1500
     config: base.yaml                  # optional settings file the parameters override
-    metric: summary.json:mean.trans_mean   # FILE:KEY.PATH inside the command's results folder
+    metric: summary.json:mean.trans_mean   # FILE:KEY.PATH inside the job's results folder
     goal: minimize                     # or maximize
     search: grid                       # grid (every combination) or random (``samples`` draws)
     samples: 8
     seed: 0
     parameters:
-      loop.min_score: [0.55, 0.65, 0.75]   # a setting of the command's settings file (dotted)
-      --window: [10, 20]                   # or one of its --options
+      loop.min_score: [0.55, 0.65, 0.75]   # a setting of the job's settings dataclass (dotted)
+      window: [10, 20]                     # or one of its inputs
       frontend.max_range: {low: 20, high: 40}          # random search: uniform
       loop.search_radius: {low: 2, high: 10, log: true, int: false}
 
-Every name is checked before any trial runs (a setting against the command's settings
-dataclass, an option against its argument parser), so a typo fails at once with the list of
-known names.  Each trial is one task: the command runs in the worker with a trial settings file
-and its own results root; a batch command inside a trial runs its tasks inline.
+Every name is checked before any trial runs (a setting against the job's settings dataclass, an
+input against the job function's keywords), so a typo fails at once with the list of known
+names.  Each trial is one task: the job runs in the worker with the trial's settings and its own
+results root; a batch job inside a trial runs its tasks inline.
 """
 
 from __future__ import annotations
 
-import contextlib
-import io
+import dataclasses
 import itertools
 import json
 import logging
 import os
+import shutil
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 
+from posekit.apps.run_folder import ProgressFactory, finish_run, no_progress, recorded_run
+from posekit.batch.executor import BatchStatus, Executor, Task
+from posekit.batch.history import TaskHistory
+from posekit.batch.job_support import run_job_tasks
+from posekit.batch.jobs import job_spec
+from posekit.batch.store import TaskStore, fingerprint
+from posekit.config import load_config, override, read_yaml_mapping
 from posekit.errors import ConfigError, DataError
+from posekit.results import ResultsDir, to_jsonable
 
-__all__ = ["SweepSpec", "load_sweep", "metric_value", "parse_trial", "rank_trials", "sweep_trial_task", "trial_argv",
-           "trial_parameters"]
+__all__ = ["SweepSpec", "SweepSummary", "load_sweep", "metric_value", "rank_trials", "run_sweep", "sweep_trial_task",
+           "trial_parameters", "trial_settings"]
 
 log = logging.getLogger(__name__)
 
-#: The settings dataclass behind each command's --config file.
-COMMAND_CONFIGS = {
-    "slam": "posekit.slam:SlamConfig", "eval-slam": "posekit.slam:SlamConfig",
-    "odometry": "posekit.odometry:OdometryConfig",
-    "recognize": "posekit.recognition.pipeline_config:RecognitionConfig",
-    "eval-recognition": "posekit.recognition.pipeline_config:RecognitionConfig",
-    "fly": "posekit.uav.pipeline:EstimatorConfig", "demo": "posekit.uav.pipeline:EstimatorConfig",
-    "obstacles": "posekit.vision.pipeline_config:ObstaclesConfig",
-}
-_RESULT_ROOT_OPTIONS = ("--out", "--output")
-
-
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class SweepSpec:
+    """A checked sweep file."""
+
     command: str
-    args: list[str]
+    inputs: dict[str, Any]
     metric_file: str
     metric_key: str
     goal: str
@@ -70,42 +73,18 @@ class SweepSpec:
     source: str
 
 
-def _subparser(command: str):
-    from posekit.cli.main import build_parser
-
-    parser = build_parser()
-    choices = next(a for a in parser._subparsers._group_actions if hasattr(a, "choices")).choices
-    if command not in choices:
-        raise ConfigError(f"unknown command {command!r}; posekit has {sorted(choices)}")
-    return choices[command]
-
-
-def _config_class(command: str):
-    from posekit.batch.executor import resolve_function
-
-    ref = COMMAND_CONFIGS.get(command)
-    return None if ref is None else resolve_function(ref)
-
-
-def load_sweep(path: str | os.PathLike[str]) -> SweepSpec:
-    """Read and check a sweep file (see the module notes)."""
-    from posekit.config import read_yaml_mapping
-
-    p = Path(path)
-    data = read_yaml_mapping(p, "sweep file")
-    if data is None:
-        raise ConfigError(f"{p}: the sweep file is empty; it needs command, metric and parameters")
-    known = {"command", "args", "config", "metric", "goal", "search", "samples", "seed", "parameters"}
+def _sweep_header(p: Path, data: dict[str, Any]) -> tuple[str, str, str, str]:
+    """command, metric file, metric key and goal, checked."""
+    known = {"command", "inputs", "config", "metric", "goal", "search", "samples", "seed", "parameters"}
+    if "args" in data:
+        raise ConfigError(f"{p}: 'args' (a command line) is gone: give the job's inputs as a mapping under "
+                          "'inputs:', e.g. inputs: {{log: intel.clf.bz2, limit: 1500}}")
     extra = sorted(set(data) - known)
     if extra:
         raise ConfigError(f"{p}: unknown key(s) {extra}; a sweep file has {sorted(known)}")
     for key in ("command", "metric", "parameters"):
         if key not in data:
             raise ConfigError(f"{p}: missing '{key}'")
-    command = str(data["command"])
-    sub = _subparser(command)
-    if not any(o in sub._option_string_actions for o in _RESULT_ROOT_OPTIONS):
-        raise ConfigError(f"{p}: command {command!r} writes no results folder (no --out); it cannot be swept")
     metric = str(data["metric"])
     mfile, sep, mkey = metric.partition(":")
     if not sep or not mfile or not mkey:
@@ -113,13 +92,36 @@ def load_sweep(path: str | os.PathLike[str]) -> SweepSpec:
     goal = str(data.get("goal", "minimize"))
     if goal not in ("minimize", "maximize"):
         raise ConfigError(f"{p}: goal must be minimize or maximize, got {goal!r}")
+    return str(data["command"]), mfile, mkey, goal
+
+
+def _absolute(value: Any) -> Any:
+    """Strings that name an existing file or folder (relative to the working folder) made absolute."""
+    if isinstance(value, list):
+        return [_absolute(v) for v in value]
+    if isinstance(value, str) and value and Path(value).exists():
+        return str(Path(value).absolute())
+    return value
+
+
+def load_sweep(path: str | os.PathLike[str]) -> SweepSpec:
+    """Read and check a sweep file (see the module notes)."""
+    p = Path(path)
+    data = read_yaml_mapping(p, "sweep file")
+    if data is None:
+        raise ConfigError(f"{p}: the sweep file is empty; it needs command, metric and parameters")
+    command, mfile, mkey, goal = _sweep_header(p, data)
+    job_spec(command)  # a command without a job fails here, naming those that have one
     search = str(data.get("search", "grid"))
     if search not in ("grid", "random"):
         raise ConfigError(f"{p}: search must be grid or random, got {search!r}")
     params = data["parameters"]
     if not isinstance(params, dict) or not params:
         raise ConfigError(f"{p}: parameters must be a non-empty mapping of name → values")
-    args = [str(a) for a in (data.get("args") or [])]
+    inputs = data.get("inputs") or {}
+    if not isinstance(inputs, dict):
+        raise ConfigError(f"{p}: inputs must be a mapping of the job's keyword → value, got {inputs!r}")
+    inputs = {k: _absolute(v) for k, v in inputs.items()}  # trials may run in another folder
     base: dict[str, Any] = {}
     if data.get("config"):
         cpath = Path(data["config"])
@@ -132,8 +134,9 @@ def load_sweep(path: str | os.PathLike[str]) -> SweepSpec:
         raise ConfigError(f"{p}: samples and seed must be integers ({exc})") from exc
     if samples < 1:
         raise ConfigError(f"{p}: samples must be >= 1, got {samples}")
-    spec = SweepSpec(command, args, mfile, mkey, goal, search, samples, seed, dict(params), base, str(p))
-    _check_parameters(spec, sub)
+    spec = SweepSpec(command=command, inputs=dict(inputs), metric_file=mfile, metric_key=mkey, goal=goal,
+                     search=search, samples=samples, seed=seed, parameters=dict(params), config=base, source=str(p))
+    _check_parameters(spec)
     return spec
 
 
@@ -149,37 +152,45 @@ def _where(spec: SweepSpec, name: str) -> str:
     return spec.source
 
 
-def _check_parameters(spec: SweepSpec, sub) -> None:
-    from posekit.config import load_config, override
+def _parameter_samples(spec: SweepSpec, name: str, values: Any) -> list[Any]:
+    if isinstance(values, dict):
+        bad = sorted(set(values) - {"low", "high", "log", "int"})
+        if bad or "low" not in values or "high" not in values:
+            raise ConfigError(f"{_where(spec, name)}: parameter {name}: a range is {{low, high[, log, int]}}, got {values}")
+        if spec.search == "grid":
+            raise ConfigError(f"{_where(spec, name)}: parameter {name}: ranges need search: random (grid takes lists)")
+        return [values["low"], values["high"]]
+    if isinstance(values, list) and values:
+        return values
+    raise ConfigError(f"{_where(spec, name)}: parameter {name}: expected a non-empty list or {{low, high}}")
 
-    cls = _config_class(spec.command)
-    options = sorted(o for o in sub._option_string_actions if o.startswith("--"))
+
+def _check_parameters(spec: SweepSpec) -> None:
+    job = job_spec(spec.command)
+    inputs = job.inputs()
+    unknown = sorted(set(spec.inputs) - set(inputs))
+    if unknown:
+        raise ConfigError(f"{spec.source}: inputs {unknown}: the {spec.command} job has no such input; "
+                          f"it takes {sorted(inputs)}")
+    _, cls = job.resolve()
+    base: Any = load_config(cls, spec.config)
+    fields = {f.name for f in dataclasses.fields(cls)}
     for name, values in spec.parameters.items():
-        if isinstance(values, dict):
-            bad = sorted(set(values) - {"low", "high", "log", "int"})
-            if bad or "low" not in values or "high" not in values:
-                raise ConfigError(f"{_where(spec, name)}: parameter {name}: a range is {{low, high[, log, int]}}, got {values}")
-            if spec.search == "grid":
-                raise ConfigError(f"{_where(spec, name)}: parameter {name}: ranges need search: random (grid takes lists)")
-            samples = [values["low"], values["high"]]
-        elif isinstance(values, list) and values:
-            samples = values
-        else:
-            raise ConfigError(f"{_where(spec, name)}: parameter {name}: expected a non-empty list or {{low, high}}")
-        if name.startswith("-"):
-            if name not in sub._option_string_actions:
-                raise ConfigError(f"{_where(spec, name)}: parameter {name}: `posekit {spec.command}` has no such option; "
-                                  f"it has {options}")
+        samples = _parameter_samples(spec, name, values)
+        if name in inputs and name in fields:
+            raise ConfigError(f"{_where(spec, name)}: parameter {name} is both a setting and an input of the "
+                              f"{spec.command} job, so it cannot be swept by that name (set the input under "
+                              "inputs:, or the setting in the config file)")
+        if name in inputs:
             continue
-        if cls is None:
-            raise ConfigError(f"{_where(spec, name)}: parameter {name}: `posekit {spec.command}` has no settings file; "
-                              f"sweep its options instead ({options})")
-        base = load_config(cls, spec.config)
         for v in samples:
             try:
                 override(base, {name: v})
             except ConfigError as exc:
-                raise ConfigError(f"{_where(spec, name)}: parameter {exc}") from exc
+                raise ConfigError(f"{_where(spec, name)}: parameter {exc} (nor is it an input of the "
+                                  f"{spec.command} job: {sorted(inputs)})") from exc
+    for params in trial_parameters(spec):  # every trial has what the job needs
+        job.check_call({**spec.inputs, **{k: v for k, v in params.items() if k in inputs}}, spec.source)
 
 
 def trial_parameters(spec: SweepSpec) -> list[dict[str, Any]]:
@@ -220,71 +231,111 @@ def metric_value(results: Path, file: str, key: str) -> float:
     return float(node)
 
 
-def trial_argv(spec_command: str, args: list[str], config: dict[str, Any], params: dict[str, Any],
-               trial_dir: Path) -> tuple[list[str], str | None]:
-    """The command line of a trial and the text of its settings file (``None`` when it sets none)."""
-    flags: list[str] = []
-    dotted = {}
-    for name, value in params.items():
-        if name.startswith("-"):
-            flags += [name, str(value)]
-        else:
-            dotted[name] = value
-    argv = [spec_command, *args, *flags]
-    sub = _subparser(spec_command)
-    text = None
-    if dotted:
-        from posekit.config import dump_config, load_config, override
-
-        text = dump_config(override(load_config(_config_class(spec_command), dict(config)), dotted))
-        argv += ["--config", str(trial_dir / "trial-config.yml")]
-    root_opt = next(o for o in _RESULT_ROOT_OPTIONS if o in sub._option_string_actions)
-    argv += [root_opt, str(trial_dir)]
-    if "--executor" in sub._option_string_actions:
-        argv += ["--executor", "inline"]
-    return argv, text
+def trial_settings(command: str, config: dict[str, Any], params: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
+    """The settings object of a trial and the parameters that are job inputs."""
+    job = job_spec(command)
+    inputs = job.inputs()
+    _, cls = job.resolve()
+    dotted = {k: v for k, v in params.items() if k not in inputs}
+    settings: Any = load_config(cls, dict(config))
+    return (override(settings, dotted) if dotted else settings), {k: v for k, v in params.items() if k in inputs}
 
 
-def parse_trial(argv: list[str]):
-    """Parse a trial's command line; a rejected one raises ConfigError with argparse's message."""
-    from posekit.cli.main import build_parser
-
-    stderr = io.StringIO()
-    with contextlib.redirect_stderr(stderr):
-        try:
-            return build_parser().parse_args(argv)
-        except SystemExit as exc:
-            raise ConfigError(f"posekit {' '.join(argv)}: arguments rejected: "
-                              f"{stderr.getvalue().strip().splitlines()[-1] if stderr.getvalue() else exc}") from exc
-
-
-def sweep_trial_task(command: str, args: list[str], config: dict[str, Any], params: dict[str, Any],
+def sweep_trial_task(command: str, inputs: dict[str, Any], config: dict[str, Any], params: dict[str, Any],
                      metric_file: str, metric_key: str, trial_dir: str) -> dict[str, Any]:
-    """Task: run ``posekit command`` with the trial's parameters; return its metric."""
-    import shutil
-
+    """Task: run the job of ``command`` with the trial's parameters; return its metric."""
     tdir = Path(trial_dir)
     if tdir.exists():  # an attempt that died half-way: start the trial afresh
         shutil.rmtree(tdir)
     tdir.mkdir(parents=True)
-    argv, text = trial_argv(command, args, config, params, tdir)
-    if text is not None:
-        (tdir / "trial-config.yml").write_text(text, encoding="utf-8")
-    ns = parse_trial(argv)
-    ns.quiet = True
-    with open(tdir / "output.txt", "w", encoding="utf-8") as fh, contextlib.redirect_stdout(fh):
-        rc = int(ns.func(ns) or 0)
-    if rc != 0:
-        raise DataError(f"posekit {' '.join(argv)} exited with {rc} (see {tdir / 'output.txt'})")
-    runs = sorted(q for q in (tdir / command).iterdir() if q.is_dir() and not q.is_symlink()
-                  and not q.name.startswith("."))
-    if not runs:
-        raise DataError(f"posekit {command} wrote no results folder under {tdir / command}")
-    return {"params": params, "metric": metric_value(runs[-1], metric_file, metric_key),
-            "results": str(runs[-1].relative_to(tdir.parent))}  # relative to the trials/ folder
+    settings, overrides = trial_settings(command, config, params)
+    fn, _ = job_spec(command).resolve()
+    summary = fn(settings=settings, output=tdir, **{**inputs, **overrides})
+    results = Path(summary.results)
+    return {"params": params, "metric": metric_value(results, metric_file, metric_key),
+            "results": str(results.relative_to(tdir.parent))}  # relative to the trials/ folder
 
 
 def rank_trials(trials: list[dict[str, Any]], goal: str) -> list[dict[str, Any]]:
     """Trials sorted best first (ties keep trial order)."""
     sign = 1.0 if goal == "minimize" else -1.0
     return sorted(trials, key=lambda t: (sign * t["metric"], t["trial"]))
+
+
+@dataclass(frozen=True, kw_only=True)
+class SweepSummary:
+    """What a sweep did: ``ranked`` trials best first (``trial``, ``params``, ``metric``, ``results``),
+    the failed trials' records, and where the finished trials are kept when some failed."""
+
+    results: Path
+    spec: SweepSpec
+    trials: int
+    ranked: list[dict[str, Any]]
+    failures: list[dict[str, Any]]
+    work: Path | None
+
+    @property
+    def complete(self) -> bool:
+        return not self.failures
+
+
+def _trial_tasks(spec: SweepSpec, trials: list[dict[str, Any]], work: Path) -> list[Task]:
+    return [Task(f"trial-{i:04d}", "posekit.batch.sweep:sweep_trial_task",
+                 {"command": spec.command, "inputs": spec.inputs, "config": spec.config, "params": params,
+                  "metric_file": spec.metric_file, "metric_key": spec.metric_key,
+                  "trial_dir": str(work / "trials" / f"trial-{i:04d}")},
+                 label=", ".join(f"{k}={v}" for k, v in params.items())) for i, params in enumerate(trials)]
+
+
+def _write_sweep(res: ResultsDir, spec: SweepSpec, trials: int, ranked: list[dict[str, Any]],
+                 failures: list[dict[str, Any]]) -> None:
+    """sweep.yaml (the file as given), sweep.json, sweep.csv, config.yml (the checked spec), metrics.json."""
+    shutil.copyfile(spec.source, res.file("sweep.yaml"))
+    names = list(spec.parameters)
+    res.write_json("sweep.json", {"command": spec.command, "metric": f"{spec.metric_file}:{spec.metric_key}",
+                                  "goal": spec.goal, "search": spec.search, "trials": trials, "failed": failures,
+                                  "ranked": ranked, "best": ranked[0] if ranked else None})
+    res.write_text("sweep.csv", ",".join(["rank", "trial", *names, "metric"]) + "\n" + "".join(
+        ",".join([str(r + 1), str(t["trial"]), *[str(t["params"][n]) for n in names], repr(t["metric"])]) + "\n"
+        for r, t in enumerate(ranked)))
+    res.write_text("config.yml", yaml.safe_dump(to_jsonable(dataclasses.asdict(spec)), sort_keys=False))
+
+
+def run_sweep(spec_path: str | os.PathLike[str], *, output: str | os.PathLike[str] = Path("results"),
+              bars: ProgressFactory = no_progress, executor: Executor | None = None, workers: int | None = None,
+              retries: int = 2, resume: bool = False,
+              on_update: Callable[[BatchStatus], None] | None = None) -> SweepSummary:
+    """Run the sweep of file ``spec_path``: one task per trial, ranked by the metric; writes
+    ``output/sweep/<time>/`` with each trial's own results folder under ``trials/`` (module notes).
+
+    Failed trials do not stop the others; the ranking covers the trials that finished and the
+    finished ones are kept in ``summary.work`` for a resumed run.
+    """
+    spec = load_sweep(spec_path)
+    trials = trial_parameters(spec)
+    for params in trials:  # every trial's settings build before any runs
+        trial_settings(spec.command, spec.config, params)
+    fp = fingerprint({"command": spec.command, "inputs": spec.inputs, "config": spec.config,
+                      "metric": [spec.metric_file, spec.metric_key], "trials": trials})
+    root = Path(output) / "sweep"
+    work = (root / f".tasks-{fp}").absolute()  # absolute: trials may run elsewhere
+    tasks = _trial_tasks(spec, trials, work)
+    store = TaskStore(work / "tasks", command="sweep", fingerprint=fp, resume=resume)
+    # a sweep's trial numbers mean something else in another sweep: its durations are scoped by it
+    report, _ = run_job_tasks(tasks, stage="trials", store=store,
+                              history=TaskHistory(root / "task-seconds.json", scope=fp), executor=executor,
+                              workers=workers, retries=retries, bars=bars, on_update=on_update)
+    done = [{"trial": i, **report.values[t.key]} for i, t in enumerate(tasks) if t.key in report.values]
+    ranked = rank_trials(done, spec.goal)
+    failures = report.failure_records()
+    with recorded_run(output, "sweep", None) as res:
+        _write_sweep(res, spec, len(trials), ranked, failures)
+        if report.complete:
+            shutil.move(str(work / "trials"), str(res.file("trials")))
+            shutil.rmtree(work, ignore_errors=True)
+        finish_run(res, {"trials": len(trials), "failed": len(failures),
+                         "best_metric": ranked[0]["metric"] if ranked else None,
+                         "best_params": ranked[0]["params"] if ranked else None},
+                   "complete" if report.complete else "incomplete", failed=len(failures))
+    return SweepSummary(results=res.path, spec=spec, trials=len(trials), ranked=ranked, failures=failures,
+                        work=None if report.complete else work)

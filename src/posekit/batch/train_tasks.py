@@ -16,11 +16,12 @@ from typing import Any
 
 import numpy as np
 
+from posekit.apps.model_files import read_model
 from posekit.batch.executor import BatchStatus, Executor, Task
 from posekit.batch.runner import BatchReport, run_batch
 from posekit.batch.store import TaskStore, file_identity, fingerprint
 from posekit.config import config_to_dict, load_config
-from posekit.errors import DataError
+from posekit.errors import ConfigError, DataError
 from posekit.recognition.database import ViewDatabase
 from posekit.recognition.describe import ObjectDescription
 from posekit.recognition.pipeline_config import TrainingConfig
@@ -71,8 +72,7 @@ def collect_models(paths: Sequence[str | os.PathLike[str]]) -> list[Path]:
 
 
 def _read(path: str, units: str | None):
-    from posekit.recognition.model_files import read_model
-
+    """The model in file ``path``; DataError (the task's failure) when the file is missing."""
     if not Path(path).is_file():
         raise DataError(f"{path}: model file not found")
     return read_model(path, units=units)
@@ -146,7 +146,7 @@ def train_batch(models: Sequence[str | os.PathLike[str]], executor: Executor, co
     """
     cfg = config or TrainingConfig()
     if views_per_task < 1:
-        raise DataError(f"--views-per-task must be >= 1, got {views_per_task}")
+        raise ConfigError(f"views_per_task (--views-per-task) must be >= 1, got {views_per_task}")
     paths = [Path(m) for m in models]
     stems = [p.stem for p in paths]
     if len(set(stems)) != len(stems):

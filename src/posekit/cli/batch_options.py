@@ -7,9 +7,9 @@ import argparse
 import os
 import sys
 from pathlib import Path
+from typing import Any
 
-__all__ = ["BatchProgress", "add_executor_arguments", "executor_from_args", "print_failures", "run_command_tasks",
-           "work_folder"]
+__all__ = ["BatchProgress", "add_executor_arguments", "executor_from_args", "print_failures"]
 
 
 def add_executor_arguments(parser: argparse.ArgumentParser) -> None:
@@ -39,7 +39,7 @@ class BatchProgress:
 
     def __init__(self, args: argparse.Namespace) -> None:
         self.enabled = (not getattr(args, "quiet", False)) and sys.stderr.isatty()
-        self._bar = None
+        self._bar: Any = None  # a rich Progress while entered and enabled
         self._tasks: dict[str, int] = {}
 
     def __enter__(self) -> BatchProgress:  # noqa: PYI034
@@ -68,10 +68,13 @@ class BatchProgress:
             self._bar.__exit__(*exc)
 
 
-def print_failures(out, failures: list[dict], work_dir: Path | None) -> None:
-    """Print the failed tasks (input and error) and how to resume."""
+def print_failures(out, failures: list[dict], work_dir: Path | None, headline: str = "") -> None:
+    """Print the failed tasks (input and error) and how to resume, on stderr (errors show under
+    ``-q`` too; ``out`` is the command's console, whose width is kept)."""
+    from rich.console import Console
     from rich.table import Table
 
+    out = Console(stderr=True, width=out.width)
     table = Table(title=f"{len(failures)} failed task(s)", show_lines=False)
     for c in ("task", "input", "attempts", "error"):
         table.add_column(c, overflow="fold")
@@ -81,31 +84,5 @@ def print_failures(out, failures: list[dict], work_dir: Path | None) -> None:
     if work_dir is not None:
         out.print(f"finished tasks are kept in {work_dir}{os.sep}; fix the inputs and run the same command "
                   "with --resume to compute only what is missing")
-
-
-def work_folder(args: argparse.Namespace, command: str, fingerprint: str) -> Path:
-    """Where a batch command keeps its finished tasks until the results are written:
-    ``DIR/<command>/.tasks-<fingerprint of the settings>`` (absolute: trials run elsewhere)."""
-    return (args.out / command / f".tasks-{fingerprint}").absolute()
-
-
-def run_command_tasks(args: argparse.Namespace, command: str, tasks: list, *, fingerprint: str, stage: str,
-                      store_dir: Path | None = None, history_scope: str = ""):
-    """Run a batch command's ``tasks`` the shared way: the executor chosen by the options, the
-    resumable store in :func:`work_folder` (or ``store_dir``), longest tasks first from
-    ``DIR/<command>/task-seconds.json``, a progress bar named ``stage``.
-
-    Returns ``(report, where)``: the :class:`~posekit.batch.BatchReport` and ``"local x2"``-style
-    text naming the executor.
-    """
-    from posekit.batch import TaskStore, run_batch
-    from posekit.batch.history import TaskHistory
-
-    store = TaskStore(store_dir or work_folder(args, command, fingerprint), command=command,
-                      fingerprint=fingerprint, resume=args.resume)
-    history = TaskHistory(args.out / command / "task-seconds.json", scope=history_scope)
-    with executor_from_args(args) as executor, BatchProgress(args) as bar:
-        report = run_batch(executor, history.with_costs(tasks), store=store, retries=args.retries,
-                           on_update=lambda s: bar(stage, s))
-        history.record(report.outcomes)
-        return report, f"{executor.name} x{executor.workers}"
+    if headline:
+        out.print(f"[bold red]{headline}")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from posekit.cli.common import add_subcommand, progress_bar
+from posekit.cli.common import add_subcommand, console, progress_bar
 
 EXAMPLES = """\
   posekit convert intel.clf.bz2 intel_odom.tum          CARMEN odometry -> TUM trajectory
@@ -22,19 +22,21 @@ def register(subparsers) -> None:
                     "name or --to). The output is written atomically: no partial file on error.",
         examples=EXAMPLES,
     )
-    parser.add_argument("src", type=Path, metavar="IN")
-    parser.add_argument("dst", type=Path, metavar="OUT")
-    parser.add_argument("--from", dest="src_format", metavar="FORMAT")
-    parser.add_argument("--to", dest="dst_format", metavar="FORMAT")
+    parser.add_argument("src", type=Path, metavar="IN", help="the file to read")
+    parser.add_argument("dst", type=Path, metavar="OUT", help="the file to write (its format from its name or --to)")
+    parser.add_argument("--from", dest="src_format", metavar="FORMAT",
+                        help="skip format detection: read IN as FORMAT (names: posekit info --formats)")
+    parser.add_argument("--to", dest="dst_format", metavar="FORMAT",
+                        help="write OUT as FORMAT whatever its name (names: posekit info --formats)")
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from posekit.io.registry import convert
+    from posekit.apps.convert import convert_file
 
     with progress_bar(args, f"converting {args.src.name}", unit="B") as bar:
-        src, dst, kind = convert(args.src, args.dst, src_format=args.src_format,
+        src, dst, kind = convert_file(args.src, args.dst, src_format=args.src_format,
                                  dst_format=args.dst_format, progress=bar)
     if not args.quiet:
-        print(f"{args.src} ({src.name}) -> {args.dst} ({dst.name}): {kind}")
+        console().print(f"{args.src} ({src.name}) -> {args.dst} ({dst.name}): {kind}", markup=False, soft_wrap=True)
     return 0

@@ -1,21 +1,48 @@
-"""``posekit demo``: the built-in multi-floor UAV mission, end to end (no data needed)."""
+"""``posekit demo``: the built-in multi-floor UAV mission, end to end (no data needed); the job is
+:func:`posekit.apps.demo.run_demo`."""
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
 
-from posekit.cli.common import add_subcommand, console, progress_bar
+from posekit.cli.common import (
+    add_output_argument,
+    add_plot_argument,
+    add_settings_arguments,
+    add_subcommand,
+    add_write_argument,
+    bars,
+    console,
+    load_settings,
+)
 
 EXAMPLES = """\
   posekit demo                               office world, seed 0, whole mission (~6 min of flight)
   posekit demo --world warehouse --seed 3    the three-storey layout
-  posekit demo --fault mirror-occluded       inject a fault (laser-dropout, mirror-occluded, baro-step, imu-bias)
-  posekit demo --save-log flight.uavlog      also keep the simulated log (replay it with posekit fly)
+  posekit demo --fault mirror_occluded       inject a fault (laser_dropout, mirror_occluded, baro_step, imu_bias)
+  posekit demo --duration 60 --no-plot       the first minute, no figures
+  posekit demo --write flight.uavlog         also keep the simulated log (replay it with posekit fly)
+  posekit demo --set ekf.accel_noise=0.08 -o runs
+The run folder DIR/demo/<time>/ holds report.md, trajectory.tum / .kitti, diagnostics.csv, the
+per-storey maps (map_level<k>.pgm + .yaml), metrics.json (errors, timings), config.yml (the
+estimator settings) and the figures (trajectory_3d.png, altitude_and_errors.png, map_level<k>.png).
 """
+
+#: The built-in worlds and fault scenarios (posekit.apps.uav_mission.WorldName / FaultName).
+WORLDS = ("office", "warehouse")
+FAULTS = ("none", "laser_dropout", "mirror_occluded", "baro_step", "imu_bias")
+#: The options of the simulated flight (posekit.apps.uav_mission.MissionSettings).
+MISSION_OPTIONS = ("world", "seed", "fault", "duration")
+
+
+def _snake_case(value: str) -> str:
+    """A fault name as config.yml spells it (the old ``mirror-occluded`` is still understood)."""
+    return value.replace("-", "_")
 
 
 def register(subparsers) -> None:
+    """Add ``posekit demo`` to ``subparsers``."""
     parser = add_subcommand(
         subparsers, "demo", help="run the built-in multi-floor UAV mission (simulation + estimator + report)",
         description="Simulate a quadrotor with a mirrored laser, IMU and barometer flying through a "
@@ -25,49 +52,47 @@ def register(subparsers) -> None:
         examples=EXAMPLES,
     )
     add_mission_arguments(parser)
-    parser.add_argument("--save-log", type=Path, metavar="DIR.uavlog", help="write the simulated log there")
+    add_write_argument(parser, what="the simulated log",
+                       help="also write the simulated log to FILE, a .uavlog folder (replay it with posekit fly)")
+    add_output_argument(parser)
+    add_plot_argument(parser, what="the figures (report.md then says they were skipped)")
+    add_settings_arguments(parser, config_help="estimator settings (YAML: the config.yml of an earlier demo or "
+                           "fly run)", set_example="ekf.accel_noise=0.08")
     parser.set_defaults(func=run)
 
 
 def add_mission_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--world", default="office", help="built-in world: office (2 storeys) or warehouse (3)")
-    parser.add_argument("--seed", type=int, default=0, help="simulation seed (default 0)")
-    parser.add_argument("--fault", default="none", help="fault scenario (see examples)")
-    parser.add_argument("--duration", type=float, default=None, help="cut the flight after this many seconds")
-    parser.add_argument("--config", type=Path, help="estimator settings (YAML, see config.yml of a run)")
-    parser.add_argument("-o", "--output", type=Path, default=Path("results"), help="results root (default ./results)")
+    """``--world``, ``--seed``, ``--fault``, ``--duration``: the simulated flight (None: not given)."""
+    parser.add_argument("--world", choices=WORLDS, default=None,
+                        help="built-in world and its mission: office (2 storeys, default) or warehouse (3)")
+    parser.add_argument("--seed", type=int, default=None, metavar="N", help="simulation seed (default 0)")
+    parser.add_argument("--fault", type=_snake_case, choices=FAULTS, default=None,
+                        help="fault scenario (default none): laser_dropout (60-62 s), mirror_occluded (downward "
+                             "mirror, 40-55 s), baro_step (barometer +2 m at 30 s, no laser 80-84 s), imu_bias "
+                             "(gyro z bias +0.02 rad/s at 50 s)")
+    parser.add_argument("--duration", type=float, default=None, metavar="S",
+                        help="cut the flight after S seconds (default: the whole mission)")
+
+
+def mission_options(args: argparse.Namespace) -> dict:
+    """The mission options given on the command line (the ones left out are not in the mapping)."""
+    return {name: getattr(args, name) for name in MISSION_OPTIONS if getattr(args, name) is not None}
 
 
 def run(args: argparse.Namespace) -> int:
-    from posekit.config import load_config
-    from posekit.io.uavlog import write_uavlog
-    from posekit.results import ResultsDir
-    from posekit.uav.mission import MissionConfig, run_mission
-    from posekit.uav.pipeline import EstimatorConfig
-    from posekit.uav.report import write_flight_results
+    """Fly the mission; print the error table."""
+    from posekit.apps import demo as app
 
-    estimator = load_config(EstimatorConfig, args.config)
-    config = MissionConfig(world=args.world, seed=args.seed, fault=args.fault, duration=args.duration,
-                           estimator=estimator)
-    results = ResultsDir.create(args.output, "demo")
-    try:
-        with progress_bar(args, "simulating the flight") as sim_bar, progress_bar(args, "estimating the pose") as bar:
-            outcome = run_mission(config, sim_bar, bar)
-        if args.save_log:
-            write_uavlog(outcome.log, args.save_log)
-        extra = {"world": args.world, "seed": args.seed, "faults": args.fault}
-        write_flight_results(results, outcome.result, outcome.log.ground_truth, outcome.errors, extra,
-                             sim_seconds=outcome.sim_seconds)
-    except BaseException:
-        results.finish("interrupted")
-        raise
-    results.finish()
+    settings = load_settings(app.EstimatorConfig, args)
+    s = app.run_demo(settings, **mission_options(args), save_log=args.write, output=args.output,
+                     bars=bars(args), plot=args.plot)
     if not args.quiet:
-        print_summary(outcome.errors, outcome.result, results.path, outcome.sim_seconds)
+        print_summary(s.errors, s.timings, s.results, s.sim_seconds)
     return 0
 
 
-def print_summary(errors, result, path, sim_seconds=None) -> None:
+def print_summary(errors, timings: dict, path: Path, sim_seconds: float | None = None) -> None:
+    """The error table of a flight against its goals, and where its results are."""
     from rich.table import Table
 
     out = console()
@@ -82,7 +107,7 @@ def print_summary(errors, result, path, sim_seconds=None) -> None:
         ("altitude error over furniture (RMS)", f"{100 * errors.altitude_rmse_over_furniture:.1f} cm", "≤ 3 cm"),
         ("storeys found / true", f"{errors.storeys_detected} / {errors.storeys_true}", "equal"),
         ("map levels", str(errors.map_levels), "one per storey"),
-        ("estimator speed", f"{result.timings['real_time_factor']:.1f}× real time", "≥ 10×"),
+        ("estimator speed", f"{timings['real_time_factor']:.1f}× real time", "≥ 10×"),
     ]
     if sim_seconds is not None:
         rows.append(("simulation time", f"{sim_seconds:.1f} s", ""))

@@ -1,26 +1,50 @@
-"""``posekit eval-recognition MODELS... --db DB``: the design's tilt experiment on synthetic scenes."""
+"""``posekit eval-recognition MODELS... --db DB``: the design's tilt experiment on synthetic scenes
+and recorded scenes scored on their truth; the job is
+:func:`posekit.batch.eval_recognition.run_eval_recognition`."""
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from posekit.cli.batch_options import add_executor_arguments, print_failures, run_command_tasks, work_folder
-from posekit.cli.common import add_subcommand, console
+from posekit.cli.batch_options import (
+    BatchProgress,
+    add_executor_arguments,
+    executor_from_args,
+    print_failures,
+)
+from posekit.cli.common import (
+    add_output_argument,
+    add_settings_arguments,
+    add_subcommand,
+    add_truth_argument,
+    console,
+    load_settings,
+)
+from posekit.errors import UsageError
+
+if TYPE_CHECKING:
+    from rich.console import Console
+
+    from posekit.recognition.evaluate import EvaluationResult
 
 EXAMPLES = """\
   posekit eval-recognition obj_000001.ply obj_000005.ply --units mm --db lmo.db.npz
   posekit eval-recognition *.ply --units mm --db lmo.db.npz --config pipeline.yaml --tilts -45 0 15
   posekit eval-recognition *.ply --units mm --db lmo.db.npz --repeats 4 --executor ray --address auto
-  posekit eval-recognition milk.pcd --db milk.db.npz --scene milk_cartoon_all_small_clorox.pcd=milk_truth.yaml
+  posekit eval-recognition milk.pcd --db milk.db.npz --scene milk_cartoon_all_small_clorox.pcd --truth milk_truth.yaml
 The models are placed on a table, rendered at each camera tilt with structured-light noise,
 recognised, and scored: confusion matrix (rows truth, columns prediction) and ADD / MSE.
+A recorded --scene is scored on its --truth (the k-th --truth belongs to the k-th --scene).
 The scenes (tilts x repeats, each repeat with its own noise) are independent tasks on a process
-pool (default) or a Ray cluster; --resume continues an interrupted evaluation.
+pool (default) or a Ray cluster; --resume continues an interrupted evaluation.  The run folder
+DIR/eval-recognition/<time>/ holds evaluation.json, config.yml and metrics.json.
 """
 
 
 def register(subparsers) -> None:
+    """Add ``posekit eval-recognition`` to ``subparsers``."""
     parser = add_subcommand(
         subparsers, "eval-recognition", help="confusion matrix and pose errors on synthetic tilt scenes",
         description="Evaluate a trained database on generated table scenes at the design's camera tilts "
@@ -28,75 +52,55 @@ def register(subparsers) -> None:
         examples=EXAMPLES,
     )
     parser.add_argument("models", nargs="+", type=Path, metavar="MODEL", help="the meshes the database was trained on")
-    parser.add_argument("--db", type=Path, required=True, metavar="DB")
+    parser.add_argument("--db", type=Path, required=True, metavar="DB", help="database from 'posekit train'")
     parser.add_argument("--units", choices=["m", "cm", "mm"], default=None, help="model units (default from file)")
-    parser.add_argument("--config", type=Path, metavar="YAML", help="RecognitionConfig settings")
+    add_settings_arguments(parser, config_help="RecognitionConfig settings (YAML; the config.yml of an earlier run)",
+                           set_example="matching.descriptor=vfh")
     parser.add_argument("--tilts", type=float, nargs="+", default=None, metavar="DEG",
                         help="camera tilts of the generated scenes (default -45 -30 -15 0 15; none with --scene)")
-    parser.add_argument("--scene", action="append", default=[], metavar="CLOUD=TRUTH.yaml",
-                        help="a recorded scene (PCD/PLY) and its ground truth: YAML object name -> 4x4 "
-                             "T_camera_object in metres (repeatable)")
+    parser.add_argument("--scene", type=Path, action="append", default=[], metavar="CLOUD",
+                        help="a recorded scene (PCD/PLY, camera frame, m) to score on its --truth (repeatable)")
+    add_truth_argument(parser, repeatable=True,
+                       help="ground truth of a --scene: YAML object name -> 4x4 T_camera_object in metres")
     parser.add_argument("--repeats", type=int, default=1, metavar="N", help="scenes per tilt (default 1)")
-    parser.add_argument("--seed", type=int, default=0, help="noise seed of the scenes")
-    parser.add_argument("--out", type=Path, default=Path("results"), metavar="DIR", help="results root")
-    parser.add_argument("--quiet", action="store_true")
+    parser.add_argument("--seed", type=int, default=0, help="noise seed of the generated scenes")
+    add_output_argument(parser)
     add_executor_arguments(parser)
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    import shutil
+    """Evaluate, then print the confusion matrix, the pose errors and where the results are."""
+    from posekit.batch import eval_recognition as app
 
+    if len(args.truth) != len(args.scene):
+        raise UsageError(f"--truth given {len(args.truth)} time(s) for {len(args.scene)} --scene(s): the k-th "
+                         "--truth belongs to the k-th --scene, so give one per --scene")
+    settings = load_settings(app.RecognitionConfig, args)
+    out = console()
+    try:
+        with executor_from_args(args) as executor, BatchProgress(args) as bar:
+            s = app.run_eval_recognition(settings, models=args.models, db=args.db, units=args.units,
+                                         tilts=args.tilts, scenes=args.scene, truth=args.truth,
+                                         repeats=args.repeats, seed=args.seed, output=args.output,
+                                         executor=executor, retries=args.retries, resume=args.resume,
+                                         on_update=lambda status: bar("scenes", status))
+    except app.EvalRecognitionFailed as exc:
+        print_failures(out, exc.failures, exc.work,
+                       f"{len(exc.failures)} of {exc.tasks} scene(s) failed; no evaluation written")
+        return 1
+    _print_tables(out, s.names, s.evaluation)
+    ev, n = s.evaluation, s.evaluation.n_scenes_objects
+    out.print(f"correct {ev.n_correct}/{n}, ADD-0.1d {ev.n_add_ok}/{n}, ADI-0.1d {ev.n_adi_ok}/{n}; "
+              f"results in {s.results}")
+    return 0
+
+
+def _print_tables(out: Console, names: list[str], ev: EvaluationResult) -> None:
+    """The confusion matrix (rows: truth) and the pose errors of the correct detections."""
     import numpy as np
     from rich.table import Table
 
-    from posekit.batch import Task
-    from posekit.batch.recognition_tasks import load_eval_meshes, read_truth
-    from posekit.batch.store import file_identity, fingerprint
-    from posekit.config import config_to_dict, load_config
-    from posekit.errors import DataError
-    from posekit.recognition.database import load_database
-    from posekit.recognition.evaluate import merge_scene_scores
-    from posekit.recognition.pipeline_config import RecognitionConfig
-    from posekit.results import ResultsDir
-
-    cfg = load_config(RecognitionConfig, args.config)
-    if args.repeats < 1:
-        raise DataError(f"--repeats must be >= 1, got {args.repeats}")
-    db = load_database(args.db)
-    models = [str(p.absolute()) for p in args.models]  # absolute: workers may run elsewhere
-    tilts = args.tilts if args.tilts is not None else ([] if args.scene else [-45, -30, -15, 0, 15])
-    # fail fast on a bad model or truth file before any task runs
-    meshes = load_eval_meshes(models, db, args.units, points_ok=not tilts)
-    recorded = []
-    for item in args.scene:
-        cloud, sep, truth = item.partition("=")
-        if not sep or not cloud or not truth:
-            raise DataError(f"--scene {item!r}: expected CLOUD=TRUTH.yaml")
-        read_truth(truth)
-        recorded.append((Path(cloud).absolute(), Path(truth).absolute()))
-    scenes = [t for t in tilts for _ in range(args.repeats)]
-    settings = {"db": file_identity(args.db), "models": [file_identity(p) for p in args.models], "units": args.units,
-                "config": config_to_dict(cfg), "seed": args.seed}
-    fp = fingerprint(settings)
-    work = work_folder(args, "eval-recognition", fp)
-    tasks = [Task(f"scene-{k:04d}-tilt{tilt:+.1f}", "posekit.batch.recognition_tasks:eval_scene_task",
-                  {"db": str(args.db.absolute()), "models": models, "units": args.units, "config": config_to_dict(cfg),
-                   "tilt": float(tilt), "index": k, "seed": args.seed}, label=f"tilt {tilt:g} deg, scene {k}")
-             for k, tilt in enumerate(scenes)]
-    tasks += [Task(f"recorded-{k:04d}-{fingerprint([file_identity(c), file_identity(t)])[:8]}",
-                   "posekit.batch.recognition_tasks:eval_recorded_scene_task",
-                   {"db": str(args.db.absolute()), "models": models, "units": args.units,
-                    "config": config_to_dict(cfg), "scene": str(c), "truth": str(t)}, label=str(c))
-              for k, (c, t) in enumerate(recorded)]
-    report, _ = run_command_tasks(args, "eval-recognition", tasks, fingerprint=fp, stage="scenes")
-    out = console()
-    if not report.complete:
-        print_failures(out, report.failure_records(), work)
-        out.print(f"[bold red]{len(report.failures)} of {len(tasks)} scene(s) failed; no evaluation written")
-        return 1
-    ev = merge_scene_scores(list(meshes), [report.values[t.key] for t in tasks])
-    names = list(meshes)
     cols = [*names, "missed"]
     table = Table(title="confusion (rows: truth)")
     table.add_column("truth")
@@ -114,18 +118,3 @@ def run(args: argparse.Namespace) -> int:
                      f"{1e3 * np.mean(ev.adi[n]):.2f}" if ev.adi[n] else "-", str(ev.adi_ok[n]),
                      f"{np.mean(ev.mse[n]):.2e}" if ev.mse[n] else "-")
     out.print(pose)
-    res = ResultsDir.create(args.out, "eval-recognition")
-    res.write_config(cfg)
-    res.write_json("evaluation.json", {"tilts": tilts, "recorded_scenes": [str(c) for c, _ in recorded], "repeats": args.repeats, "seed": args.seed,
-                                       "scenes": len(tasks), "correct": ev.n_correct,
-                                       "objects_scored": ev.n_scenes_objects,
-                                       "correct_fraction": ev.n_correct / max(ev.n_scenes_objects, 1),
-                                       "add_ok_fraction": ev.n_add_ok / max(ev.n_scenes_objects, 1), "confusion": ev.confusion, "add_m": ev.add,
-                                       "mse_m2": ev.mse, "add_ok": ev.add_ok, "adi_m": ev.adi, "adi_ok": ev.adi_ok,
-                                       "times_s": ev.times})
-    res.finish()
-    shutil.rmtree(work, ignore_errors=True)
-    out.print(f"correct {ev.n_correct}/{ev.n_scenes_objects}, ADD-0.1d {ev.n_add_ok}/{ev.n_scenes_objects}, "
-              f"ADI-0.1d {ev.n_adi_ok}/{ev.n_scenes_objects}; "
-              f"results in {res.path}")
-    return 0

@@ -1,25 +1,40 @@
-"""``posekit eval-slam LOG[=REFERENCE]...``: SLAM over many logs as a batch, one summary."""
+"""``posekit eval-slam LOG... [--truth FILE]...``: SLAM over many logs as a batch, one summary; the
+job is :func:`posekit.batch.eval_slam.run_eval_slam`."""
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
 
-from posekit.cli.batch_options import add_executor_arguments, print_failures, run_command_tasks, work_folder
-from posekit.cli.common import add_settings_arguments, add_subcommand, console
+from posekit.cli.batch_options import (
+    BatchProgress,
+    add_executor_arguments,
+    executor_from_args,
+    print_failures,
+)
+from posekit.cli.common import (
+    add_output_argument,
+    add_settings_arguments,
+    add_subcommand,
+    add_truth_argument,
+    console,
+    load_settings,
+)
+from posekit.errors import UsageError
 
 EXAMPLES = """\
-  posekit eval-slam intel.clf.bz2=relations/intel.relations fr079.clf.bz2=relations/fr079.relations
-  posekit eval-slam intel.clf.bz2=radish_corrected/intel-corrected.log.gz fr079.clf.bz2
+  posekit eval-slam intel.clf.bz2 fr079.clf.bz2 --truth relations/intel.relations --truth relations/fr079.relations
+  posekit eval-slam intel.clf.bz2 --truth radish_corrected/intel-corrected.log.gz
+  posekit eval-slam intel.clf.bz2 fhw.clf --truth relations/intel.relations --truth none   # fhw unscored
   posekit eval-slam ../shared/data/laser/radish_corrected/*.log.gz --limit 1000 --workers 2
   posekit eval-slam logs/*.clf --executor ray --address auto --set loop.min_score=0.65
-One task per log (read, local-map odometry, loop closure, pose graph).  LOG=FILE.relations scores
-LOG on the Kümmerle et al. (2009) ground-truth relations (all, local, revisit, share above 0.5 m:
-the headline); LOG=CORRECTED_LOG on relations drawn from GMapping's poses, with loop-closure
-precision/recall (a diagnostic).  Writes summary.json, summary.csv and one robot (base_link)
-trajectory per log (<name>.tum) to
-DIR/eval-slam/<time>/.  Finished logs are kept until the summary is written: after a failure,
-fix the input and rerun the same command with --resume.
+One task per log (read, local-map odometry, loop closure, pose graph).  The k-th --truth belongs to
+the k-th LOG (give one per LOG, or none): a .relations file scores it on the Kümmerle et al. (2009)
+ground-truth relations (all, local, revisit, share above 0.5 m: the headline); a GMapping-corrected
+log on relations drawn from GMapping's poses, with loop-closure precision/recall (a diagnostic).
+Writes summary.json, summary.csv, one robot (base_link) trajectory per log (<name>.tum),
+config.yml and metrics.json to DIR/eval-slam/<time>/.  Finished logs are kept until the summary
+is written: after a failure, fix the input and rerun the same command with --resume.
 """
 
 
@@ -30,74 +45,44 @@ def register(subparsers) -> None:
                     "closures and time over all of them.",
         examples=EXAMPLES,
     )
-    parser.add_argument("logs", nargs="+", metavar="LOG[=REFERENCE]",
-                        help="laser logs; LOG=REF scores LOG against REF: a Kümmerle .relations file or a "
-                             "GMapping-corrected log")
-    parser.add_argument("--odometry", choices=["auto", "odom", "ticks", "scan", "none"], default="auto")
+    parser.add_argument("logs", type=Path, nargs="+", metavar="LOG",
+                        help="laser logs (any format posekit reads as a laserlog; file names must be unique)")
+    add_truth_argument(parser, repeatable=True,
+                       help="score the log on FILE: a Kümmerle .relations file or a GMapping-corrected log; "
+                            "none for a log scored on nothing")
+    parser.add_argument("--odometry", choices=["auto", "odom", "ticks", "scan", "none"], default="auto",
+                        help="odometry source of each log (default auto; none: scan matching only)")
     add_settings_arguments(parser, config_help="SLAM settings file", set_example="loop.min_score=0.65")
     parser.add_argument("--first", type=int, default=0, metavar="N", help="skip the first N scans of each log")
     parser.add_argument("--limit", type=int, default=None, metavar="N", help="at most N scans of each log")
-    parser.add_argument("--window", type=float, default=20.0,
+    parser.add_argument("--window", type=float, default=20.0, metavar="SECONDS",
                         help="relations at most this far apart (s) are local, the rest revisits (and the "
                              "window of relations drawn from a corrected log)")
-    parser.add_argument("--out", type=Path, default=Path("results"), metavar="DIR", help="results root")
+    add_output_argument(parser)
     add_executor_arguments(parser)
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    import shutil
+    from posekit.batch import eval_slam as app
 
-    from posekit.batch import Task
-    from posekit.batch.slam_tasks import parse_log_spec, summarize
-    from posekit.batch.store import file_identity, fingerprint
-    from posekit.cli.common import load_settings
-    from posekit.config import config_to_dict
-    from posekit.errors import DataError
-    from posekit.io.tum import write_tum
-    from posekit.results import ResultsDir
-    from posekit.slam import SlamConfig
-    from posekit.types.trajectory import Trajectory
-
-    settings_cfg = load_settings(SlamConfig, args)
-    cfg = config_to_dict(settings_cfg)
-    specs = [(log.absolute(), None if ref is None else ref.absolute())  # workers may run elsewhere
-             for log, ref in map(parse_log_spec, args.logs)]
-    names = [p.name for p, _ in specs]
-    if len(set(names)) != len(names):
-        raise DataError(f"log file names must be unique (they name the outputs); repeated: "
-                        f"{sorted({n for n in names if names.count(n) > 1})}")
-    settings = {"config": cfg, "odometry": args.odometry, "first": args.first, "limit": args.limit,
-                "window": args.window}
-    fp = fingerprint(settings)
-    work = work_folder(args, "eval-slam", fp)
-    tasks = []
-    for i, (log, ref) in enumerate(specs):
-        key = f"log-{i:04d}-{fingerprint([file_identity(log), file_identity(ref)])[:8]}"
-        tasks.append(Task(key, "posekit.batch.slam_tasks:eval_slam_task",
-                          {"log": str(log), "reference": None if ref is None else str(ref), **settings},
-                          label=str(log)))
+    if args.truth and len(args.truth) != len(args.logs):
+        raise UsageError(f"--truth given {len(args.truth)} time(s) for {len(args.logs)} LOG(s): the k-th --truth "
+                         "belongs to the k-th LOG, so give one per LOG (or none)")
+    settings = load_settings(app.SlamConfig, args)
     out = console()
-    report, where = run_command_tasks(args, "eval-slam", tasks, fingerprint=fp, stage="logs")
-    if not report.complete:
-        print_failures(out, report.failure_records(), work)
-        out.print(f"[bold red]{len(report.failures)} of {len(tasks)} log(s) failed; no summary written")
+    try:
+        with executor_from_args(args) as executor, BatchProgress(args) as bar:
+            s = app.run_eval_slam(settings, logs=args.logs, truth=args.truth, odometry=args.odometry,
+                                  first=args.first, limit=args.limit, window=args.window, output=args.output,
+                                  executor=executor, retries=args.retries, resume=args.resume,
+                                  on_update=lambda status: bar("logs", status))
+    except app.EvalSlamFailed as exc:
+        print_failures(out, exc.failures, exc.work, f"{len(exc.failures)} of {exc.tasks} log(s) failed; no summary written")
         return 1
-    values = [report.values[t.key] for t in tasks]
-    summary = summarize(values)
-    res = ResultsDir.create(args.out, "eval-slam")
-    res.write_config(settings_cfg)
-    for (log, _), v in zip(specs, values):
-        write_tum(Trajectory.from_xytheta(v["times"], v["poses_xytheta"]), res.file(f"{log.name}.tum"))
-    res.write_json("summary.json", {"executor": where, "resumed": report.resumed, **summary})
-    cols = list(dict.fromkeys(k for r in summary["logs"] for k in r))
-    res.write_text("summary.csv", ",".join(cols) + "\n" + "".join(
-        ",".join("" if r.get(c) is None else str(r.get(c)) for c in cols) + "\n" for r in summary["logs"]))
-    res.finish("complete")
-    shutil.rmtree(work, ignore_errors=True)
-    _print_table(out, summary)
-    out.print(f"{len(tasks)} logs on {where}{f' ({report.resumed} resumed)' if report.resumed else ''}; "
-              f"results in {res.path}")
+    _print_table(out, s.summary)
+    out.print(f"{s.logs} logs on {s.executor}{f' ({s.resumed} resumed)' if s.resumed else ''}; "
+              f"results in {s.results}")
     return 0
 
 

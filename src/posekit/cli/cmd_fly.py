@@ -1,87 +1,60 @@
-"""``posekit fly LOG.uavlog``: run the UAV estimator on a recorded (or simulated) log."""
+"""``posekit fly LOG.uavlog``: run the UAV estimator on a recorded (or simulated) log; the job is
+:func:`posekit.apps.fly.run_fly`."""
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
 
-from posekit.cli.common import add_subcommand, progress_bar
+from posekit.cli.cmd_demo import print_summary
+from posekit.cli.common import (
+    add_output_argument,
+    add_plot_argument,
+    add_settings_arguments,
+    add_subcommand,
+    bars,
+    console,
+    load_settings,
+)
 
 EXAMPLES = """\
   posekit simulate-uav flight.uavlog --world office --seed 1
-  posekit fly flight.uavlog                      estimate, write results/fly/<stamp>/
-  posekit fly flight.uavlog --config est.yml     with your own settings
+  posekit fly flight.uavlog                      estimate, write results/fly/<time>/
+  posekit fly flight.uavlog --config est.yml     with your own settings (the config.yml of a run)
+  posekit fly flight.uavlog --set search=boxing --no-plot -o runs
+The run folder DIR/fly/<time>/ holds report.md, trajectory.tum / .kitti, diagnostics.csv, the
+per-storey maps (map_level<k>.pgm + .yaml), metrics.json (timings, storeys and, when the log holds
+ground truth, the errors), config.yml and the figures (trajectory_3d.png, altitude_and_errors.png,
+map_level<k>.png).
 """
 
 
 def register(subparsers) -> None:
+    """Add ``posekit fly`` to ``subparsers``."""
     parser = add_subcommand(
         subparsers, "fly", help="estimate the UAV pose and per-floor maps from a UAV log",
         description="Run the mirrored-laser + IMU + barometer estimator on a posekit UAV log folder "
                     "(format: docs/formats.md). If the log holds ground truth, the report scores it.",
         examples=EXAMPLES,
     )
-    parser.add_argument("log", type=Path, metavar="LOG.uavlog")
-    parser.add_argument("--config", type=Path, help="estimator settings (YAML)")
-    parser.add_argument("-o", "--output", type=Path, default=Path("results"))
+    parser.add_argument("log", type=Path, metavar="LOG.uavlog",
+                        help="posekit UAV log folder (posekit simulate-uav writes one)")
+    add_output_argument(parser)
+    add_plot_argument(parser, what="the figures (report.md then says they were skipped)")
+    add_settings_arguments(parser, config_help="estimator settings (YAML: the config.yml of an earlier fly or "
+                           "demo run)", set_example="search=boxing")
     parser.set_defaults(func=run)
-
-    sim = add_subcommand(
-        subparsers, "simulate-uav", help="write a simulated UAV log (mirrored laser, IMU, barometer)",
-        description="Simulate the built-in mission of a built-in world and write the log folder.",
-        examples="  posekit simulate-uav flight.uavlog --world warehouse --seed 2 --fault imu-bias\n",
-    )
-    sim.add_argument("output_log", type=Path, metavar="OUT.uavlog")
-    sim.add_argument("--world", default="office")
-    sim.add_argument("--seed", type=int, default=0)
-    sim.add_argument("--fault", default="none")
-    sim.add_argument("--duration", type=float, default=None)
-    sim.set_defaults(func=run_simulate)
 
 
 def run(args: argparse.Namespace) -> int:
-    from posekit.cli.cmd_demo import print_summary
-    from posekit.config import load_config
-    from posekit.io.uavlog import read_uavlog
-    from posekit.results import ResultsDir
-    from posekit.sim.world import WORLD_NAMES, world_by_name
-    from posekit.uav.evaluate import evaluate_flight
-    from posekit.uav.pipeline import EstimatorConfig, run_estimator
-    from posekit.uav.report import write_flight_results
+    """Estimate the flight; print the error table (with ground truth) and the run folder."""
+    from posekit.apps import fly as app
 
-    config = load_config(EstimatorConfig, args.config)
-    log = read_uavlog(args.log)
-    results = ResultsDir.create(args.output, "fly")
-    try:
-        with progress_bar(args, f"estimating {args.log.name}") as bar:
-            result = run_estimator(log, config, bar)
-        errors = None
-        if log.ground_truth is not None:
-            world_name = log.meta.get("world")
-            world = world_by_name(world_name) if world_name in WORLD_NAMES else None
-            errors = evaluate_flight(result, log.ground_truth, world)
-        write_flight_results(results, result, log.ground_truth, errors, {"log": str(args.log), **log.meta})
-    except BaseException:
-        results.finish("interrupted")
-        raise
-    results.finish()
+    settings = load_settings(app.EstimatorConfig, args)
+    s = app.run_fly(settings, log=args.log, output=args.output, bars=bars(args), plot=args.plot)
     if not args.quiet:
-        if errors is not None:
-            print_summary(errors, result, results.path)
+        if s.errors is not None:
+            print_summary(s.errors, s.timings, s.results)
         else:
-            print(f"results: {results.path}")
-    return 0
-
-
-def run_simulate(args: argparse.Namespace) -> int:
-    from posekit.io.uavlog import write_uavlog
-    from posekit.uav.mission import MissionConfig, simulate_mission
-
-    with progress_bar(args, "simulating") as bar:
-        log, seconds = simulate_mission(MissionConfig(world=args.world, seed=args.seed, fault=args.fault,
-                                                      duration=args.duration), bar)
-    write_uavlog(log, args.output_log)
-    if not args.quiet:
-        print(f"wrote {args.output_log}: {len(log.scan_times)} scans, {len(log.imu)} IMU samples, "
-              f"{log.duration:.1f} s of flight ({seconds:.1f} s to simulate)")
+            console().print(f"results: {s.results}")
     return 0

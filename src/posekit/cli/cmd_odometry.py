@@ -1,26 +1,27 @@
-"""``posekit odometry LOG``: laser odometry (scan-to-local-map or scan-to-scan) over a 2D log."""
+"""``posekit odometry LOG``: laser odometry (scan-to-local-map or scan-to-scan) over a 2D log; the
+job is :func:`posekit.apps.odometry.run_odometry`."""
 
 from __future__ import annotations
 
 import argparse
-import time
 from pathlib import Path
 
 from posekit.cli.common import (
     add_log_arguments,
+    add_output_argument,
+    add_plot_argument,
     add_settings_arguments,
     add_subcommand,
+    bars,
     console,
     load_settings,
-    progress_bar,
-    read_laser_inputs,
 )
 
 EXAMPLES = """\
   posekit odometry ../shared/data/laser/intel.clf.bz2
-  posekit odometry intel.clf.bz2 --matcher point-to-point --search kdtree --mode scan-to-scan
-  posekit odometry fr079.clf.bz2 --fusion ci --set local_map.buffer_scans=30 --out runs
-  posekit odometry exp1.dat --config odometry.yml --limit 500
+  posekit odometry intel.clf.bz2 --matcher point_to_point --search kdtree --mode scan_to_scan
+  posekit odometry fr079.clf.bz2 --fusion ci --set local_map.buffer_scans=30 -o runs
+  posekit odometry exp1.dat --config odometry.yml --limit 500 --no-plot
 """
 
 
@@ -35,10 +36,10 @@ def register(subparsers) -> None:
         examples=EXAMPLES,
     )
     parser.add_argument("log", type=Path, metavar="LOG", help="laser log (any format posekit reads as a laserlog)")
-    parser.add_argument("--mode", choices=["scan-to-map", "scan-to-scan"], default=None,
+    parser.add_argument("--mode", choices=["scan_to_map", "scan_to_scan"], default=None,
                         help="match against the local map (default) or the previous scan")
-    parser.add_argument("--matcher", choices=["point-to-line", "point-to-point"], default=None,
-                        help="ICP error metric (default point-to-line)")
+    parser.add_argument("--matcher", choices=["point_to_line", "point_to_point"], default=None,
+                        help="ICP error metric (default point_to_line)")
     parser.add_argument("--search", choices=["auto", "boxing", "kdtree", "brute"], default=None,
                         help="neighbour search backend (default auto: the faster one in 2D)")
     parser.add_argument("--fusion", choices=["none", "ci"], default=None,
@@ -46,54 +47,26 @@ def register(subparsers) -> None:
     add_log_arguments(parser, odometry_help="odometry source for the initial guesses (default auto)")
     add_settings_arguments(parser, config_help="settings file (see config.yml of a run)",
                            set_example="icp.search.max_distance=0.3")
-    parser.add_argument("--out", type=Path, default=Path("results"), metavar="DIR",
-                        help="results root (default ./results); the run goes to DIR/odometry/<time>")
+    add_output_argument(parser)
     parser.add_argument("--plot-scans", type=int, default=400, metavar="N",
                         help="draw at most N scans in the PNG (0: trajectory only)")
+    add_plot_argument(parser, what="trajectory.png")
     parser.set_defaults(func=run)
 
 
-def _settings(args: argparse.Namespace):
-    from posekit.odometry import OdometryConfig
-
-    dotted = {}
-    if args.mode:
-        dotted["mode"] = args.mode.replace("-", "_")
-    if args.matcher:
-        dotted["icp.metric"] = args.matcher.replace("-", "_")
-    if args.search:
-        dotted["icp.search.backend"] = args.search
-    if args.fusion:
-        dotted["fusion"] = args.fusion
-    return load_settings(OdometryConfig, args, dotted)
-
-
 def run(args: argparse.Namespace) -> int:
-    from posekit.odometry import run_odometry
-    from posekit.odometry.report import write_results
-    from posekit.results import ResultsDir
+    from posekit.apps import odometry as app
 
-    cfg = _settings(args)
-    spec, _, inputs = read_laser_inputs(args)
-    results = ResultsDir.create(args.out, "odometry")
-    results.write_config(cfg)
-    t0 = time.perf_counter()
-    try:
-        with progress_bar(args, f"odometry ({cfg.mode.replace('_', '-')})") as bar:
-            result = run_odometry(inputs, cfg, progress=bar)
-    except KeyboardInterrupt:
-        results.finish("interrupted")
-        raise
-    seconds = time.perf_counter() - t0
-    metrics = write_results(results, result, inputs, cfg, seconds, plot_scans=args.plot_scans,
-                            title=f"{args.log.name}: {len(inputs)} scans, {cfg.mode.replace('_', '-')}",
-                            extra_metrics={"log": str(args.log), "format": spec.name})
-    counts = metrics["status_counts"]
-    results.finish("complete")
+    dotted = {"mode": args.mode, "icp.metric": args.matcher, "icp.search.backend": args.search,
+              "fusion": args.fusion}
+    settings = load_settings(app.OdometryConfig, args, dotted)
+    s = app.run_odometry(settings, log=args.log, fmt=args.fmt, odometry=args.odometry, first=args.first,
+                         limit=args.limit, plot_scans=args.plot_scans, output=args.output, bars=bars(args),
+                         plot=args.plot)
     out = console()
-    out.print(f"[bold]{len(inputs)}[/] scans in {seconds:.1f} s ({metrics['scans_per_second']:.0f} scans/s): "
-              + ", ".join(f"{k} {v}" for k, v in counts.items() if v))
-    if metrics["failure_reasons"]:
-        out.print("failures: " + ", ".join(f"{k} ({v})" for k, v in metrics["failure_reasons"].items()))
-    out.print(f"results: {results.path}")
+    out.print(f"[bold]{s.scans}[/] scans in {s.seconds:.1f} s ({s.scans_per_second:.0f} scans/s): "
+              + ", ".join(f"{k} {v}" for k, v in s.status_counts.items() if v))
+    if s.failure_reasons:
+        out.print("failures: " + ", ".join(f"{k} ({v})" for k, v in s.failure_reasons.items()))
+    out.print(f"results: {s.results}")
     return 0

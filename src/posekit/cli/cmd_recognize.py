@@ -1,22 +1,33 @@
-"""``posekit recognize SCENE --db DB``: recognise trained objects and their 6-DoF poses."""
+"""``posekit recognize SCENE --db DB``: recognise trained objects and their 6-DoF poses; the job is
+:func:`posekit.apps.recognize.run_recognize`."""
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
 
-from posekit.cli.common import add_subcommand, console, progress_bar
-from posekit.util.figures import save_figure
+from posekit.cli.common import (
+    add_output_argument,
+    add_plot_argument,
+    add_settings_arguments,
+    add_subcommand,
+    bars,
+    console,
+    load_settings,
+)
 
 EXAMPLES = """\
   posekit recognize milk_cartoon_all_small_clorox.pcd --db milk.db.npz
-  posekit recognize scene.pcd --db lmo.db.npz --config pipeline.yaml --out results
+  posekit recognize scene.pcd --db lmo.db.npz --config pipeline.yaml -o results
+  posekit recognize scene.pcd --db lmo.db.npz --set matching.descriptor=vfh --no-plot
 pipeline.yaml (RecognitionConfig): filters (in order), normals, segmentation, matching
 (descriptor esf|vfh, metric l1|l2|chi2, k), pose, icp, verification, seed.
+The run folder DIR/recognize/<time>/ holds detections.json, overlay.png, config.yml and metrics.json.
 """
 
 
 def register(subparsers) -> None:
+    """Add ``posekit recognize`` to ``subparsers``."""
     parser = add_subcommand(
         subparsers, "recognize", help="recognise objects and their 6-DoF poses in a depth scene",
         description="Filter the scene, remove the dominant plane, cluster, describe each cluster, match the "
@@ -26,96 +37,27 @@ def register(subparsers) -> None:
     )
     parser.add_argument("scene", type=Path, metavar="SCENE", help="scene cloud (.pcd or .ply), camera frame, m")
     parser.add_argument("--db", type=Path, required=True, metavar="DB", help="database from 'posekit train'")
-    parser.add_argument("--config", type=Path, metavar="YAML", help="RecognitionConfig settings")
-    parser.add_argument("--out", type=Path, default=Path("results"), metavar="DIR", help="results root")
-    parser.add_argument("--no-plot", action="store_true", help="skip overlay.png")
-    parser.add_argument("--quiet", action="store_true")
+    add_output_argument(parser)
+    add_settings_arguments(parser, config_help="RecognitionConfig settings (YAML; the config.yml of an earlier run)",
+                           set_example="matching.descriptor=vfh")
+    add_plot_argument(parser, what="overlay.png")
     parser.set_defaults(func=run)
 
 
-def _read_scene(path: Path):
-    from posekit.errors import FormatError
-
-    if path.suffix.lower() == ".pcd":
-        from posekit.io.pcd import read_pcd
-
-        return read_pcd(path)
-    if path.suffix.lower() == ".ply":
-        from posekit.io.ply import read_ply_cloud
-
-        return read_ply_cloud(path)
-    raise FormatError(path, f"unsupported scene format {path.suffix!r}; use .pcd or .ply")
-
-
-def _overlay(path: Path, cloud, result, db) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-
-    from posekit.recognition.pose import transform
-
-    xyz = cloud.xyz
-    ok = np.isfinite(xyz).all(axis=1) & (xyz[:, 2] > 0)
-    f = 525.0
-    w, h = (cloud.width, cloud.height) if cloud.is_organized else (640, 480)
-    fig, ax = plt.subplots(figsize=(w / 100, h / 100), dpi=100)
-    p = xyz[ok]
-    ax.scatter(f * p[:, 0] / p[:, 2] + w / 2, f * p[:, 1] / p[:, 2] + h / 2, s=0.2, c=p[:, 2], cmap="gray")
-    colors = plt.cm.tab10.colors
-    for k, det in enumerate(result.detections):
-        m = transform(det.T_camera_object, db.model_cloud(det.object_index)[0])
-        m = m[m[:, 2] > 0]
-        ax.scatter(f * m[:, 0] / m[:, 2] + w / 2, f * m[:, 1] / m[:, 2] + h / 2, s=0.5,
-                   color=colors[k % 10], label=f"{det.object_name} ({det.score:.2f})")
-    ax.set_xlim(0, w)
-    ax.set_ylim(h, 0)
-    ax.set_axis_off()
-    if result.detections:
-        ax.legend(loc="upper right", fontsize=7)
-    save_figure(fig, path, bbox_inches="tight")
-
-
 def run(args: argparse.Namespace) -> int:
-    import time
+    """Recognise, then print each detection and where the results are."""
+    from posekit.apps import recognize as app
 
-    from posekit.config import config_to_dict, load_config
-    from posekit.recognition.database import load_database
-    from posekit.recognition.pipeline_config import RecognitionConfig
-    from posekit.recognition.recognize import recognize
-    from posekit.results import ResultsDir
-
-    cfg = load_config(RecognitionConfig, args.config)
-    db = load_database(args.db)
-    cloud = _read_scene(args.scene)
-    t0 = time.perf_counter()
-    with progress_bar(args, "recognising", unit="clusters") as bar:
-        result = recognize(cloud.xyz, db, cfg, progress=bar)
-    total = time.perf_counter() - t0
-    res = ResultsDir.create(args.out, "recognize")
-    res.write_config(cfg)
-    detections = [{"object": d.object_name, "T_camera_object": d.T_camera_object.tolist(), "score": d.score,
-                   "mse_m2": d.mse, "inlier_fraction": d.inlier_fraction,
-                   "explained_fraction": d.explained_fraction, "cluster": d.cluster, "view": d.view,
-                   "descriptor_distance": d.descriptor_distance} for d in result.detections]
-    clusters = [{"index": c.index, "n_points": c.n_points, "centroid_m": c.centroid.tolist(),
-                 "extent_m": c.extent, "n_hypotheses": c.n_hypotheses, "detected": c.detected,
-                 "reason": c.reason} for c in result.clusters]
-    res.write_json("detections.json", {"scene": str(args.scene), "database": str(args.db),
-                                       "detections": detections, "clusters": clusters,
-                                       "timings_s": {**result.timings, "total": total},
-                                       "notes": result.notes, "config": config_to_dict(cfg)})
-    if not args.no_plot:
-        _overlay(res.file("overlay.png"), cloud, result, db)
-    res.finish()
+    settings = load_settings(app.RecognitionConfig, args)
+    s = app.run_recognize(settings, scene=args.scene, db=args.db, output=args.output, bars=bars(args),
+                          plot=args.plot)
     out = console()
-    for d in result.detections:
+    for d in s.detections:
         t = d.T_camera_object[:3, 3]
         out.print(f"{d.object_name}: t = ({t[0]:.4f}, {t[1]:.4f}, {t[2]:.4f}) m, score {d.score:.3f}, "
                   f"MSE {d.mse:.2e} m²")
-    for note in result.notes:
+    for note in s.notes:
         out.print(f"note: {note}")
-    out.print(f"{len(result.detections)} detection(s) in {len(result.clusters)} cluster(s), {total:.2f} s; "
-              f"results in {res.path}")
+    out.print(f"{len(s.detections)} detection(s) in {len(s.clusters)} cluster(s), {s.total_s:.2f} s; "
+              f"results in {s.results}")
     return 0

@@ -1,13 +1,50 @@
-"""Helpers shared by subcommands: progress bars and output formatting."""
+"""The one grammar of every ``posekit`` subcommand, and the helpers the commands share.
+
+Every subcommand is made by :func:`add_subcommand` (help, description, examples; ``-q/-v`` accepted
+after the command name as well as before it) and takes its options from the ``add_*_argument``
+helpers here, so one option is spelled one way everywhere:
+
+========================  ==========================================================================
+``-o/--output DIR``       the results root (default ``results``); the run goes to ``DIR/<command>/<time>``
+``--write FILE``          the one file a command also writes where the user wants it
+``--config YAML``         the command's settings file (the ``config.yml`` of an earlier run)
+``--set KEY=VALUE``       one setting, repeatable, applied after ``--config``
+``--no-plot``             skip the figures
+``--truth FILE``          ground truth (repeatable on batch commands: the k-th belongs to the k-th input)
+``--from FORMAT``         skip format detection; FORMAT is a name of ``posekit info --formats``
+========================  ==========================================================================
+"""
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
+from pathlib import Path
+from typing import Any, TypeVar
 
-from posekit.util.progress import RichProgress
+import yaml
 
-__all__ = ["add_subcommand", "console", "load_settings", "progress_bar", "read_laser_inputs"]
+from posekit.config import load_config, override
+from posekit.errors import ConfigError
+from posekit.util.progress import Progress, RichProgress
+
+__all__ = [
+    "add_from_argument",
+    "add_log_arguments",
+    "add_output_argument",
+    "add_plot_argument",
+    "add_settings_arguments",
+    "add_subcommand",
+    "add_truth_argument",
+    "add_write_argument",
+    "bars",
+    "console",
+    "load_settings",
+    "progress_bar",
+]
+
+C = TypeVar("C")
 
 
 def progress_bar(args: argparse.Namespace, description: str, unit: str = "") -> RichProgress:
@@ -16,66 +53,118 @@ def progress_bar(args: argparse.Namespace, description: str, unit: str = "") -> 
     return RichProgress(description, enabled=enabled, unit=unit)
 
 
+def bars(args: argparse.Namespace):
+    """The progress factory a job takes (:class:`posekit.apps.run_folder.ProgressFactory`)."""
+
+    def factory(description: str, unit: str = "") -> contextlib.AbstractContextManager[Progress]:
+        return progress_bar(args, description, unit)
+
+    return factory
+
+
+def add_verbosity_arguments(parser: argparse.ArgumentParser, *, default: Any = argparse.SUPPRESS) -> None:
+    """``-q/--quiet`` and ``-v/--verbose``.  On a subcommand the defaults are suppressed, so the
+    global value (given before the command name) is kept unless the flag is given again after it."""
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("-q", "--quiet", action="store_true",
+                       default=False if default is not argparse.SUPPRESS else default,
+                       help="only errors; no progress bars")
+    group.add_argument("-v", "--verbose", action="count",
+                       default=0 if default is not argparse.SUPPRESS else default,
+                       help="more log output (-vv: debug)")
+
+
 def add_subcommand(subparsers, name: str, *, help: str, description: str, examples: str) -> argparse.ArgumentParser:
-    """Add a subparser with the house layout: one-line help, description, examples epilog."""
-    return subparsers.add_parser(
+    """Add a subparser with the house layout: one-line help, description, examples epilog, -q/-v."""
+    parser = subparsers.add_parser(
         name,
         help=help,
         description=description,
         epilog="examples:\n" + examples,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
+    add_verbosity_arguments(parser)
+    return parser
 
 
-def console():
-    """A rich console on stdout for tables and summaries."""
+def add_output_argument(parser: argparse.ArgumentParser) -> None:
+    """``-o/--output DIR``: the results root."""
+    parser.add_argument("-o", "--output", type=Path, default=Path("results"), metavar="DIR",
+                        help="results root (default ./results); the run goes to DIR/<command>/<time>/")
+
+
+def add_write_argument(parser: argparse.ArgumentParser, *, what: str, required: bool = False,
+                       help: str | None = None) -> None:
+    """``--write FILE``: the one file the command writes where the user wants it."""
+    parser.add_argument("--write", type=Path, default=None, metavar="FILE", required=required,
+                        help=help or f"also write {what} to FILE")
+
+
+def add_plot_argument(parser: argparse.ArgumentParser, *, what: str = "the figures") -> None:
+    """``--no-plot``: skip the figures (``args.plot`` is False)."""
+    parser.add_argument("--no-plot", dest="plot", action="store_false", help=f"skip {what}")
+
+
+def add_truth_argument(parser: argparse.ArgumentParser, *, help: str, repeatable: bool = False) -> None:
+    """``--truth FILE``: ground truth; on a batch command repeatable, paired in order with the inputs."""
+    if repeatable:
+        parser.add_argument("--truth", type=Path, action="append", default=[], metavar="FILE",
+                            help=help + " (repeatable: the k-th --truth belongs to the k-th input)")
+    else:
+        parser.add_argument("--truth", type=Path, default=None, metavar="FILE", help=help)
+
+
+def add_from_argument(parser: argparse.ArgumentParser, *, what: str = "the input") -> None:
+    """``--from FORMAT``: skip format detection."""
+    parser.add_argument("--from", dest="fmt", metavar="FORMAT", default=None,
+                        help=f"skip format detection: read {what} as FORMAT (names: posekit info --formats)")
+
+
+#: Set by ``posekit.cli.main`` from ``-q``: summaries are not printed either.
+QUIET = False
+
+
+def console(*, product: bool = False):
+    """A rich console on stdout for tables and summaries: silent under ``-q``, unless what it
+    prints is the command's product (``posekit info``)."""
     from rich.console import Console
 
-    return Console()
+    return Console(quiet=QUIET and not product)
 
 
 def add_log_arguments(parser: argparse.ArgumentParser, *, odometry_help: str) -> None:
-    """``--odometry``, ``--from``, ``--first``, ``--limit``: what :func:`read_laser_inputs` reads."""
+    """``--odometry``, ``--from``, ``--first``, ``--limit``: what a laser-log job reads."""
     parser.add_argument("--odometry", choices=["auto", "odom", "ticks", "scan", "none"], default="auto",
                         help=odometry_help)
-    parser.add_argument("--from", dest="fmt", metavar="FORMAT", help="skip detection: read LOG as FORMAT")
+    add_from_argument(parser, what="LOG")
     parser.add_argument("--first", type=int, default=0, metavar="N", help="skip the first N scans")
     parser.add_argument("--limit", type=int, default=None, metavar="N", help="process at most N scans")
 
 
-def add_settings_arguments(parser: argparse.ArgumentParser, *, config_help: str, set_example: str) -> None:
+def add_settings_arguments(parser: argparse.ArgumentParser, *, config_help: str = "settings file (the config.yml "
+                           "of an earlier run)", set_example: str) -> None:
     """``--config YAML`` and repeatable ``--set KEY=VALUE``: what :func:`load_settings` reads."""
-    from pathlib import Path
-
     parser.add_argument("--config", type=Path, metavar="YAML", help=config_help)
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help=f"override one setting, e.g. {set_example} (repeatable)")
 
 
-def read_laser_inputs(args: argparse.Namespace):
-    """Read ``args.log`` (any laser-log format, or ``args.fmt``) into odometry inputs with a
-    progress bar, cut to ``args.first`` / ``args.limit`` (``posekit odometry``, ``posekit slam``);
-    see :func:`posekit.odometry.log_inputs.read_odometry_inputs`."""
-    from posekit.odometry.log_inputs import read_odometry_inputs
-
-    with progress_bar(args, f"reading {args.log.name}", unit="B") as bar:
-        return read_odometry_inputs(args.log, fmt=args.fmt, odometry=args.odometry, first=args.first,
-                                    limit=args.limit, progress=bar)
-
-
-def load_settings(cls, args: argparse.Namespace, dotted: dict | None = None):
-    """The command's settings: defaults of ``cls``, then ``--config`` (``args.config``), then the
-    command's own options (``dotted``), then each ``--set KEY=VALUE`` (YAML value)."""
-    import yaml
-
-    from posekit.config import load_config, override
-    from posekit.errors import ConfigError
-
-    cfg = load_config(cls, args.config)
-    dotted = dict(dotted or {})
-    for item in getattr(args, "set", []):
+def parse_set_items(items: list[str]) -> dict[str, Any]:
+    """``["a.b=1", "c=x"]`` as ``{"a.b": 1, "c": "x"}`` (values read as YAML)."""
+    dotted: dict[str, Any] = {}
+    for item in items:
         key, sep, value = item.partition("=")
-        if not sep:
+        if not sep or not key.strip():
             raise ConfigError(f"--set {item!r}: expected KEY=VALUE")
         dotted[key.strip()] = yaml.safe_load(value)
-    return override(cfg, dotted) if dotted else cfg
+    return dotted
+
+
+def load_settings(cls: type[C], args: argparse.Namespace, dotted: dict | None = None) -> C:
+    """The command's settings: defaults of ``cls``, then ``--config`` (``args.config``), then the
+    command's own options (``dotted``, None values skipped), then each ``--set KEY=VALUE``."""
+    cfg = load_config(cls, getattr(args, "config", None))
+    merged = {k: v for k, v in (dotted or {}).items() if v is not None}
+    merged.update(parse_set_items(getattr(args, "set", [])))
+    return override(cfg, merged) if merged else cfg
+

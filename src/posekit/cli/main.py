@@ -5,8 +5,11 @@ Subcommands are discovered, not listed: every module ``posekit.cli.cmd_<name>`` 
 arguments and returning an exit code).  Heavy imports belong inside ``func``, so ``posekit -h``
 stays fast.
 
-Exit codes: 0 success, 1 a posekit error (bad input, failed estimate), 2 usage error,
-130 interrupted by Ctrl-C.
+Exit codes: 0 success, 1 a posekit error (bad input, or an estimate that failed), 2 usage
+error, 3 the run finished but its result failed the command's own check (a rejected object
+pose, no valid obstacle point), 130 interrupted by Ctrl-C.
+
+``-q/--quiet`` and ``-v/--verbose`` are accepted before or after the command name.
 """
 
 from __future__ import annotations
@@ -19,13 +22,17 @@ import sys
 from collections.abc import Sequence
 
 import posekit
-from posekit.errors import PosekitError
+import posekit.cli
+from posekit.cli import common
+from posekit.cli.common import add_verbosity_arguments
+from posekit.errors import PosekitError, UsageError
 
 log = logging.getLogger("posekit")
 
 EXIT_OK = 0
 EXIT_ERROR = 1
 EXIT_USAGE = 2
+EXIT_REJECTED = 3
 EXIT_INTERRUPTED = 130
 
 EPILOG = """\
@@ -46,9 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--version", action="version", version=f"posekit {posekit.__version__}")
-    verbosity = parser.add_mutually_exclusive_group()
-    verbosity.add_argument("-q", "--quiet", action="store_true", help="only errors; no progress bars")
-    verbosity.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv: debug)")
+    add_verbosity_arguments(parser, default=None)
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     for module_info in sorted(pkgutil.iter_modules(posekit.cli.__path__), key=lambda m: m.name):
         if module_info.name.startswith("cmd_"):
@@ -73,11 +78,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     root = logging.getLogger("posekit")
     saved = (root.handlers[:], root.level, root.propagate)
     configure_logging(args.quiet, args.verbose)
+    quiet_before, common.QUIET = common.QUIET, bool(args.quiet)
     try:
         if args.command is None:
             parser.print_help(sys.stderr)
             return EXIT_USAGE
         return int(args.func(args) or EXIT_OK)
+    except UsageError as exc:
+        log.error("%s", exc)
+        return EXIT_USAGE
     except PosekitError as exc:
         log.error("%s", exc)
         return EXIT_ERROR
@@ -86,6 +95,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_INTERRUPTED
     finally:  # called in-process (tests, notebooks): leave logging as it was
         root.handlers[:], root.level, root.propagate = saved
+        common.QUIET = quiet_before
 
 
 if __name__ == "__main__":  # pragma: no cover

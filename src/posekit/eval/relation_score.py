@@ -19,6 +19,7 @@ from posekit.eval.trajectory_metrics import relation_error
 from posekit.mapping.map_io import map_image
 from posekit.types.laserlog import PoseRelations
 from posekit.types.trajectory import Trajectory
+from posekit.util.figures import save_plan_view
 
 __all__ = ["RelationGroup", "RelationScore", "plot_worst_relations", "score_relations"]
 
@@ -165,8 +166,6 @@ def plot_worst_relations(path: str | os.PathLike[str], trajectory: Trajectory, s
     import matplotlib.pyplot as plt
     from matplotlib.collections import LineCollection
 
-    from posekit.util.figures import save_plan_view
-
     xy = trajectory.poses[:, :2, -1]
     times = np.asarray(trajectory.timestamps, dtype=np.float64)
     fig, ax = plt.subplots(figsize=(9, 8), dpi=110)
@@ -182,12 +181,13 @@ def plot_worst_relations(path: str | os.PathLike[str], trajectory: Trajectory, s
         b = np.clip(np.searchsorted(times, score.t2[order]), 0, len(times) - 1)
         segs = np.stack([xy[a], xy[b]], axis=1)
         err = score.translation_errors[order]
-        lc = LineCollection(segs, cmap="plasma", linewidths=1.4)
+        # the stub wants a sequence of lines; matplotlib documents an (nlines, npoints, 2) array too
+        lc = LineCollection(segs, cmap="plasma", linewidths=1.4)  # type: ignore[arg-type]
         lc.set_array(err)
         lc.set_clim(0.0, max(float(err.max()), score.threshold_m))
         ax.add_collection(lc)
         fig.colorbar(lc, ax=ax, shrink=0.7, label="relation translation error (m)")
         ax.plot([], [], color="tab:purple", lw=1.4, label=f"{len(order)} worst relations (pose at t1 to pose at t2)")
-    a = score.all
-    save_plan_view(fig, ax, f"{title}\nKümmerle relations: {a.trans_mean_m:.3f} ± {a.trans_std_m:.3f} m, "
-                            f"{score.over_threshold} above {score.threshold_m:g} m", path)
+    overall = score.all
+    save_plan_view(fig, ax, f"{title}\nKümmerle relations: {overall.trans_mean_m:.3f} ± "
+                            f"{overall.trans_std_m:.3f} m, {score.over_threshold} above {score.threshold_m:g} m", path)

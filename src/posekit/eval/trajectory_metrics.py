@@ -296,11 +296,11 @@ def _pairs(reference: Trajectory, delta: float, unit: str, all_pairs: bool) -> N
     if all_pairs:
         i = np.flatnonzero(j_of_i < n)
         return np.column_stack([i, j_of_i[i]])
-    out = []
-    i = 0
-    while i < n and j_of_i[i] < n:
-        out.append((i, int(j_of_i[i])))
-        i = int(j_of_i[i])
+    out: list[tuple[int, int]] = []
+    first = 0
+    while first < n and j_of_i[first] < n:
+        out.append((first, int(j_of_i[first])))
+        first = int(j_of_i[first])
     return np.asarray(out, dtype=np.intp).reshape(-1, 2)
 
 

@@ -11,6 +11,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from posekit.errors import ArgumentError
+
 __all__ = [
     "canonical_quaternion_wxyz",
     "matrix_from_quaternion_wxyz",
@@ -31,7 +33,7 @@ __all__ = [
 def _as4(q: ArrayLike) -> NDArray[np.float64]:
     q = np.asarray(q, dtype=np.float64)
     if q.shape[-1] != 4:
-        raise ValueError(f"expected quaternions of shape (..., 4), got {q.shape}")
+        raise ArgumentError(f"expected quaternions of shape (..., 4), got {q.shape}")
     return q
 
 
@@ -52,7 +54,7 @@ def normalize_quaternion(quat: ArrayLike) -> NDArray[np.float64]:
     q = _as4(quat)
     n = np.linalg.norm(q, axis=-1, keepdims=True)
     if np.any(n < 1e-12) or not np.all(np.isfinite(n)):
-        raise ValueError("cannot normalise a zero or non-finite quaternion")
+        raise ArgumentError("cannot normalise a zero or non-finite quaternion")
     return q / n
 
 
@@ -119,7 +121,7 @@ def quaternion_wxyz_from_matrix(R: ArrayLike) -> NDArray[np.float64]:
     """
     R = np.asarray(R, dtype=np.float64)
     if R.shape[-2:] != (3, 3):
-        raise ValueError(f"expected rotation matrices (..., 3, 3), got {R.shape}")
+        raise ArgumentError(f"expected rotation matrices (..., 3, 3), got {R.shape}")
     m = R.reshape(-1, 3, 3)
     tr = np.trace(m, axis1=1, axis2=2)
     candidates = np.stack([tr, m[:, 0, 0], m[:, 1, 1], m[:, 2, 2]], axis=1)

@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from posekit.errors import ArgumentError
 from posekit.geometry.so2 import wrap_angle
 
 __all__ = [
@@ -31,7 +32,7 @@ def se2_from_xytheta(xytheta: ArrayLike) -> NDArray[np.float64]:
     """Homogeneous matrices ``(..., 3, 3)`` from poses ``(..., 3)`` = ``[x, y, theta]``."""
     p = np.asarray(xytheta, dtype=np.float64)
     if p.shape[-1] != 3:
-        raise ValueError(f"expected [..., 3] x, y, theta, got shape {p.shape}")
+        raise ArgumentError(f"expected [..., 3] x, y, theta, got shape {p.shape}")
     c, s = np.cos(p[..., 2]), np.sin(p[..., 2])
     T = np.zeros(p.shape[:-1] + (3, 3))
     T[..., 0, 0] = c

@@ -12,6 +12,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.sparse import csr_matrix
 
+from posekit.graph.linear import SPDSolver
+
 __all__ = ["NormalEquations", "weighted_blocks"]
 
 
@@ -181,8 +183,6 @@ def solve_linear_least_squares(num_nodes: int, edge_i: np.ndarray, edge_j: np.nd
     ndarray
         ``(N, d)`` solution (fixed rows equal ``x_fixed``).
     """
-    from posekit.graph.linear import SPDSolver
-
     d = Ai.shape[2]
     x0 = np.where(fixed[:, None], x_fixed, 0.0)
     res0 = np.einsum("mij,mj->mi", Ai, x0[edge_i]) + np.einsum("mij,mj->mi", Aj, x0[edge_j]) - b

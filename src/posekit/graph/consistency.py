@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from posekit.geometry.se2 import xytheta_from_se2
+from posekit.geometry.se3 import se3_log
 from posekit.types.posegraph import PoseGraph
 
 __all__ = ["pairwise_loop_support"]
@@ -30,11 +32,7 @@ __all__ = ["pairwise_loop_support"]
 
 def _relative_logs(dim: int, T: np.ndarray) -> np.ndarray:
     if dim == 2:
-        from posekit.geometry.se2 import xytheta_from_se2
-
         return xytheta_from_se2(T).reshape(-1, 3)
-    from posekit.geometry.se3 import se3_log
-
     return se3_log(T).reshape(-1, 6)
 
 

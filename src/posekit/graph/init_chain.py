@@ -2,6 +2,10 @@
 
 Odometry edges are preferred over loop closures (a minimum spanning tree with loop closures
 weighted higher), so on a sequential graph this is plain dead reckoning.
+
+Readers return what a file holds; a graph whose file had no poses (``graph.poses_missing``: a
+g2o file without ``VERTEX`` lines, iSAM text) gets them from :func:`fill_missing_poses`, as
+GTSAM's ``readG2o`` does.
 """
 
 from __future__ import annotations
@@ -10,9 +14,11 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import breadth_first_order, minimum_spanning_tree
 
+from posekit.geometry.so3 import project_to_so3
+from posekit.graph.priors import prior_poses
 from posekit.types.posegraph import PoseGraph
 
-__all__ = ["chain_initialize", "spanning_tree"]
+__all__ = ["chain_initialize", "fill_missing_poses", "spanning_tree"]
 
 
 def spanning_tree(graph: PoseGraph) -> tuple[list[np.ndarray], list[np.ndarray], np.ndarray]:
@@ -75,7 +81,8 @@ def chain_initialize(graph: PoseGraph, *, keep_roots: bool = False) -> np.ndarra
     poses = np.tile(np.eye(s), (graph.num_nodes, 1, 1))
     meas = graph.measurements
     inv = np.linalg.inv(meas)
-    prior_pose = {int(k): graph.prior_poses[a] for a, k in enumerate(graph.prior_nodes)}
+    priors = prior_poses(graph)
+    prior_pose = {int(k): priors[a] for a, k in enumerate(graph.prior_nodes)}
     orders, parents, tree_edge = spanning_tree(graph)
     for order, par in zip(orders, parents):
         root = int(order[0])
@@ -87,7 +94,24 @@ def chain_initialize(graph: PoseGraph, *, keep_roots: bool = False) -> np.ndarra
             k = tree_edge[node]
             poses[node] = poses[p] @ (meas[k - 1] if k > 0 else inv[-k - 1])
     if graph.dim == 3:
-        from posekit.geometry.so3 import project_to_so3
-
         poses[:, :3, :3] = project_to_so3(poses[:, :3, :3])
     return poses
+
+
+def fill_missing_poses(graph: PoseGraph) -> PoseGraph:
+    """The graph with poses chained from its edges when its source held none.
+
+    Parameters
+    ----------
+    graph
+        A graph as a reader returns it.
+
+    Returns
+    -------
+    PoseGraph
+        ``graph`` itself when ``graph.poses_missing`` is False; else a copy whose poses are
+        :func:`chain_initialize` (component roots at identity or their prior's pose).
+    """
+    if not graph.poses_missing:
+        return graph
+    return graph.with_poses(chain_initialize(graph))

@@ -36,6 +36,7 @@ from scipy.sparse import csc_matrix, csr_matrix
 from scipy.sparse.linalg import MatrixRankWarning, splu
 
 from posekit.errors import DataError
+from posekit.util.optional import require
 
 __all__ = ["SPDSolver", "available_backends", "cholmod_provider"]
 
@@ -76,8 +77,6 @@ class SPDSolver:
         if backend not in ("cholmod", "qdldl", "superlu"):
             raise DataError(f"unknown linear solver backend {backend!r}; use auto, cholmod, qdldl or superlu")
         if backend != "superlu" and backend not in available_backends():
-            from posekit.util.optional import require
-
             module = "cvxopt" if backend == "cholmod" else "qdldl"
             require(module, extra="fast", purpose=f"the {backend} sparse factorisation backend")
         self.backend = backend

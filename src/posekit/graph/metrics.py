@@ -18,16 +18,17 @@ from __future__ import annotations
 import numpy as np
 
 from posekit.errors import DataError
+from posekit.eval.trajectory_metrics import absolute_trajectory_error
 from posekit.graph.residuals_sesync import sesync_precisions
+from posekit.graph.solver import evaluate_chi2
 from posekit.types.posegraph import PoseGraph
+from posekit.types.trajectory import Trajectory
 
 __all__ = ["g2o_chi2", "loop_closure_precision_recall", "pose_graph_ate", "sesync_objective"]
 
 
 def g2o_chi2(graph: PoseGraph, *, se3_residual: str = "geodesic") -> float:
     """``sum e^T Omega e`` at the graph's poses (g2o convention; GTSAM reports half)."""
-    from posekit.graph.solver import evaluate_chi2
-
     return evaluate_chi2(graph, se3_residual=se3_residual)
 
 
@@ -61,9 +62,6 @@ def pose_graph_ate(estimate: PoseGraph | np.ndarray, reference: PoseGraph | np.n
     dict
         ``rmse``, ``mean``, ``max`` translation error (m) and ``rotation_rmse`` (rad).
     """
-    from posekit.eval.trajectory_metrics import absolute_trajectory_error
-    from posekit.types.trajectory import Trajectory
-
     est = estimate.poses if isinstance(estimate, PoseGraph) else np.asarray(estimate)
     ref = reference.poses if isinstance(reference, PoseGraph) else np.asarray(reference)
     if est.shape != ref.shape:

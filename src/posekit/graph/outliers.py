@@ -13,6 +13,8 @@ from dataclasses import replace
 import numpy as np
 
 from posekit.errors import DataError
+from posekit.geometry.quaternion import matrix_from_quaternion_wxyz
+from posekit.geometry.so2 import so2_from_angle
 from posekit.types.posegraph import PoseGraph
 
 __all__ = ["add_false_loop_closures"]
@@ -53,12 +55,8 @@ def add_false_loop_closures(graph: PoseGraph, fraction: float, *, rng: np.random
     meas = np.tile(np.eye(d + 1), (count, 1, 1))
     meas[:, :d, d] = rng.uniform(-translation_range, translation_range, size=(count, d))
     if d == 2:
-        from posekit.geometry.so2 import so2_from_angle
-
         meas[:, :2, :2] = so2_from_angle(rng.uniform(-np.pi, np.pi, size=count))
     else:
-        from posekit.geometry.quaternion import matrix_from_quaternion_wxyz
-
         q = rng.normal(size=(count, 4))
         meas[:, :3, :3] = matrix_from_quaternion_wxyz(q / np.linalg.norm(q, axis=1, keepdims=True))
     out = replace(graph, edges=np.concatenate([graph.edges, np.column_stack([i, j])]),

@@ -7,9 +7,13 @@
 from __future__ import annotations
 
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
 from posekit.errors import DataError
+from posekit.geometry.se2 import se2_from_xytheta, xytheta_from_se2
 from posekit.graph.assembly import NormalEquations, weighted_blocks
+from posekit.graph.priors import prior_information, prior_poses
 from posekit.graph.residuals_se2 import EdgesSE2, edge_residuals_se2, prior_residuals_se2, retract_se2
 from posekit.graph.residuals_se3 import (
     RESIDUAL_MODES,
@@ -18,6 +22,7 @@ from posekit.graph.residuals_se3 import (
     prior_residuals_se3,
     retract_se3,
 )
+from posekit.graph.residuals_sesync import sesync_residuals_se2, sesync_residuals_se3, sesync_weights
 from posekit.types.posegraph import PoseGraph
 
 __all__ = ["GraphProblem"]
@@ -51,16 +56,12 @@ class GraphProblem:
         self.fixed = fixed
         self.information = graph.information
         if se3_residual == "sesync":  # SE-Sync's chordal cost (2D and 3D), see residuals_sesync
-            from posekit.geometry.se2 import xytheta_from_se2
-            from posekit.graph.residuals_sesync import sesync_weights
-
             self.information = sesync_weights(graph)
             self._z2 = xytheta_from_se2(graph.measurements).reshape(-1, 3) if self.dim == 2 else None
+        self.edges: EdgesSE2 | EdgesSE3
         if self.dim == 2:
-            from posekit.geometry.se2 import xytheta_from_se2
-
             self.edges = EdgesSE2.from_graph(graph.edges, graph.measurements)
-            self.prior_xyt = xytheta_from_se2(graph.prior_poses).reshape(-1, 3)
+            self.prior_xyt = xytheta_from_se2(prior_poses(graph)).reshape(-1, 3)
         else:
             self.edges = EdgesSE3.from_graph(graph.edges, graph.measurements)
         self.normal = NormalEquations(n, self.d, graph.edges[:, 0], graph.edges[:, 1], graph.prior_nodes, fixed)
@@ -75,15 +76,11 @@ class GraphProblem:
 
     def state_from_poses(self, poses: np.ndarray):
         if self.dim == 2:
-            from posekit.geometry.se2 import xytheta_from_se2
-
             return xytheta_from_se2(poses).reshape(-1, 3)
         return poses[:, :3, 3].copy(), poses[:, :3, :3].copy()
 
     def poses_from_state(self, state) -> np.ndarray:
         if self.dim == 2:
-            from posekit.geometry.se2 import se2_from_xytheta
-
             return se2_from_xytheta(state).reshape(-1, 3, 3)
         t, R = state
         out = np.tile(np.eye(4), (len(t), 1, 1))
@@ -100,14 +97,12 @@ class GraphProblem:
     # ---------------------------------------------------------------- residuals
     def residuals(self, state, jacobians: bool = False):
         if self.mode == "sesync":
-            from posekit.graph.residuals_sesync import sesync_residuals_se2, sesync_residuals_se3
-
             g = self.graph
-            if self.dim == 2:
+            if self._z2 is not None:  # 2D (set with the mode in __init__)
                 return sesync_residuals_se2(state, g.edges[:, 0], g.edges[:, 1], self._z2, jacobians)
             return sesync_residuals_se3(state, g.edges[:, 0], g.edges[:, 1], g.measurements[:, :3, :3],
                                         g.measurements[:, :3, 3], jacobians)
-        if self.dim == 2:
+        if isinstance(self.edges, EdgesSE2):  # 2D
             return edge_residuals_se2(state, self.edges, jacobians)
         return edge_residuals_se3(state, self.edges, self.mode, jacobians)
 
@@ -117,7 +112,7 @@ class GraphProblem:
             return (np.zeros((0, self.d)), np.zeros((0, self.d, self.d))) if jacobians else np.zeros((0, self.d))
         if self.dim == 2:
             return prior_residuals_se2(state, g.prior_nodes, self.prior_xyt, jacobians)
-        return prior_residuals_se3(state, g.prior_nodes, g.prior_poses, jacobians)
+        return prior_residuals_se3(state, g.prior_nodes, prior_poses(g), jacobians)
 
     def edge_chi2(self, res: np.ndarray) -> np.ndarray:
         """Per-edge ``e^T Omega e`` ``(M,)``."""
@@ -126,7 +121,7 @@ class GraphProblem:
     def prior_chi2(self, pres: np.ndarray) -> float:
         if len(pres) == 0:
             return 0.0
-        return float(np.einsum("mi,mij,mj->", pres, self.graph.prior_information, pres))
+        return float(np.einsum("mi,mij,mj->", pres, prior_information(self.graph), pres))
 
     def linearize(self, state, weights: np.ndarray | None = None, drop_below: float = 0.0):
         """Normal equations at ``state`` with per-edge weights on the information.
@@ -147,7 +142,7 @@ class GraphProblem:
         pres, pA = self.prior_residuals(state, jacobians=True)
         pblocks = pgrads = None
         if len(pres):
-            PW = np.matmul(np.swapaxes(pA, 1, 2), self.graph.prior_information)
+            PW = np.matmul(np.swapaxes(pA, 1, 2), prior_information(self.graph))
             pblocks = np.matmul(PW, pA)
             pgrads = np.einsum("mij,mj->mi", PW, pres)
         normal = self.normal
@@ -163,9 +158,6 @@ class GraphProblem:
 
     def _may_drop(self, keep: np.ndarray) -> bool:
         if self._odometry_connected is None:
-            from scipy.sparse import coo_matrix
-            from scipy.sparse.csgraph import connected_components
-
             g = self.graph
             e = g.edges[~g.is_loop]
             n = g.num_nodes

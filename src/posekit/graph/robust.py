@@ -36,11 +36,13 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass, field, replace
-from typing import Literal
+from typing import Literal, TypeAlias
 
 import numpy as np
 
 from posekit.errors import ConfigError
+from posekit.graph.consistency import pairwise_loop_support
+from posekit.graph.init_chain import chain_initialize
 from posekit.graph.problem import GraphProblem
 from posekit.graph.solver import OptimizeResult, SolverOptions, optimize
 from posekit.types.posegraph import PoseGraph
@@ -52,15 +54,32 @@ __all__ = [
     "Cauchy",
     "Huber",
     "MaxMixture",
+    "RobustMethod",
     "RobustOptions",
     "RobustResult",
     "Switchable",
+    "robust_method",
     "robust_optimize",
 ]
 
 log = logging.getLogger(__name__)
 
-ROBUST_METHODS = ("none", "huber", "cauchy", "dcs", "switchable", "max-mixture", "gnc")
+RobustMethod: TypeAlias = Literal["none", "huber", "cauchy", "dcs", "switchable", "max-mixture", "gnc"]
+ROBUST_METHODS: tuple[RobustMethod, ...] = ("none", "huber", "cauchy", "dcs", "switchable", "max-mixture", "gnc")
+
+
+def robust_method(name: str) -> RobustMethod:
+    """``name`` as a :data:`RobustMethod` (one of :data:`ROBUST_METHODS`).
+
+    Raises
+    ------
+    ConfigError
+        ``name`` is not a robust method.
+    """
+    for method in ROBUST_METHODS:
+        if method == name:
+            return method
+    raise ConfigError(f"unknown robust method {name!r}; use one of {', '.join(ROBUST_METHODS)}")
 
 
 @dataclass(frozen=True)
@@ -186,7 +205,7 @@ class RobustOptions:
         Inner :class:`~posekit.graph.solver.SolverOptions`.
     """
 
-    method: Literal["none", "huber", "cauchy", "dcs", "switchable", "max-mixture", "gnc"] = "gnc"
+    method: RobustMethod = "gnc"
     huber_delta: float = 1.345
     cauchy_c: float = 1.0
     dcs_phi: float = 1.0
@@ -327,9 +346,6 @@ def consistent_seed(graph: PoseGraph, opts: RobustOptions | None = None) -> np.n
 def _seed(graph: PoseGraph, opts: RobustOptions) -> tuple[np.ndarray, np.ndarray]:
     """:func:`consistent_seed` and the ``(M,)`` mask of the loop closures it trusts (supported
     and accepted by its DCS solve)."""
-    from posekit.graph.consistency import pairwise_loop_support
-    from posekit.graph.init_chain import chain_initialize
-
     used = np.zeros(graph.num_edges, bool)
     odometry = graph.subset_edges(~graph.is_loop)
     if len(odometry.components()) > 1:

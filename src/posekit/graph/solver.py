@@ -5,6 +5,10 @@ kernel applies to edge ``k``; robust kernels are handled by iteratively reweight
 with the weights ``rho'(chi2_k)`` recomputed at every linearisation).  The gauge is fixed by the
 graph's fixed nodes, else by its priors, else by node 0.
 
+One loop (:func:`optimize`) drives a step policy chosen once from ``SolverOptions.method``:
+:class:`GaussNewtonPolicy`, :class:`LevenbergMarquardtPolicy` or :class:`DogLegPolicy`, each an
+object with GTSAM-style ``iterate()`` that returns the step it tried and whether it was taken.
+
 Stopping: relative cost decrease below ``rel_tol``, or the largest step component below
 ``step_tol``, or ``max_iterations``.  Every iteration is logged (``logging`` at INFO level) and
 kept in :attr:`OptimizeResult.history`.
@@ -15,17 +19,33 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass, field
-from typing import Literal, Protocol
+from typing import Any, Literal, Protocol
 
 import numpy as np
 
-from posekit.errors import DataError
+from posekit.errors import ConfigError, DataError
 from posekit.graph.linear import SPDSolver, available_backends
 from posekit.graph.problem import GraphProblem
 from posekit.types.posegraph import PoseGraph
 from posekit.util.progress import Progress, report
 
-__all__ = ["Kernel", "OptimizeResult", "SolverOptions", "evaluate_chi2", "optimize"]
+__all__ = [
+    "DampingSchedule",
+    "DogLegPolicy",
+    "Evaluation",
+    "GaussNewtonPolicy",
+    "Kernel",
+    "LevenbergMarquardtPolicy",
+    "Linearisation",
+    "OptimizeResult",
+    "SolverOptions",
+    "StepPolicy",
+    "Trial",
+    "TrustRegionSchedule",
+    "evaluate_chi2",
+    "optimize",
+    "step_policy",
+]
 
 log = logging.getLogger(__name__)
 
@@ -36,6 +56,60 @@ class Kernel(Protocol):
     def rho(self, s: np.ndarray) -> np.ndarray: ...
 
     def weight(self, s: np.ndarray) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class DampingSchedule:
+    """Levenberg-Marquardt's damping schedule (GTSAM's).
+
+    Attributes
+    ----------
+    factor
+        ``lambda`` is divided by this after an accepted step, multiplied after a rejected one.
+    minimum, maximum
+        Bounds of ``lambda``: it never drops below ``minimum``; above ``maximum`` the
+        iteration gives up.
+    max_tries
+        Damped solves per iteration at most.
+    """
+
+    factor: float = 10.0
+    minimum: float = 1e-12
+    maximum: float = 1e12
+    max_tries: int = 40
+
+    def __post_init__(self) -> None:
+        if self.max_tries < 1:
+            raise ConfigError(f"damping.max_tries must be >= 1, got {self.max_tries}")
+
+
+@dataclass(frozen=True)
+class TrustRegionSchedule:
+    """Dog-leg's trust-region schedule on the gain ratio (actual / predicted decrease).
+
+    Attributes
+    ----------
+    good_gain, poor_gain
+        Above ``good_gain`` the radius grows to at least ``grow`` times the step; below
+        ``poor_gain`` it shrinks by ``shrink``.
+    grow, shrink
+        The factors.
+    min_radius
+        Below this radius the iteration gives up.
+    max_tries
+        Steps tried per iteration at most.
+    """
+
+    good_gain: float = 0.75
+    poor_gain: float = 0.25
+    grow: float = 3.0
+    shrink: float = 0.5
+    min_radius: float = 1e-12
+    max_tries: int = 30
+
+    def __post_init__(self) -> None:
+        if self.max_tries < 1:
+            raise ConfigError(f"trust_region.max_tries must be >= 1, got {self.max_tries}")
 
 
 @dataclass(frozen=True)
@@ -54,7 +128,7 @@ class SolverOptions:
         Stop when the largest step component is below this (m / rad).
     lambda_init
         LM: initial damping ``lambda`` of ``(H + lambda I) dx = -g``; divided by 10 after an
-        accepted step, multiplied by 10 after a rejected one (GTSAM's schedule).
+        accepted step, multiplied by 10 after a rejected one (GTSAM's schedule, ``damping``).
     trust_radius
         Dog-leg: initial trust-region radius (norm of the step vector); ``None``: the norm of
         the first Gauss-Newton step.
@@ -68,6 +142,10 @@ class SolverOptions:
     drop_weight
         Robust solves: loop closures whose weight is below this are left out of ``H`` (kept in
         the gradient), see :meth:`posekit.graph.problem.GraphProblem.linearize`; 0 keeps all.
+    damping
+        LM's :class:`DampingSchedule`.
+    trust_region
+        Dog-leg's :class:`TrustRegionSchedule`.
     """
 
     method: Literal["gn", "lm", "dogleg"] = "gn"
@@ -79,6 +157,8 @@ class SolverOptions:
     linear_solver: str = "auto"
     se3_residual: str = "geodesic"
     drop_weight: float = 1e-6
+    damping: DampingSchedule = field(default_factory=DampingSchedule)
+    trust_region: TrustRegionSchedule = field(default_factory=TrustRegionSchedule)
 
 
 @dataclass
@@ -168,11 +248,219 @@ class _Objective:
         return w
 
 
+@dataclass(frozen=True, kw_only=True)
+class Evaluation:
+    """A state with its cost: ``cost`` (robust), ``s`` (per-edge chi2) and ``prior`` (prior chi2)."""
+
+    state: Any
+    cost: float
+    s: np.ndarray
+    prior: float
+
+
+@dataclass(frozen=True, kw_only=True)
+class Linearisation:
+    """The normal equations ``H dx = -g`` at ``state`` and the means to try a step from it.
+
+    Attributes
+    ----------
+    H, g
+        Gauss-Newton Hessian (sparse) and gradient at ``state``.
+    state
+        The linearisation point.
+    problem
+        The :class:`~posekit.graph.problem.GraphProblem` (retraction, damping pattern).
+    linear
+        The sparse SPD solver.
+    objective
+        Evaluates the (robust) cost of a state.
+    """
+
+    H: Any
+    g: np.ndarray
+    state: Any
+    problem: GraphProblem
+    linear: SPDSolver
+    objective: _Objective
+
+    def solve(self, A: Any) -> np.ndarray:
+        """The step ``dx`` solving ``A dx = -g`` (``A`` is ``H`` or a damped ``H``)."""
+        return self.linear.solve(A, -self.g)
+
+    def try_step(self, dx: np.ndarray) -> Evaluation:
+        """The state retracted by ``dx`` and its cost."""
+        new_state = self.problem.retract(self.state, dx)
+        cost, s, prior = self.objective.evaluate(new_state)
+        return Evaluation(state=new_state, cost=cost, s=s, prior=prior)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Trial:
+    """What a step policy's iteration produced: the last step tried and whether it was taken.
+
+    ``info`` holds the policy's state for the history (``lambda`` or ``radius``).
+    """
+
+    dx: np.ndarray
+    candidate: Evaluation
+    accepted: bool
+    info: dict = field(default_factory=dict)
+
+
+class StepPolicy(Protocol):
+    """One iteration of a nonlinear least-squares method (GTSAM's ``iterate()``)."""
+
+    def iterate(self, lin: Linearisation, current: Evaluation) -> Trial:
+        """The step from ``current`` given the normal equations ``lin`` at its state."""
+        ...
+
+
+class GaussNewtonPolicy:
+    """Gauss-Newton: the full step ``H dx = -g``, always taken."""
+
+    def iterate(self, lin: Linearisation, current: Evaluation) -> Trial:
+        """Solve the normal equations once."""
+        dx = lin.solve(lin.H)
+        return Trial(dx=dx, candidate=lin.try_step(dx), accepted=True)
+
+
+class LevenbergMarquardtPolicy:
+    """Levenberg-Marquardt: ``(H + lambda I) dx = -g``, ``lambda`` adapted per try (GTSAM's schedule).
+
+    Parameters
+    ----------
+    lambda_init
+        The first damping.
+    step_tol
+        A rejected step smaller than this ends the iteration's tries.
+    schedule
+        Factor, bounds and number of tries of the damping.
+    """
+
+    def __init__(self, lambda_init: float, step_tol: float, schedule: DampingSchedule) -> None:
+        self.lam = lambda_init
+        self.step_tol = step_tol
+        self.schedule = schedule
+
+    def iterate(self, lin: Linearisation, current: Evaluation) -> Trial:
+        """Raise the damping until a step lowers the cost (then lower it), or give up."""
+        sch = self.schedule
+        for _ in range(sch.max_tries):
+            dx = lin.solve(lin.problem.active_normal.add_to_diagonal(lin.H, self.lam))
+            candidate = lin.try_step(dx)
+            if candidate.cost < current.cost and np.isfinite(candidate.cost):
+                self.lam = max(self.lam / sch.factor, sch.minimum)
+                return Trial(dx=dx, candidate=candidate, accepted=True, info={"lambda": self.lam})
+            self.lam *= sch.factor
+            if np.max(np.abs(dx)) < self.step_tol or self.lam > sch.maximum:
+                break
+        return Trial(dx=dx, candidate=candidate, accepted=False, info={"lambda": self.lam})
+
+
+class DogLegPolicy:
+    """Powell's dog-leg: the Gauss-Newton / steepest-descent blend inside a trust region.
+
+    Parameters
+    ----------
+    radius
+        Initial trust-region radius; ``None``: the norm of the first Gauss-Newton step.
+    schedule
+        Gain thresholds, growth and shrink factors, smallest radius and tries.
+    """
+
+    def __init__(self, radius: float | None, schedule: TrustRegionSchedule) -> None:
+        self.radius = radius
+        self.schedule = schedule
+
+    @staticmethod
+    def _step(h_gn: np.ndarray, h_sd: np.ndarray, g: np.ndarray, radius: float) -> np.ndarray:
+        """The dog-leg step of length at most ``radius``."""
+        if np.linalg.norm(h_gn) <= radius:
+            return h_gn
+        if np.linalg.norm(h_sd) >= radius:
+            return -(radius / np.linalg.norm(g)) * g
+        diff = h_gn - h_sd
+        a, b, c = diff @ diff, 2 * h_sd @ diff, h_sd @ h_sd - radius ** 2
+        beta = (-b + np.sqrt(max(b * b - 4 * a * c, 0.0))) / (2 * a)
+        return h_sd + beta * diff
+
+    def iterate(self, lin: Linearisation, current: Evaluation) -> Trial:
+        """Shrink the trust region until the step's gain is positive, or give up."""
+        sch = self.schedule
+        H, g = lin.H, lin.g
+        h_gn = lin.solve(H)
+        Hg = H @ g
+        alpha = (g @ g) / max(g @ Hg, 1e-300)
+        h_sd = -alpha * g
+        if self.radius is None:
+            self.radius = float(np.linalg.norm(h_gn))
+        accepted = False
+        for _ in range(sch.max_tries):
+            dx = self._step(h_gn, h_sd, g, self.radius)
+            candidate = lin.try_step(dx)
+            predicted = -(2.0 * g @ dx + dx @ (H @ dx))
+            gain = (current.cost - candidate.cost) / predicted if predicted > 0 else -1.0
+            if gain > sch.good_gain:
+                self.radius = max(self.radius, sch.grow * np.linalg.norm(dx))
+            elif gain < sch.poor_gain:
+                self.radius = sch.shrink * self.radius
+            if gain > 0 and np.isfinite(candidate.cost):
+                accepted = True
+                break
+            if self.radius < sch.min_radius:
+                break
+        return Trial(dx=dx, candidate=candidate, accepted=accepted, info={"radius": self.radius})
+
+
+def step_policy(opts: SolverOptions) -> StepPolicy:
+    """The step policy of ``opts.method``.
+
+    Raises
+    ------
+    DataError
+        An unknown method.
+    """
+    if opts.method == "gn":
+        return GaussNewtonPolicy()
+    if opts.method == "lm":
+        return LevenbergMarquardtPolicy(opts.lambda_init, opts.step_tol, opts.damping)
+    if opts.method == "dogleg":
+        return DogLegPolicy(opts.trust_radius, opts.trust_region)
+    raise DataError(f"unknown solver method {opts.method!r}; use gn, lm or dogleg")
+
+
+def _linear_solver(problem: GraphProblem, graph: PoseGraph, opts: SolverOptions) -> SPDSolver:
+    backend = opts.linear_solver
+    if backend == "auto" and graph.dim == 3:
+        backend = "cholmod" if "cholmod" in available_backends() else "superlu"  # measured faster on 6x6 blocks
+    return problem.linear_solvers.setdefault(backend, SPDSolver(backend))  # symbolic work reused
+
+
+def _stop_reason(opts: SolverOptions, trial: Trial, decrease: float, previous: float, step: float,
+                 current: Evaluation, objective: _Objective) -> str:
+    """Why the solver stops after this iteration (``""``: it goes on)."""
+    if trial.accepted and abs(decrease) <= opts.rel_tol * max(previous - objective.constant(current.s),
+                                                                1e-300):
+        return "relative cost decrease below rel_tol"
+    if step < opts.step_tol:
+        return "step below step_tol"
+    if current.cost < 1e-20:
+        return "zero cost"
+    if not trial.accepted:
+        return "no step lowers the cost"
+    return ""
+
+
+def _evaluate(objective: _Objective, state: Any) -> Evaluation:
+    cost, s, prior = objective.evaluate(state)
+    return Evaluation(state=state, cost=cost, s=s, prior=prior)
+
+
 def optimize(graph: PoseGraph, options: SolverOptions | None = None, *, kernel: Kernel | None = None,
              robust_mask: np.ndarray | None = None, fixed_weights: np.ndarray | None = None,
              initial_state=None, problem: GraphProblem | None = None,
              progress: Progress | None = None) -> OptimizeResult:
-    """Optimise the poses of ``graph``.
+    """Optimise the poses of ``graph``: one loop, the step chosen by ``options.method``'s policy.
 
     Parameters
     ----------
@@ -194,115 +482,47 @@ def optimize(graph: PoseGraph, options: SolverOptions | None = None, *, kernel: 
     OptimizeResult
     """
     opts = options or SolverOptions()
-    if opts.method not in ("gn", "lm", "dogleg"):
-        raise DataError(f"unknown solver method {opts.method!r}; use gn, lm or dogleg")
+    policy = step_policy(opts)
     t0 = time.perf_counter()
     if problem is None:
         graph.check_connected()
         problem = GraphProblem(graph, se3_residual=opts.se3_residual)
     objective = _Objective(problem, kernel, robust_mask, fixed_weights)
-    backend = opts.linear_solver
-    if backend == "auto" and graph.dim == 3:
-        backend = "cholmod" if "cholmod" in available_backends() else "superlu"  # measured faster on 6x6 blocks
-    linear = problem.linear_solvers.setdefault(backend, SPDSolver(backend))  # symbolic work reused
-    state = problem.initial_state() if initial_state is None else initial_state
-    cost, s, prior = objective.evaluate(state)
-    chi2_initial = float(s.sum() + prior)
-    if not np.isfinite(cost):
+    linear = _linear_solver(problem, graph, opts)
+    current = _evaluate(objective, problem.initial_state() if initial_state is None else initial_state)
+    chi2_initial = float(current.s.sum() + current.prior)
+    if not np.isfinite(current.cost):
         raise DataError("the initial cost is not finite (NaN or infinite poses?)")
-    history: list[dict] = [{"iteration": 0, "chi2": chi2_initial, "cost": cost, "step": 0.0, "accepted": True,
-                            "time_s": time.perf_counter() - t0}]
-    log.info("iteration 0: chi2 %.6g cost %.6g", chi2_initial, cost)
-    converged, reason = False, "maximum iterations reached"
-    lam = None
-    radius = opts.trust_radius
+    history: list[dict] = [{"iteration": 0, "chi2": chi2_initial, "cost": current.cost, "step": 0.0,
+                            "accepted": True, "time_s": time.perf_counter() - t0}]
+    log.info("iteration 0: chi2 %.6g cost %.6g", chi2_initial, current.cost)
+    reason = "no free variables" if problem.normal.size == 0 else ""
     iterations = 0
-    if problem.normal.size == 0:
-        converged, reason = True, "no free variables"
-    while iterations < opts.max_iterations and not converged:
+    while iterations < opts.max_iterations and not reason:
         iterations += 1
-        weights = objective.weights(s)
-        H, g, _ = problem.linearize(state, weights, opts.drop_weight)
-        accepted = False
-        info: dict = {}
-        if opts.method == "gn":
-            dx = linear.solve(H, -g)
-            new_state = problem.retract(state, dx)
-            new_cost, new_s, new_prior = objective.evaluate(new_state)
-            accepted = True
-        elif opts.method == "lm":
-            if lam is None:
-                lam = opts.lambda_init
-            for _ in range(40):
-                dx = linear.solve(problem.active_normal.add_to_diagonal(H, lam), -g)
-                new_state = problem.retract(state, dx)
-                new_cost, new_s, new_prior = objective.evaluate(new_state)
-                if new_cost < cost and np.isfinite(new_cost):
-                    lam = max(lam / 10.0, 1e-12)
-                    accepted = True
-                    break
-                lam *= 10.0
-                if np.max(np.abs(dx)) < opts.step_tol or lam > 1e12:
-                    break
-            info["lambda"] = lam
-        else:  # dog-leg
-            h_gn = linear.solve(H, -g)
-            Hg = H @ g
-            alpha = (g @ g) / max(g @ Hg, 1e-300)
-            h_sd = -alpha * g
-            if radius is None:
-                radius = float(np.linalg.norm(h_gn))
-            for _ in range(30):
-                if np.linalg.norm(h_gn) <= radius:
-                    dx = h_gn
-                elif np.linalg.norm(h_sd) >= radius:
-                    dx = -(radius / np.linalg.norm(g)) * g
-                else:
-                    diff = h_gn - h_sd
-                    a, b, c = diff @ diff, 2 * h_sd @ diff, h_sd @ h_sd - radius ** 2
-                    beta = (-b + np.sqrt(max(b * b - 4 * a * c, 0.0))) / (2 * a)
-                    dx = h_sd + beta * diff
-                new_state = problem.retract(state, dx)
-                new_cost, new_s, new_prior = objective.evaluate(new_state)
-                predicted = -(2.0 * g @ dx + dx @ (H @ dx))
-                gain = (cost - new_cost) / predicted if predicted > 0 else -1.0
-                if gain > 0.75:
-                    radius = max(radius, 3.0 * np.linalg.norm(dx))
-                elif gain < 0.25:
-                    radius = 0.5 * radius
-                if gain > 0 and np.isfinite(new_cost):
-                    accepted = True
-                    break
-                if radius < 1e-12:
-                    break
-            info["radius"] = radius
-        step = float(np.max(np.abs(dx))) if dx.size else 0.0
-        if accepted:
-            decrease = cost - new_cost
-            state, s, prior = new_state, new_s, new_prior
-            previous, cost = cost, new_cost
-        else:
-            decrease, previous = 0.0, cost
-        chi2 = float(s.sum() + prior)
-        history.append({"iteration": iterations, "chi2": chi2, "cost": cost, "step": step, "accepted": accepted,
-                        "time_s": time.perf_counter() - t0, **info})
-        log.info("iteration %d: chi2 %.6g cost %.6g step %.3g%s", iterations, chi2, cost, step,
-                 "" if accepted else " (rejected)")
+        H, g, _ = problem.linearize(current.state, objective.weights(current.s), opts.drop_weight)
+        lin = Linearisation(H=H, g=g, state=current.state, problem=problem, linear=linear,
+                            objective=objective)
+        trial = policy.iterate(lin, current)
+        step = float(np.max(np.abs(trial.dx))) if trial.dx.size else 0.0
+        previous = current.cost
+        decrease = previous - trial.candidate.cost if trial.accepted else 0.0
+        if trial.accepted:
+            current = trial.candidate
+        chi2 = float(current.s.sum() + current.prior)
+        history.append({"iteration": iterations, "chi2": chi2, "cost": current.cost, "step": step,
+                        "accepted": trial.accepted, "time_s": time.perf_counter() - t0, **trial.info})
+        log.info("iteration %d: chi2 %.6g cost %.6g step %.3g%s", iterations, chi2, current.cost, step,
+                 "" if trial.accepted else " (rejected)")
         report(progress, iterations, opts.max_iterations)
-        if not np.isfinite(cost):
-            raise DataError(f"the cost became {cost} at iteration {iterations}")
-        if accepted and abs(decrease) <= opts.rel_tol * max(previous - objective.constant(s), 1e-300):
-            converged, reason = True, "relative cost decrease below rel_tol"
-        elif step < opts.step_tol:
-            converged, reason = True, "step below step_tol"
-        elif cost < 1e-20:
-            converged, reason = True, "zero cost"
-        elif not accepted:
-            converged, reason = True, "no step lowers the cost"
-    poses = problem.poses_from_state(state)
-    out = graph.with_poses(poses)
-    final_weights = objective.weights(s)
-    return OptimizeResult(graph=out, chi2_initial=chi2_initial, chi2_final=float(s.sum() + prior),
-                          cost_final=cost, iterations=iterations, converged=converged, reason=reason,
-                          history=history, weights=np.ones(graph.num_edges) if final_weights is None else final_weights,
-                          time_s=time.perf_counter() - t0, state=state)
+        if not np.isfinite(current.cost):
+            raise DataError(f"the cost became {current.cost} at iteration {iterations}")
+        reason = _stop_reason(opts, trial, decrease, previous, step, current, objective)
+    converged = bool(reason)
+    final_weights = objective.weights(current.s)
+    return OptimizeResult(graph=graph.with_poses(problem.poses_from_state(current.state)),
+                          chi2_initial=chi2_initial, chi2_final=float(current.s.sum() + current.prior),
+                          cost_final=current.cost, iterations=iterations, converged=converged,
+                          reason=reason if converged else "maximum iterations reached", history=history,
+                          weights=np.ones(graph.num_edges) if final_weights is None else final_weights,
+                          time_s=time.perf_counter() - t0, state=current.state)

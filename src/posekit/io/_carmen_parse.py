@@ -7,6 +7,7 @@ underscore keeps the format registry from loading it).
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import Counter
 from collections.abc import Iterable
@@ -35,6 +36,11 @@ _RL_TAIL = ("laser_x", "laser_y", "laser_theta", "robot_x", "robot_y", "robot_th
 #: ROBOTLASER1 values kept in ``ScanRecord.extra`` (with ``fov``).
 EXTRA_KEYS = ("laser_type", "accuracy", "remission_mode", "tv", "rv", "forward_safety_dist",
               "side_safety_dist", "turn_axis")
+
+
+def _flaser_field(k: int, n: int) -> str:
+    """Error-message name of token ``k`` after the beam count of a FLASER line with ``n`` ranges."""
+    return f"range {k + 1} of {n}" if k < n else (_POSE_FIELDS + ("ipc_ts", "logger_ts"))[k - n]
 
 
 def flaser_beam_geometry(n: int) -> tuple[float, float]:
@@ -126,11 +132,15 @@ class CarmenParser:
             except ValueError:
                 return None
 
-        if len(text) >= 6 and number(text[-3]) is not None and number(text[-1]) is not None:
-            return ParamRecord(text[1], " ".join(text[2:-3]), number(text[-3]), text[-2], number(text[-1]))
-        if len(text) >= 5 and number(text[-1]) is not None:  # old form: no ipc_ts
-            return ParamRecord(text[1], " ".join(text[2:-2]), math.nan, text[-2], number(text[-1]))
-        return ParamRecord(text[1], " ".join(text[2:]))
+        logger_ts = number(text[-1]) if len(text) >= 5 else None
+        ipc_ts = number(text[-3]) if len(text) >= 6 else None
+        if ipc_ts is not None and logger_ts is not None:
+            return ParamRecord(name=text[1], value=" ".join(text[2:-3]), ipc_ts=ipc_ts, host=text[-2],
+                               logger_ts=logger_ts)
+        if logger_ts is not None:  # old form: no ipc_ts
+            return ParamRecord(name=text[1], value=" ".join(text[2:-2]), ipc_ts=math.nan, host=text[-2],
+                               logger_ts=logger_ts)
+        return ParamRecord(name=text[1], value=" ".join(text[2:]))
 
     def _odom(self, rows: list[tuple[int, list[bytes]]]) -> list[tuple[int, Record]]:
         batch = TokenBatch(self.path)
@@ -162,8 +172,7 @@ class CarmenParser:
                 raise self._fail(line, f"FLASER with n = {n} needs {n} ranges + 6 pose values + "
                                        f"ipc_ts host logger_ts = {n + 9} fields after n, got {len(tokens) - 2}")
             batch.add(line, tokens[2:n + 9] + tokens[n + 10:n + 11], label="FLASER",
-                      fields=lambda k, n=n: (f"range {k + 1} of {n}" if k < n else
-                                             (_POSE_FIELDS + ("ipc_ts", "logger_ts"))[k - n]))
+                      fields=functools.partial(_flaser_field, n=n))
             counts.append(n)
         values = batch.floats()
         lines = batch.line_numbers

@@ -9,13 +9,14 @@ import math
 import warnings
 from collections.abc import Iterator
 from pathlib import Path
+from typing import SupportsIndex, TypeAlias
 
 import numpy as np
 
 from posekit.errors import FormatError
 from posekit.util.progress import Progress, report
 
-__all__ = ["LineNumbers", "head_rows", "numeric_rows", "read_numeric_table"]
+__all__ = ["LineLookup", "LineNumbers", "head_rows", "numeric_rows", "read_numeric_table"]
 
 
 def numeric_rows(path: Path, *, progress: Progress | None = None,
@@ -70,12 +71,16 @@ class LineNumbers:
         self._path = path
         self._lines: list[int] | None = None
 
-    def __getitem__(self, row: int) -> int:
+    def __getitem__(self, row: SupportsIndex) -> int:
         if self._lines is None:
             with self._path.open("rb") as handle:
                 self._lines = [number for number, raw in enumerate(handle, start=1)
                                if raw.split(b"#", 1)[0].strip()]
         return self._lines[row]
+
+
+#: The file line of each data row, by row index: a lazy :class:`LineNumbers` or an int array.
+LineLookup: TypeAlias = LineNumbers | np.ndarray
 
 
 def _fast_table(path: Path) -> np.ndarray | None:
@@ -90,7 +95,7 @@ def _fast_table(path: Path) -> np.ndarray | None:
 
 
 def read_numeric_table(path: Path, columns: tuple[int, ...], what: str, *,
-                       progress: Progress | None = None) -> tuple[np.ndarray, LineNumbers | np.ndarray]:
+                       progress: Progress | None = None) -> tuple[np.ndarray, LineLookup]:
     """All numeric rows as ``(values (N, C), line_numbers)``; ``line_numbers[i]`` is row i's line.
 
     Every row must have the same count, one of ``columns`` (the first row decides).  NaN/Inf

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from posekit.errors import FormatError
+from posekit.errors import ArgumentError, ArgumentTypeError, FormatError
 
 DT_TO_DTYPE = {"u": np.uint8, "c": np.int8, "w": np.uint16, "s": np.int16, "i": np.int32,
                "f": np.float32, "d": np.float64, "h": np.float16}
@@ -61,7 +61,7 @@ def matrix_array(path: str, line: int | None, shape: tuple[int, ...], dt: Any, d
 
 def parse_number(text: Any) -> float:
     if not isinstance(text, str):
-        raise TypeError(f"{text!r} is not a number")
+        raise ArgumentTypeError(f"{text!r} is not a number")
     low = text.strip().lower()
     if low in (".nan", "nan"):
         return math.nan
@@ -112,7 +112,7 @@ def format_scalar(value: Any, key: str) -> str:
     if isinstance(value, str):
         escaped = value.replace("\\", "\\\\").replace('"', '\\"')
         return f'"{escaped}"'
-    raise TypeError(f"cannot write {type(value).__name__} value of '{key}' to an OpenCV storage")
+    raise ArgumentTypeError(f"cannot write {type(value).__name__} value of '{key}' to an OpenCV storage")
 
 
 def matrix_parts(array: np.ndarray, key: str) -> tuple[int, int, str, list[str]]:
@@ -121,17 +121,17 @@ def matrix_parts(array: np.ndarray, key: str) -> tuple[int, int, str, list[str]]
         arr = arr.astype(np.uint8)
     if arr.dtype == np.int64:
         if arr.size and (arr.min() < np.iinfo(np.int32).min or arr.max() > np.iinfo(np.int32).max):
-            raise ValueError(f"'{key}': int64 values do not fit OpenCV's int32 matrices")
+            raise ArgumentError(f"'{key}': int64 values do not fit OpenCV's int32 matrices")
         arr = arr.astype(np.int32)
     if arr.dtype not in DTYPE_TO_DT:
-        raise TypeError(f"'{key}': OpenCV matrices cannot hold dtype {arr.dtype}")
+        raise ArgumentTypeError(f"'{key}': OpenCV matrices cannot hold dtype {arr.dtype}")
     dt = DTYPE_TO_DT[arr.dtype]
     if arr.ndim == 1:
         arr = arr.reshape(-1, 1)
     if arr.ndim == 3:
         dt = f"{arr.shape[2]}{dt}"
     elif arr.ndim != 2:
-        raise ValueError(f"'{key}': only 1-D, 2-D and (rows, cols, channels) arrays can be written, "
+        raise ArgumentError(f"'{key}': only 1-D, 2-D and (rows, cols, channels) arrays can be written, "
                          f"got shape {arr.shape}")
     if arr.dtype.kind == "f":
         data = [format_real(float(v)) for v in arr.ravel()]
@@ -142,5 +142,5 @@ def matrix_parts(array: np.ndarray, key: str) -> tuple[int, int, str, list[str]]
 
 def check_key(key: str) -> None:
     if not KEY_RE.match(key):
-        raise ValueError(f"OpenCV storage names must be letters, digits, '_' or '-' (start with a "
+        raise ArgumentError(f"OpenCV storage names must be letters, digits, '_' or '-' (start with a "
                          f"letter or '_'), got {key!r}")

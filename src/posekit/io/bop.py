@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from posekit.errors import FormatError
+from posekit.io.ply import read_ply_mesh
 from posekit.io.registry import FormatSpec
 from posekit.types.cloud import TriangleMesh
 from posekit.util.atomic import atomic_write_text
@@ -242,8 +243,6 @@ def read_models_info(path: str | PathLike[str]) -> dict[int, BopModelInfo]:
 
 def read_bop_model(models_dir: str | PathLike[str], obj_id: int) -> TriangleMesh:
     """``models_dir/obj_{obj_id:06d}.ply`` (mm, as BOP ships it) as a mesh in metres."""
-    from posekit.io.ply import read_ply_mesh
-
     path = Path(models_dir) / f"obj_{obj_id:06d}.ply"
     return read_ply_mesh(path, units="mm").to_metres()
 

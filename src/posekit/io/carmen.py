@@ -39,7 +39,7 @@ from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
-from posekit.errors import DataError, FormatError
+from posekit.errors import ArgumentError, DataError, FormatError
 from posekit.io._carmen_parse import (
     EXTRA_KEYS,
     FLASER_NO_RETURN_M,
@@ -136,7 +136,7 @@ def stream_carmen(path: str | os.PathLike[str], *, no_return_range: float = FLAS
         ``ParamRecord`` in file order; ``.collect()`` for a :class:`LaserLog`.
     """
     if truncated_tail not in ("warn", "error"):
-        raise ValueError(f"truncated_tail must be 'warn' or 'error', got {truncated_tail!r}")
+        raise ArgumentError(f"truncated_tail must be 'warn' or 'error', got {truncated_tail!r}")
     path = Path(path)
 
     def produce(skipped: Counter[str]) -> Iterator[Record]:

@@ -18,6 +18,7 @@ on the line, or any other line is a :class:`~posekit.errors.FormatError`.
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 from collections import Counter
@@ -27,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from posekit.errors import FormatError
+from posekit.errors import ArgumentError, FormatError
 from posekit.io._laserlog_summary import summarize_records
 from posekit.io.registry import FormatSpec
 from posekit.io.textlines import TokenBatch, iter_line_chunks, parse_last_line
@@ -40,6 +41,11 @@ __all__ = ["FORMATS", "read_dpslam", "read_dpslam_trajectory", "stream_dpslam", 
 
 NO_RETURN_M = 8.18
 ANGLE_MIN = -math.pi / 2
+
+
+def _range_name(k: int, count: int) -> str:
+    """Error-message name of token ``k`` of a ``Laser`` line with ``count`` ranges."""
+    return f"range {k + 1} of {count}"
 
 
 def _parse(path: Path, rows: list[tuple[int, list[bytes]]], last_pose: list[np.ndarray | None]) -> list[Record]:
@@ -62,7 +68,7 @@ def _parse(path: Path, rows: list[tuple[int, list[bytes]]], last_pose: list[np.n
                                         f"{tokens[1].decode('utf-8', 'replace')!r}", line=line) from None
             if n < 1 or len(tokens) != n + 2:
                 raise FormatError(path, f"Laser with n = {n} needs {n} ranges, got {len(tokens) - 2}", line=line)
-            batch.add(line, tokens[2:], label="Laser", fields=lambda k, n=n: f"range {k + 1} of {n}")
+            batch.add(line, tokens[2:], label="Laser", fields=functools.partial(_range_name, count=n))
             layout.append((1, n))
         else:
             raise FormatError(path, "expected an 'Odometry' or 'Laser' line, got "
@@ -70,10 +76,10 @@ def _parse(path: Path, rows: list[tuple[int, list[bytes]]], last_pose: list[np.n
     values = batch.floats()
     out: list[Record] = []
     at = 0
-    for (kind, count), line in zip(layout, batch.line_numbers):
+    for (record_kind, count), line in zip(layout, batch.line_numbers):
         v = values[at:at + count]
         at += count
-        if kind == 0:
+        if record_kind == 0:
             if not np.isfinite(v).all():
                 raise FormatError(path, f"Odometry pose {v.tolist()} is not finite", line=line)
             last_pose[0] = v
@@ -99,7 +105,7 @@ def _stream(path: Path, skipped: Counter[str], truncated_tail: str, progress: Pr
             produced += 1
             yield record
         if tail is not None and tail[1]:
-            last = parse_last_line(lambda tail=tail: list(_parse(path, [tail], last_pose)), truncated_tail, skipped)
+            last = parse_last_line(functools.partial(_parse, path, [tail], last_pose), truncated_tail, skipped)
             for record in last:
                 produced += 1
                 yield record
@@ -111,7 +117,7 @@ def stream_dpslam(path: str | os.PathLike[str], *, truncated_tail: str = "warn",
                   progress: Progress | None = None) -> RecordStream:
     """Lazy stream of a DP-SLAM log (see the module docstring)."""
     if truncated_tail not in ("warn", "error"):
-        raise ValueError(f"truncated_tail must be 'warn' or 'error', got {truncated_tail!r}")
+        raise ArgumentError(f"truncated_tail must be 'warn' or 'error', got {truncated_tail!r}")
     path = Path(path)
     return RecordStream(lambda skipped: _stream(path, skipped, truncated_tail, progress), str(path))
 

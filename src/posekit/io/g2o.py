@@ -8,8 +8,10 @@ qy qz qw`` + 21 upper-triangle information values ordered (x, y, z, rx, ry, rz);
 ``EDGE_PRIOR_SE2 id x y theta`` + 6 and ``EDGE_SE3_PRIOR id param x y z qx qy qz qw`` + 21
 (absolute priors); ``FIX id`` (node held constant).
 
-Files without ``VERTEX`` lines are initialised by chaining the edges along a spanning tree
-(odometry first), as GTSAM's ``readG2o`` does.
+Files without ``VERTEX`` lines hold no poses: the graph comes back with identity placeholders
+and ``poses_missing=True``; :func:`posekit.graph.init_chain.fill_missing_poses` chains the
+edges along a spanning tree (odometry first), as GTSAM's ``readG2o`` does.  Such a graph is
+written back without ``VERTEX`` lines.
 
 Conventions
 -----------
@@ -32,6 +34,8 @@ from pathlib import Path
 import numpy as np
 
 from posekit.errors import DataError, FormatError
+from posekit.geometry.quaternion import matrix_from_quaternion_xyzw, quaternion_xyzw_from_matrix
+from posekit.geometry.se2 import se2_from_xytheta, xytheta_from_se2
 from posekit.io.registry import FormatSpec
 from posekit.types.posegraph import PoseGraph, loop_mask_from_ids
 from posekit.util.atomic import atomic_write
@@ -177,8 +181,6 @@ def _check_information(path: Path, info: np.ndarray, lines: np.ndarray, what: st
 
 
 def _quat_to_matrix(path: Path, q_xyzw: np.ndarray, lines: np.ndarray) -> np.ndarray:
-    from posekit.geometry.quaternion import matrix_from_quaternion_xyzw
-
     norm = np.linalg.norm(q_xyzw, axis=1)
     bad = np.abs(norm - 1.0) > 1e-2
     if np.any(bad):
@@ -208,7 +210,15 @@ def read_g2o(path: str | PathLike[str], *, skip_unknown: bool = False, informati
     Returns
     -------
     PoseGraph
-        Node ids in file order of their ``VERTEX`` lines (or sorted ids when there are none).
+        Node ids in file order of their ``VERTEX`` lines (or sorted ids when there are none;
+        then ``poses_missing`` is True, see the module notes).
+
+    Raises
+    ------
+    FormatError
+        A malformed line (the error names the file and line).
+    DataError
+        A file without ``VERTEX`` lines whose graph is not connected.
     """
     path = Path(path)
     if not path.exists():
@@ -276,8 +286,6 @@ def read_g2o(path: str | PathLike[str], *, skip_unknown: bool = False, informati
 
 def _build(path: Path, dim: int, vertices: dict, edges_arr: np.ndarray, lines_arr: np.ndarray,
            prior_vals: list, prior_lines: list, fixed: list, information: str = "nearest-pd") -> PoseGraph:
-    from posekit.geometry.se2 import se2_from_xytheta
-
     t = 3 if dim == 2 else 6
     has_vertices = bool(vertices)
     if has_vertices:
@@ -353,14 +361,11 @@ def _build(path: Path, dim: int, vertices: dict, edges_arr: np.ndarray, lines_ar
     try:
         graph = PoseGraph(dim=dim, ids=ids, poses=poses, edges=edges, measurements=meas, information=info,
                           is_loop=loop_mask_from_ids(ids, edges), prior_nodes=pn, prior_poses=ppose,
-                          prior_information=pinfo, fixed_nodes=fixed_idx)
+                          prior_information=pinfo, fixed_nodes=fixed_idx, poses_missing=not has_vertices)
     except DataError as exc:
         raise FormatError(path, str(exc)) from exc
     if not has_vertices:
-        from posekit.graph.init_chain import chain_initialize
-
-        graph.check_connected(str(path))
-        graph.poses = chain_initialize(graph)
+        graph.check_connected(str(path))  # the edges alone must tie the nodes together
     return graph
 
 
@@ -368,22 +373,26 @@ def _fmt_rows(rows: np.ndarray) -> list[str]:
     return [" ".join(repr(v) for v in row.tolist()) for row in rows]
 
 
-def write_g2o(graph: PoseGraph, path: str | PathLike[str], *, write_vertices: bool = True) -> None:
-    """Write a pose graph as g2o text (atomically), shortest round-trip float text (exact)."""
-    from posekit.geometry.quaternion import quaternion_xyzw_from_matrix
-    from posekit.geometry.se2 import xytheta_from_se2
+def write_g2o(graph: PoseGraph, path: str | PathLike[str], *, write_vertices: bool | None = None) -> None:
+    """Write a pose graph as g2o text (atomically), shortest round-trip float text (exact).
 
+    ``write_vertices``: write ``VERTEX`` lines; ``None`` (default) writes them unless the graph's
+    poses are missing (``graph.poses_missing``: its source held none).
+    """
+    if write_vertices is None:
+        write_vertices = not graph.poses_missing
     lines: list[str] = []
     ids = graph.ids
     e_ids = ids[graph.edges]
+    prior_T, prior_info = graph.prior_poses, graph.prior_information  # filled in when the graph is built
     if graph.dim == 2:
         if write_vertices:
             vals = np.column_stack([ids, xytheta_from_se2(graph.poses)])
             lines += ["VERTEX_SE2 " + f"{int(r[0])} " + s.split(" ", 1)[1] for r, s in zip(vals, _fmt_rows(vals))]
         body = np.column_stack([xytheta_from_se2(graph.measurements), upper_from_information(graph.information)])
         lines += [f"EDGE_SE2 {a} {b} {s}" for (a, b), s in zip(e_ids, _fmt_rows(body))]
-        if len(graph.prior_nodes):
-            body = np.column_stack([xytheta_from_se2(graph.prior_poses), upper_from_information(graph.prior_information)])
+        if len(graph.prior_nodes) and prior_T is not None and prior_info is not None:
+            body = np.column_stack([xytheta_from_se2(prior_T), upper_from_information(prior_info)])
             lines += [f"EDGE_PRIOR_SE2 {ids[n]} {s}" for n, s in zip(graph.prior_nodes, _fmt_rows(body))]
     else:
         def tq(T: np.ndarray) -> np.ndarray:
@@ -394,8 +403,8 @@ def write_g2o(graph: PoseGraph, path: str | PathLike[str], *, write_vertices: bo
             lines += [f"VERTEX_SE3:QUAT {i} {s}" for i, s in zip(ids, _fmt_rows(vals))]
         body = np.column_stack([tq(graph.measurements), upper_from_information(graph.information)])
         lines += [f"EDGE_SE3:QUAT {a} {b} {s}" for (a, b), s in zip(e_ids, _fmt_rows(body))]
-        if len(graph.prior_nodes):
-            body = np.column_stack([tq(graph.prior_poses), upper_from_information(graph.prior_information)])
+        if len(graph.prior_nodes) and prior_T is not None and prior_info is not None:
+            body = np.column_stack([tq(prior_T), upper_from_information(prior_info)])
             lines += [f"EDGE_SE3_PRIOR {ids[n]} 0 {s}" for n, s in zip(graph.prior_nodes, _fmt_rows(body))]
     if len(graph.fixed_nodes):
         lines.append("FIX " + " ".join(str(ids[n]) for n in graph.fixed_nodes))
@@ -404,8 +413,11 @@ def write_g2o(graph: PoseGraph, path: str | PathLike[str], *, write_vertices: bo
 
 
 def summarize_g2o(path: Path, progress: Progress | None = None) -> dict:
+    """Counts and pose bounds of a g2o file (no bounds when it has no ``VERTEX`` lines)."""
     graph = read_g2o(path, progress=progress)
     xyz = graph.poses[:, :graph.dim, graph.dim]
+    if graph.poses_missing:  # no VERTEX lines: no positions to bound
+        xyz = xyz[:0]
     return {"dimension": f"SE({graph.dim})", "vertices": graph.num_nodes, "edges": graph.num_edges,
             "loop_closures": graph.num_loops, "priors": len(graph.prior_nodes),
             "components": len(graph.components()),

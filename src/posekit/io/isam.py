@@ -13,7 +13,8 @@ square root); read those with ``information="full"``.  The 3D rotation order is
 posekit's rotation-vector order (rx, ry, rz) by reversing (roll, pitch, yaw) -> (x, y, z) axes
 one to one (small-angle identity: roll~rx, pitch~ry, yaw~rz).
 
-Poses are initialised by chaining the edges along a spanning tree.  ``LANDMARK``/``POINT``
+The text holds no poses: graphs come back with identity placeholders and ``poses_missing=True``
+(:func:`posekit.graph.init_chain.fill_missing_poses` chains the edges).  ``LANDMARK``/``POINT``
 lines are a :class:`~posekit.errors.FormatError` (pose graphs only); comments start with ``#``.
 """
 
@@ -26,6 +27,8 @@ from typing import Literal
 import numpy as np
 
 from posekit.errors import DataError, FormatError
+from posekit.geometry.euler import euler_zyx_from_matrix, matrix_from_euler_zyx
+from posekit.geometry.se2 import se2_from_xytheta, xytheta_from_se2
 from posekit.io.g2o import (
     _check_information,
     _numbers,
@@ -45,11 +48,15 @@ _TAGS = {"ODOMETRY": (2, 11), "EDGE2": (2, 11), "EDGE3": (3, 2 + 6 + 21)}
 
 def read_isam(path: str | PathLike[str], *, information: Literal["sqrt", "full"] = "sqrt",
               progress: Progress | None = None) -> PoseGraph:
-    """Read an iSAM text pose graph (see module docstring)."""
-    from posekit.geometry.euler import matrix_from_euler_zyx
-    from posekit.geometry.se2 import se2_from_xytheta
-    from posekit.graph.init_chain import chain_initialize
+    """Read an iSAM text pose graph (see module docstring); its poses are missing.
 
+    Raises
+    ------
+    FormatError
+        A malformed line (the error names the file and line).
+    DataError
+        A graph that is not connected.
+    """
     if information not in ("sqrt", "full"):
         raise DataError(f"information must be 'sqrt' or 'full', got {information!r}")
     path = Path(path)
@@ -96,18 +103,15 @@ def read_isam(path: str | PathLike[str], *, information: Literal["sqrt", "full"]
         meas[:, :3, :3] = matrix_from_euler_zyx(arr[:, 5], arr[:, 6], arr[:, 7])
         meas[:, :3, 3] = arr[:, 2:5]
     graph = PoseGraph(dim=dim, ids=ids, poses=np.tile(np.eye(dim + 1), (len(ids), 1, 1)), edges=edges,
-                      measurements=meas, information=info, is_loop=loop_mask_from_ids(ids, edges))
-    graph.check_connected(str(path))
-    graph.poses = chain_initialize(graph)
+                      measurements=meas, information=info, is_loop=loop_mask_from_ids(ids, edges),
+                      poses_missing=True)
+    graph.check_connected(str(path))  # the edges alone must tie the nodes together
     report(progress, 1, 1)
     return graph
 
 
 def write_isam(graph: PoseGraph, path: str | PathLike[str]) -> None:
     """Write edges as iSAM text with square-root information (atomically)."""
-    from posekit.geometry.euler import euler_zyx_from_matrix
-    from posekit.geometry.se2 import xytheta_from_se2
-
     if len(graph.prior_nodes) or len(graph.fixed_nodes):
         raise DataError("iSAM text has no priors or fixed nodes; write g2o instead")
     sqrt_info = np.swapaxes(np.linalg.cholesky(graph.information), 1, 2)  # Omega = R^T R, R upper

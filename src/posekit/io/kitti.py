@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from posekit.errors import DataError, FormatError
+from posekit.errors import ArgumentError, DataError, FormatError
 from posekit.io._numeric_text import head_rows, read_numeric_table
 from posekit.io.registry import FormatSpec
 from posekit.io.tum import trajectory_summary
@@ -97,7 +97,7 @@ def read_kitti(path: str | Path, *, times: ArrayLike | None = None, times_path: 
         raise FormatError(path, f"the 3x3 block is not a rotation (max |R^T R - I| = {ortho[i]:.3g}, "
                                 f"det = {det[i]:.6g})", line=int(lines[i]))
     if times is not None and times_path is not None:
-        raise ValueError("give times or times_path, not both")
+        raise ArgumentError("give times or times_path, not both")
     source = "argument"
     if times is not None:
         stamps = np.asarray(times, dtype=np.float64).reshape(-1)

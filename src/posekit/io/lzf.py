@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from posekit.errors import FormatError
+from posekit.errors import ArgumentError, FormatError
 from posekit.io._lzf_deflate import decompress_via_deflate
 
 __all__ = [
@@ -83,7 +83,7 @@ def set_decoder(mode: str) -> str:
     """
     global _MODE
     if mode not in _MODES:
-        raise ValueError(f"decoder mode must be one of {_MODES}, got {mode!r}")
+        raise ArgumentError(f"decoder mode must be one of {_MODES}, got {mode!r}")
     previous, _MODE = _MODE, mode
     return previous
 

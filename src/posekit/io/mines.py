@@ -23,6 +23,7 @@ specified range, and the logs contain readings up to 5.58 m).
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 from collections import Counter
@@ -32,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from posekit.errors import FormatError
+from posekit.errors import ArgumentError, FormatError
 from posekit.io._laserlog_summary import summarize_records
 from posekit.io.registry import FormatSpec, read_head
 from posekit.io.textlines import TokenBatch, iter_line_chunks, parse_last_line
@@ -66,6 +67,11 @@ def _layout_of(path: Path, line: int, count: int, layout: str | None) -> str:
     return _BY_COUNT[count]
 
 
+def _field_name(k: int, first: int) -> str:
+    """Error-message name of token ``k`` of a line whose ranges start at column ``first``."""
+    return "timestamp" if k == 0 else f"range {k - first + 1}" if k >= first else f"field {k + 1}"
+
+
 def _records(path: Path, rows: list[tuple[int, list[bytes]]], layout: str) -> list[Record]:
     count, left_col, right_col, right_sign, first = LAYOUTS[layout]
     batch = TokenBatch(path)
@@ -73,9 +79,7 @@ def _records(path: Path, rows: list[tuple[int, list[bytes]]], layout: str) -> li
         if len(tokens) != count:
             raise FormatError(path, f"expected {count} numbers ({layout} layout: timestamp, ticks, ..., "
                                     f"{BEAMS} ranges in mm), got {len(tokens)}", line=line)
-        batch.add(line, tokens, label=f"Mines {layout} line",
-                  fields=lambda k, f=first: ("timestamp" if k == 0 else f"range {k - f + 1}" if k >= f
-                                             else f"field {k + 1}"))
+        batch.add(line, tokens, label=f"Mines {layout} line", fields=functools.partial(_field_name, first=first))
     values = batch.floats().reshape(len(rows), count)
     lines = batch.line_numbers
     ticks = values[:, [left_col, right_col]]
@@ -140,9 +144,9 @@ def stream_mines(path: str | os.PathLike[str], *, layout: str | None = None, tru
         ``test_lab2.dat`` end that way) is dropped and counted in ``skipped``; ``"error"`` raises.
     """
     if layout is not None and layout not in LAYOUTS:
-        raise ValueError(f"layout must be one of {sorted(LAYOUTS)}, got {layout!r}")
+        raise ArgumentError(f"layout must be one of {sorted(LAYOUTS)}, got {layout!r}")
     if truncated_tail not in ("warn", "error"):
-        raise ValueError(f"truncated_tail must be 'warn' or 'error', got {truncated_tail!r}")
+        raise ArgumentError(f"truncated_tail must be 'warn' or 'error', got {truncated_tail!r}")
     path = Path(path)
     return RecordStream(lambda skipped: _stream(path, skipped, layout, truncated_tail, progress), str(path))
 

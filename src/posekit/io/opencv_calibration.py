@@ -9,6 +9,7 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,6 +18,8 @@ from typing import Any
 import numpy as np
 
 from posekit.errors import DataError, FormatError
+from posekit.geometry.se3 import se3_from_rotation_translation
+from posekit.geometry.so3 import so3_exp, so3_log
 from posekit.io.opencv_yaml import read_opencv_storage, write_opencv_storage
 from posekit.types.camera import CameraIntrinsics, StereoCalibration
 
@@ -81,7 +84,7 @@ def _intrinsics(storage: Mapping[str, Any], k_key: str, d_key: str, path: Path,
         raise FormatError(path, f"'{k_key}'/'{d_key}' do not form a valid camera: {exc}") from None
 
 
-def read_camera_calibration(path: str | Path, *,
+def read_camera_calibration(path: str | os.PathLike[str], *,
                             image_size: tuple[int, int] | None = None) -> CameraCalibration:
     """Read a single-camera calibration (``camera_matrix``, ``distortion_coefficients``).
 
@@ -92,8 +95,6 @@ def read_camera_calibration(path: str | Path, *,
     image_size
         ``(width, height)`` in pixels when the file has no ``image_width``/``image_height``.
     """
-    from posekit.geometry.se3 import se3_from_rotation_translation
-    from posekit.geometry.so3 import so3_exp
 
     path = Path(path)
     storage = read_opencv_storage(path)
@@ -114,7 +115,7 @@ def read_camera_calibration(path: str | Path, *,
                              reprojection_error=float(avg) if avg is not None else None)
 
 
-def read_stereo_calibration(path: str | Path, *, extrinsics_path: str | Path | None = None,
+def read_stereo_calibration(path: str | os.PathLike[str], *, extrinsics_path: str | os.PathLike[str] | None = None,
                             image_size: tuple[int, int] | None = None) -> StereoCalibration:
     """Read a stereo calibration (``M1 D1 M2 D2``; ``R T`` here or in ``extrinsics_path``).
 
@@ -139,8 +140,6 @@ def read_stereo_calibration(path: str | Path, *, extrinsics_path: str | Path | N
 
 def write_camera_calibration(path: str | Path, calibration: CameraCalibration | CameraIntrinsics) -> None:
     """Write a camera calibration in the layout of OpenCV's calibration sample."""
-    from posekit.geometry.so3 import so3_log
-
     cal = calibration if isinstance(calibration, CameraCalibration) else CameraCalibration(
         intrinsics=calibration, T_camera_board=np.zeros((0, 4, 4)))
     intr = cal.intrinsics

@@ -23,6 +23,7 @@ functions, chosen by content / suffix); typed camera calibrations on top of thes
 
 from __future__ import annotations
 
+import os
 import re
 from collections.abc import Mapping
 from pathlib import Path
@@ -31,7 +32,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from posekit.errors import FormatError
+from posekit.errors import ArgumentError, ArgumentTypeError, FormatError
 from posekit.io._opencv_common import Numbers, check_key, format_scalar, matrix_array, matrix_parts
 from posekit.io._opencv_xml import parse_xml_text, xml_lines
 from posekit.io.registry import FormatSpec
@@ -39,18 +40,6 @@ from posekit.util.atomic import atomic_write_text
 from posekit.util.progress import Progress
 
 __all__ = ["FORMATS", "read_opencv_storage", "summarize", "write_opencv_storage"]
-
-# the calibration helpers moved to posekit.io.opencv_calibration; importing them from here works too
-_CALIBRATION_NAMES = ("CameraCalibration", "read_camera_calibration", "read_stereo_calibration",
-                      "write_camera_calibration", "write_stereo_calibration")
-
-
-def __getattr__(name: str) -> Any:
-    if name in _CALIBRATION_NAMES:
-        from posekit.io import opencv_calibration
-
-        return getattr(opencv_calibration, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 _MATRIX_TAG = "tag:yaml.org,2002:opencv-matrix"
 _ND_MATRIX_TAG = "tag:yaml.org,2002:opencv-nd-matrix"
@@ -194,7 +183,7 @@ def _parse_yaml_text(text: str, path: str) -> dict[str, Any]:
     return result
 
 
-def read_opencv_storage(path: str | Path) -> dict[str, Any]:
+def read_opencv_storage(path: str | os.PathLike[str]) -> dict[str, Any]:
     """Read an OpenCV ``FileStorage`` file (YAML or XML) into a dict.
 
     Parameters
@@ -265,7 +254,7 @@ def _yaml_lines(key: str, value: Any, indent: int) -> list[str]:
             elif isinstance(item, (list, tuple)):
                 lines.append(f"{pad}   - [ " + ", ".join(format_scalar(v, key) for v in item) + " ]")
             elif isinstance(item, np.ndarray):
-                raise TypeError(f"'{key}': matrices inside sequences are not supported")
+                raise ArgumentTypeError(f"'{key}': matrices inside sequences are not supported")
             else:
                 lines.append(f"{pad}   - {format_scalar(item, key)}")
         return lines
@@ -288,7 +277,7 @@ def write_opencv_storage(path: str | Path, data: Mapping[str, Any], *, fmt: str 
     path = Path(path)
     fmt = fmt or ("xml" if path.suffix.lower() == ".xml" else "yaml")
     if fmt not in ("yaml", "xml"):
-        raise ValueError(f"fmt must be 'yaml' or 'xml', got {fmt!r}")
+        raise ArgumentError(f"fmt must be 'yaml' or 'xml', got {fmt!r}")
     header = ["%YAML:1.0", "---"] if fmt == "yaml" else ['<?xml version="1.0"?>', "<opencv_storage>"]
     lines: list[str] = header
     for key, value in data.items():

@@ -243,7 +243,7 @@ def _cloud_from_columns(path: Any, header: PcdHeader, columns: list[np.ndarray])
     vp = header.viewpoint
     return PointCloud(xyz=xyz, normals=normals, colors=colors, labels=labels, intensities=intensities,
                       fields=extra, width=header.width, height=header.height,
-                      viewpoint=Viewpoint(origin=vp[:3], quat_wxyz=vp[3:]))
+                      viewpoint=Viewpoint(origin=np.array(vp[:3]), quat_wxyz=np.array(vp[3:])))
 
 
 def read_pcd(path: str | PathLike[str], progress: Progress | None = None) -> PointCloud:

@@ -43,7 +43,7 @@ class PcdField:
         return self.size * self.count
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class PcdHeader:
     """The parsed header; ``data_offset`` is the byte where the point data start."""
 
@@ -67,8 +67,46 @@ class PcdHeader:
 
 
 # ---------------------------------------------------------------------------------- header
+_KEYWORDS = ("VERSION", "FIELDS", "SIZE", "TYPE", "COUNT", "WIDTH", "HEIGHT", "VIEWPOINT", "POINTS", "DATA")
+_DEFAULT_VIEWPOINT = (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
+
+#: Header values by keyword: the words after it and the line number.
+_Values = dict[str, tuple[list[str], int]]
+
+
 def parse_pcd_header(path: str | PathLike[str] | None, blob: bytes) -> PcdHeader:
-    values: dict[str, tuple[list[str], int]] = {}
+    """Parse the header at the start of ``blob`` (the file's bytes, at least up to the DATA line).
+
+    Parameters
+    ----------
+    path
+        The file, for messages (``None``: ``"<stream>"``).
+    blob
+        The bytes; the point data start at :attr:`PcdHeader.data_offset`.
+
+    Raises
+    ------
+    FormatError
+        The header breaks a rule of the module text (naming the line).
+    """
+    values, data_offset = _header_values(path, blob)
+    data_rest, data_line = values["DATA"]
+    encoding = data_rest[0].lower() if data_rest else ""
+    if encoding not in ENCODINGS:
+        raise FormatError(path, f"unknown DATA encoding {' '.join(data_rest)!r} (expected ascii, binary or "
+                                "binary_compressed)", line=data_line)
+    fields = _fields(path, values, data_line)
+    width, height, points = _dimensions(path, values, data_line)
+    version = values.get("VERSION", (["?"], 0))[0]
+    return PcdHeader(version=" ".join(version), fields=fields, width=width, height=height,
+                     viewpoint=_viewpoint(path, values), points=points, data=encoding, data_offset=data_offset,
+                     data_line=data_line)
+
+
+def _header_values(path: str | PathLike[str] | None, blob: bytes) -> tuple[_Values, int]:
+    """The header's keyword lines up to and including DATA (``COLUMNS`` read as ``FIELDS``), and the
+    offset of the byte after the DATA line."""
+    values: _Values = {}
     pos = 0
     line_no = 0
     while True:
@@ -92,48 +130,49 @@ def parse_pcd_header(path: str | PathLike[str] | None, blob: bytes) -> PcdHeader
         key = key.upper()
         if key == "COLUMNS":
             key = "FIELDS"
-        if key not in ("VERSION", "FIELDS", "SIZE", "TYPE", "COUNT", "WIDTH", "HEIGHT", "VIEWPOINT", "POINTS", "DATA"):
+        if key not in _KEYWORDS:
             raise FormatError(path, f"unknown PCD header keyword {key!r} (expected VERSION, FIELDS, SIZE, TYPE, "
                                     "COUNT, WIDTH, HEIGHT, VIEWPOINT, POINTS or DATA)", line=line_no)
         values[key] = (rest, line_no)
         if key == "DATA":
-            break
-    data_rest, data_line = values["DATA"]
-    encoding = data_rest[0].lower() if data_rest else ""
-    if encoding not in ENCODINGS:
-        raise FormatError(path, f"unknown DATA encoding {' '.join(data_rest)!r} (expected ascii, binary or "
-                                "binary_compressed)", line=data_line)
+            return values, pos
 
-    def need(key: str) -> tuple[list[str], int]:
-        if key not in values:
-            raise FormatError(path, f"header has no {key} line", line=data_line)
-        return values[key]
 
-    names, names_line = need("FIELDS")
+def _need(path: str | PathLike[str] | None, values: _Values, key: str, data_line: int) -> tuple[list[str], int]:
+    """The line of a keyword that must be present (reported at the DATA line when missing)."""
+    if key not in values:
+        raise FormatError(path, f"header has no {key} line", line=data_line)
+    return values[key]
+
+
+def _ints(path: str | PathLike[str] | None, items: list[str], key: str, line: int, minimum: int) -> list[int]:
+    """The integers of a keyword line, each at least ``minimum``."""
+    out = []
+    for item in items:
+        try:
+            value = int(item)
+        except ValueError:
+            raise FormatError(path, f"{key} expects integers, got {item!r}", line=line) from None
+        if value < minimum:
+            raise FormatError(path, f"{key} value {value} is below {minimum}", line=line)
+        out.append(value)
+    return out
+
+
+def _fields(path: str | PathLike[str] | None, values: _Values, data_line: int) -> tuple[PcdField, ...]:
+    """The fields from FIELDS, SIZE, TYPE and COUNT (default 1 each): equal lengths, sizes fit the types."""
+    names, names_line = _need(path, values, "FIELDS", data_line)
     if not names:
         raise FormatError(path, "FIELDS lists no field", line=names_line)
-    sizes, sizes_line = need("SIZE")
-    types, types_line = need("TYPE")
+    sizes, sizes_line = _need(path, values, "SIZE", data_line)
+    types, types_line = _need(path, values, "TYPE", data_line)
     counts, counts_line = values.get("COUNT", (["1"] * len(names), names_line))
     for key, items, line in (("SIZE", sizes, sizes_line), ("TYPE", types, types_line), ("COUNT", counts, counts_line)):
         if len(items) != len(names):
             raise FormatError(path, f"{key} has {len(items)} entries but FIELDS names {len(names)} fields "
                                     f"({' '.join(names)})", line=line)
-
-    def ints(items: list[str], key: str, line: int, minimum: int) -> list[int]:
-        out = []
-        for item in items:
-            try:
-                value = int(item)
-            except ValueError:
-                raise FormatError(path, f"{key} expects integers, got {item!r}", line=line) from None
-            if value < minimum:
-                raise FormatError(path, f"{key} value {value} is below {minimum}", line=line)
-            out.append(value)
-        return out
-
-    size_values = ints(sizes, "SIZE", sizes_line, 1)
-    count_values = ints(counts, "COUNT", counts_line, 1)
+    size_values = _ints(path, sizes, "SIZE", sizes_line, 1)
+    count_values = _ints(path, counts, "COUNT", counts_line, 1)
     fields = []
     for name, size, typ, count in zip(names, size_values, types, count_values):
         typ = typ.upper()
@@ -143,33 +182,40 @@ def parse_pcd_header(path: str | PathLike[str] | None, blob: bytes) -> PcdHeader
             raise FormatError(path, f"field {name!r}: TYPE {typ} cannot have SIZE {size} "
                                     f"(allowed: {', '.join(map(str, _VALID_SIZES[typ]))})", line=sizes_line)
         fields.append(PcdField(name, size, typ, count))
-    width_items, width_line = need("WIDTH")
-    width = ints(width_items[:1], "WIDTH", width_line, 0)[0] if width_items else None
+    return tuple(fields)
+
+
+def _dimensions(path: str | PathLike[str] | None, values: _Values, data_line: int) -> tuple[int, int, int]:
+    """``(width, height, points)``: HEIGHT defaults to 1, POINTS to ``width * height`` and must equal it."""
+    width_items, width_line = _need(path, values, "WIDTH", data_line)
+    width = _ints(path, width_items[:1], "WIDTH", width_line, 0)[0] if width_items else None
     if width is None:
         raise FormatError(path, "WIDTH needs a value", line=width_line)
     height_items, height_line = values.get("HEIGHT", (["1"], width_line))
-    height = ints(height_items[:1] or ["?"], "HEIGHT", height_line, 0)[0]
-    if "POINTS" in values:
-        points_items, points_line = values["POINTS"]
-        points = ints(points_items[:1] or ["?"], "POINTS", points_line, 0)[0]
-        if points != width * height:
-            raise FormatError(path, f"POINTS {points} disagrees with WIDTH x HEIGHT = {width} x {height} = "
-                                    f"{width * height}", line=points_line)
-    else:
-        points = width * height
-    viewpoint: tuple[float, ...] = (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
-    if "VIEWPOINT" in values:
-        vp_items, vp_line = values["VIEWPOINT"]
-        try:
-            viewpoint = tuple(float(v) for v in vp_items)
-        except ValueError:
-            raise FormatError(path, f"VIEWPOINT expects 7 numbers, got {' '.join(vp_items)!r}", line=vp_line) from None
-        if len(viewpoint) != 7:
-            raise FormatError(path, f"VIEWPOINT expects 7 numbers (tx ty tz qw qx qy qz), got {len(viewpoint)}",
-                              line=vp_line)
-    version = values.get("VERSION", (["?"], 0))[0]
-    return PcdHeader(version=" ".join(version), fields=tuple(fields), width=width, height=height,
-                     viewpoint=viewpoint, points=points, data=encoding, data_offset=pos, data_line=data_line)
+    height = _ints(path, height_items[:1] or ["?"], "HEIGHT", height_line, 0)[0]
+    if "POINTS" not in values:
+        return width, height, width * height
+    points_items, points_line = values["POINTS"]
+    points = _ints(path, points_items[:1] or ["?"], "POINTS", points_line, 0)[0]
+    if points != width * height:
+        raise FormatError(path, f"POINTS {points} disagrees with WIDTH x HEIGHT = {width} x {height} = "
+                                f"{width * height}", line=points_line)
+    return width, height, points
+
+
+def _viewpoint(path: str | PathLike[str] | None, values: _Values) -> tuple[float, ...]:
+    """The 7 numbers of VIEWPOINT (``tx ty tz qw qx qy qz``; the identity when absent)."""
+    if "VIEWPOINT" not in values:
+        return _DEFAULT_VIEWPOINT
+    vp_items, vp_line = values["VIEWPOINT"]
+    try:
+        viewpoint = tuple(float(v) for v in vp_items)
+    except ValueError:
+        raise FormatError(path, f"VIEWPOINT expects 7 numbers, got {' '.join(vp_items)!r}", line=vp_line) from None
+    if len(viewpoint) != 7:
+        raise FormatError(path, f"VIEWPOINT expects 7 numbers (tx ty tz qw qx qy qz), got {len(viewpoint)}",
+                          line=vp_line)
+    return viewpoint
 
 
 def read_pcd_header(path: str | PathLike[str]) -> PcdHeader:

@@ -14,6 +14,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from posekit.errors import ArgumentError
 from posekit.io.lzf import lzf_compress
 from posekit.io.pcd_header import ENCODINGS, RESERVED_FIELDS, Encoding, PcdField
 from posekit.types.cloud import PointCloud
@@ -29,7 +30,7 @@ def _type_of(dtype: np.dtype) -> tuple[str, int]:
         return "F", dtype.itemsize
     if dtype.kind in "iu" and dtype.itemsize in (1, 2, 4, 8):
         return dtype.kind.upper(), dtype.itemsize
-    raise ValueError(f"PCD cannot store dtype {dtype}")
+    raise ArgumentError(f"PCD cannot store dtype {dtype}")
 
 
 def _columns_for_cloud(cloud: PointCloud, precision: str) -> list[tuple[PcdField, np.ndarray]]:
@@ -71,7 +72,7 @@ def _columns_for_cloud(cloud: PointCloud, precision: str) -> list[tuple[PcdField
         add("intensity", cloud.intensities.astype(ftype))
     for name, values in cloud.fields.items():
         if name in RESERVED_FIELDS or name == "_" or not name or any(ch.isspace() for ch in name):
-            raise ValueError(f"cannot write extra field {name!r} to PCD: the name is reserved or not a single word")
+            raise ArgumentError(f"cannot write extra field {name!r} to PCD: the name is reserved or not a single word")
         add(name, values)
     return out
 
@@ -104,9 +105,9 @@ def write_pcd(cloud: PointCloud, path: str | PathLike[str], *, encoding: Encodin
         written packed (``rgb`` or ``rgba``, TYPE U SIZE 4).
     """
     if encoding not in ENCODINGS:
-        raise ValueError(f"encoding must be one of {ENCODINGS}, got {encoding!r}")
+        raise ArgumentError(f"encoding must be one of {ENCODINGS}, got {encoding!r}")
     if precision not in ("float32", "float64"):
-        raise ValueError(f"precision must be 'float32' or 'float64', got {precision!r}")
+        raise ArgumentError(f"precision must be 'float32' or 'float64', got {precision!r}")
     columns = _columns_for_cloud(cloud, precision)
     fields = [f for f, _ in columns]
     vp = np.concatenate([cloud.viewpoint.origin, cloud.viewpoint.quat_wxyz])

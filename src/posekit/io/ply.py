@@ -56,11 +56,11 @@ def _vertex_attributes(path: Any, ply: PlyData) -> dict[str, Any]:
         if all(n in data for n in names):
             out["normals"] = np.column_stack([data.pop(n).astype(np.float64) for n in names])
             break
-    for names in _COLOR_NAMES:
-        if all(n in data for n in names[:3]):
-            chans = [data.pop(n) for n in names[:3]]
-            if names[3] in data:
-                chans.append(data.pop(names[3]))
+    for rgba in _COLOR_NAMES:
+        if all(n in data for n in rgba[:3]):
+            chans = [data.pop(n) for n in rgba[:3]]
+            if rgba[3] in data:
+                chans.append(data.pop(rgba[3]))
             stacked = np.column_stack(chans)
             if stacked.dtype != np.uint8:
                 if np.issubdtype(stacked.dtype, np.integer):
@@ -96,7 +96,7 @@ def _grid_and_viewpoint(ply: PlyData, n: int) -> dict[str, Any]:
                 out.update(width=width, height=height)
         if len(words) == 9 and words[:2] == ["posekit", "viewpoint"]:
             vp = [float(v) for v in words[2:]]
-            out["viewpoint"] = Viewpoint(origin=vp[:3], quat_wxyz=vp[3:])
+            out["viewpoint"] = Viewpoint(origin=np.array(vp[:3]), quat_wxyz=np.array(vp[3:]))
     return out
 
 

@@ -135,7 +135,7 @@ def _read_ascii(path: Any, ply: PlyData, blob: bytes, start: int, header_lines: 
 
     def next_lines(count: int, element: PlyElement) -> list[bytes]:
         nonlocal index, line_no
-        picked = []
+        picked: list[bytes] = []
         while len(picked) < count:
             if index >= len(lines):
                 raise FormatError(path, f"file ends after {len(picked)} of {count} '{element.name}' lines "
@@ -154,13 +154,15 @@ def _read_ascii(path: Any, ply: PlyData, blob: bytes, start: int, header_lines: 
         if scalar_only:
             width = len(element.properties)
             tokens = b" ".join(rows).split()
-            try:
-                if len(tokens) != width * element.count:
-                    raise ValueError
-                table = np.array(tokens, dtype=np.float64).reshape(element.count, width)
-            except ValueError:
+            table = None
+            if len(tokens) == width * element.count:
+                try:
+                    table = np.array(tokens, dtype=np.float64).reshape(element.count, width)
+                except ValueError:
+                    table = None
+            if table is None:  # some row is short, long or not numeric: name it
                 _locate_ascii_error(path, element, rows, first_line)
-                raise
+                raise FormatError(path, f"cannot read the '{element.name}' rows as numbers", line=first_line)
             for k, prop in enumerate(element.properties):
                 element.data[prop.name] = table[:, k].astype(prop.dtype)
         else:
@@ -312,7 +314,7 @@ def _read_binary_lists(path: Any, element: PlyElement, blob: bytes, pos: int, or
     probe = pos
     try:
         for i, p in enumerate(props):
-            if p.is_list:
+            if p.count_dtype is not None:  # a list property
                 n = int(np.frombuffer(blob, dtype=order + p.count_dtype, count=1, offset=probe)[0])
                 guess.append((f"c{i}", order + p.count_dtype))
                 guess.append((f"p{i}", (order + p.dtype, (n,)) if n != 1 else order + p.dtype))
@@ -336,7 +338,7 @@ def _read_binary_lists(path: Any, element: PlyElement, blob: bytes, pos: int, or
     columns: dict[str, list[Any]] = {p.name: [] for p in props}
     for k in range(element.count):
         for p in props:
-            if p.is_list:
+            if p.count_dtype is not None:  # a list property
                 size_c = np.dtype(p.count_dtype).itemsize
                 if pos + size_c > len(blob):
                     raise FormatError(path, f"binary data are truncated in '{element.name}' item {k}",

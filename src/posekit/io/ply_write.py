@@ -13,6 +13,7 @@ from typing import Literal
 
 import numpy as np
 
+from posekit.errors import ArgumentError
 from posekit.io.ply_elements import PLY_ENCODINGS
 from posekit.types.cloud import PointCloud, TriangleMesh
 from posekit.util.atomic import atomic_write
@@ -56,7 +57,7 @@ def _vertex_columns(obj: PointCloud | TriangleMesh, precision: str) -> list[tupl
             cols += [(f"{name}_{k}", flat[:, k]) for k in range(flat.shape[1])]
     taken = [n for n, _ in cols]
     if len(set(taken)) != len(taken):
-        raise ValueError(f"duplicate PLY property names: {taken}")
+        raise ArgumentError(f"duplicate PLY property names: {taken}")
     return cols
 
 
@@ -70,7 +71,7 @@ def write_ply(obj: PointCloud | TriangleMesh, path: str | PathLike[str], *,
     mesh line segments as an ``edge`` element.
     """
     if encoding not in PLY_ENCODINGS:
-        raise ValueError(f"encoding must be one of {PLY_ENCODINGS}, got {encoding!r}")
+        raise ArgumentError(f"encoding must be one of {PLY_ENCODINGS}, got {encoding!r}")
     cols = _vertex_columns(obj, precision)
     n = cols[0][1].shape[0]
     header = ["ply", f"format {encoding} 1.0", "comment written by posekit"]

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from posekit.errors import FormatError
+from posekit.errors import FormatError, PosekitError
 from posekit.util.progress import Progress
 
 __all__ = ["FormatSpec", "all_formats", "convert", "detect", "get_format", "read_head"]
@@ -59,7 +59,7 @@ class FormatSpec:
     summarize: Callable[[Path, Progress | None], Summary]
     sniff: Callable[[Path, bytes], bool] | None = None
     readers: dict[str, Callable[..., Any]] = field(default_factory=dict)
-    writers: dict[str, Callable[..., None]] = field(default_factory=dict)
+    writers: dict[str, Callable[..., object]] = field(default_factory=dict)  # return value unused
     priority: int = 0
     folder: bool = False  # the "file" is a folder (e.g. NAME.uavlog/)
 
@@ -82,7 +82,7 @@ def all_formats() -> list[FormatSpec]:
         names = [spec.name for spec in found]
         duplicates = {n for n in names if names.count(n) > 1}
         if duplicates:
-            raise RuntimeError(f"format names registered twice: {sorted(duplicates)}")
+            raise PosekitError(f"format names registered twice: {sorted(duplicates)}")
         _FORMATS = found
     return list(_FORMATS)
 
@@ -155,8 +155,13 @@ def detect(path: str | Path, *, kind: str | None = None, for_writing: bool = Fal
 
 
 def convert(src: Path, dst: Path, *, src_format: str | None = None, dst_format: str | None = None,
-            progress: Progress | None = None) -> tuple[FormatSpec, FormatSpec, str]:
-    """Read ``src`` and write it to ``dst`` in another format; returns (from, to, kind)."""
+            progress: Progress | None = None,
+            prepare: Callable[[str, Any], Any] | None = None) -> tuple[FormatSpec, FormatSpec, str]:
+    """Read ``src`` and write it to ``dst`` in another format; returns (from, to, kind).
+
+    ``prepare(kind, obj)`` may change what was read before it is written (the ``convert``
+    command chains the poses of a pose graph whose file has none).
+    """
     src_spec = get_format(src_format) if src_format else detect(src)
     if dst_format:
         dst_spec = get_format(dst_format)
@@ -181,5 +186,7 @@ def convert(src: Path, dst: Path, *, src_format: str | None = None, dst_format: 
         if "progress" not in str(exc):
             raise
         obj = reader(src)
+    if prepare is not None:
+        obj = prepare(kind, obj)
     dst_spec.writers[kind](obj, dst)
     return src_spec, dst_spec, kind

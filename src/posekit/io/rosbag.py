@@ -27,7 +27,7 @@ import contextlib
 import logging
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -39,6 +39,10 @@ from posekit.types.scan import LaserScan
 from posekit.types.trajectory import Trajectory
 from posekit.util.optional import require
 from posekit.util.progress import Progress, report
+
+if TYPE_CHECKING:  # rosbags is optional: imported where it is used
+    from rosbags.rosbag1 import Writer as Rosbag1Writer
+    from rosbags.rosbag2 import Writer as Rosbag2Writer
 
 __all__ = [
     "FORMATS",
@@ -348,6 +352,7 @@ def write_odometry(trajectory: Trajectory, path: str | Path, *, topic: str = "/o
     tmp_dir = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
     try:
         tmp = tmp_dir / path.name
+        writer: Rosbag1Writer | Rosbag2Writer
         if ros1:
             from rosbags.rosbag1 import Writer as Writer1
 

@@ -112,6 +112,7 @@ class CompressedReader(io.RawIOBase):
         self.size = os.fstat(self._raw.fileno()).st_size
         name = self.path.name.lower()
         self._stream: BinaryIO
+        self.compression: str | None
         if name.endswith(".gz"):
             self._stream = gzip.GzipFile(fileobj=self._raw, mode="rb")  # type: ignore[assignment]
             self.compression = "gzip"

@@ -17,13 +17,14 @@ read back bit-identical (quaternions to ~1e-16).  SE(2) trajectories are lifted 
 from __future__ import annotations
 
 import logging
+import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from posekit.errors import DataError, FormatError
-from posekit.io._numeric_text import head_rows, read_numeric_table
+from posekit.errors import ArgumentError, DataError, FormatError
+from posekit.io._numeric_text import LineLookup, head_rows, read_numeric_table
 from posekit.io.registry import FormatSpec
 from posekit.types.trajectory import Trajectory
 from posekit.util.atomic import atomic_write
@@ -36,7 +37,7 @@ log = logging.getLogger(__name__)
 _LAYOUTS = {"tum": 8, "poses": 7}
 
 
-def _check_increasing(path: Path, times: np.ndarray, lines: np.ndarray) -> None:
+def _check_increasing(path: Path, times: np.ndarray, lines: LineLookup) -> None:
     bad = np.flatnonzero(np.diff(times) <= 0)
     if bad.size:
         i = int(bad[0]) + 1
@@ -44,7 +45,7 @@ def _check_increasing(path: Path, times: np.ndarray, lines: np.ndarray) -> None:
                                 f"(line {lines[i - 1]})", line=int(lines[i]))
 
 
-def _check_quaternions(path: Path, quat: np.ndarray, lines: np.ndarray) -> None:
+def _check_quaternions(path: Path, quat: np.ndarray, lines: LineLookup) -> None:
     norms = np.linalg.norm(quat, axis=1)
     bad = np.flatnonzero(norms < 1e-9)
     if bad.size:
@@ -55,7 +56,7 @@ def _check_quaternions(path: Path, quat: np.ndarray, lines: np.ndarray) -> None:
                     path, int(lines[off[0]]), norms[off[0]], off.size - 1)
 
 
-def read_tum(path: str | Path, *, layout: str = "auto", progress: Progress | None = None) -> Trajectory:
+def read_tum(path: str | os.PathLike[str], *, layout: str = "auto", progress: Progress | None = None) -> Trajectory:
     """Read a TUM trajectory file.
 
     Parameters
@@ -79,7 +80,7 @@ def read_tum(path: str | Path, *, layout: str = "auto", progress: Progress | Non
     """
     path = Path(path)
     if layout not in ("auto", *_LAYOUTS):
-        raise ValueError(f"layout must be 'auto', 'tum' or 'poses', got {layout!r}")
+        raise ArgumentError(f"layout must be 'auto', 'tum' or 'poses', got {layout!r}")
     columns = tuple(_LAYOUTS.values()) if layout == "auto" else (_LAYOUTS[layout],)
     what = "timestamp tx ty tz qx qy qz qw" if columns == (8,) else (
         "tx ty tz qx qy qz qw" if columns == (7,)

@@ -19,7 +19,7 @@ write these files can feed ``posekit fly``.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import yaml
@@ -27,6 +27,10 @@ import yaml
 from posekit.errors import ConfigError, DataError, FormatError
 from posekit.io._numeric_text import read_numeric_table
 from posekit.io.registry import FormatSpec
+from posekit.io.tum import read_tum, write_tum
+from posekit.types.laser_geometry import LaserGeometry, MirrorConfig
+from posekit.types.trajectory import Trajectory
+from posekit.types.uav_log import UavLog
 from posekit.util.atomic import atomic_write, atomic_write_text
 from posekit.util.progress import Progress
 
@@ -36,28 +40,30 @@ FORMAT_NAME = "posekit-uavlog"
 VERSION = 1
 
 
-def _laser_to_dict(laser) -> dict[str, Any]:
-    def mirror(m):
-        return None if m is None else {"first": m.first, "last": m.last, "direction": m.direction,
-                                       "distance": m.distance}
+def _mirror_to_dict(m: MirrorConfig | None) -> dict[str, Any] | None:
+    return None if m is None else {"first": m.first, "last": m.last, "direction": m.direction,
+                                   "distance": m.distance}
 
+
+def _laser_to_dict(laser: LaserGeometry) -> dict[str, Any]:
     return {"n_beams": laser.n_beams, "angle_min": laser.angle_min, "angle_max": laser.angle_max,
-            "max_range": laser.max_range, "mirror_up": mirror(laser.mirror_up),
-            "mirror_down": mirror(laser.mirror_down), "t_body_laser": list(laser.t_body_laser)}
+            "max_range": laser.max_range, "mirror_up": _mirror_to_dict(laser.mirror_up),
+            "mirror_down": _mirror_to_dict(laser.mirror_down), "t_body_laser": list(laser.t_body_laser)}
 
 
-def _laser_from_dict(data: dict[str, Any], path: Path):
-    from posekit.uav.mirrors import LaserGeometry, MirrorConfig
-
+def _laser_from_dict(data: dict[str, Any], path: Path) -> LaserGeometry:
     try:
         mirrors = {}
         for key in ("mirror_up", "mirror_down"):
             m = data.get(key)
-            mirrors[key] = None if m is None else MirrorConfig(int(m["first"]), int(m["last"]), str(m["direction"]),
-                                                               float(m.get("distance", 0.06)))
+            mirrors[key] = None if m is None else MirrorConfig(
+                first=int(m["first"]), last=int(m["last"]), direction=str(m["direction"]),
+                distance=float(m.get("distance", 0.06)))
         return LaserGeometry(n_beams=int(data["n_beams"]), angle_min=float(data["angle_min"]),
                              angle_max=float(data["angle_max"]), max_range=float(data.get("max_range", 30.0)),
-                             t_body_laser=tuple(float(v) for v in data.get("t_body_laser", (0, 0, 0))), **mirrors)
+                             t_body_laser=cast(tuple[float, float, float],
+                                               tuple(float(v) for v in data.get("t_body_laser", (0, 0, 0)))),
+                             **mirrors)
     except KeyError as exc:
         raise FormatError(path, f"laser block lacks the key {exc.args[0]!r}") from None
     except (TypeError, ValueError) as exc:
@@ -66,10 +72,8 @@ def _laser_from_dict(data: dict[str, Any], path: Path):
         raise FormatError(path, f"laser configuration does not fit: {exc}") from None
 
 
-def write_uavlog(log, path: str | Path) -> Path:
-    """Write a :class:`~posekit.uav.log.UavLog` folder (each file atomically)."""
-    from posekit.io.tum import write_tum
-
+def write_uavlog(log: UavLog, path: str | Path) -> Path:
+    """Write a :class:`~posekit.types.uav_log.UavLog` folder (each file atomically)."""
     folder = Path(path)
     folder.mkdir(parents=True, exist_ok=True)
     meta = {"format": FORMAT_NAME, "version": VERSION, "laser": _laser_to_dict(log.laser), **log.meta}
@@ -120,11 +124,8 @@ def _read_meta(folder: Path) -> dict[str, Any]:
     return meta
 
 
-def read_uavlog(path: str | Path, *, progress: Progress | None = None):
-    """Read a UAV log folder into a :class:`~posekit.uav.log.UavLog` (checks every stream)."""
-    from posekit.io.tum import read_tum
-    from posekit.uav.log import UavLog
-
+def read_uavlog(path: str | Path, *, progress: Progress | None = None) -> UavLog:
+    """Read a UAV log folder into a :class:`~posekit.types.uav_log.UavLog` (checks every stream)."""
     folder = Path(path)
     if not folder.is_dir():
         raise FormatError(folder, "a UAV log is a folder (NAME.uavlog/) with meta.yaml and stream files")
@@ -179,7 +180,7 @@ def _sniff(path: Path, head: bytes) -> bool:
     return path.is_dir() and (path / "meta.yaml").exists()
 
 
-def _read_truth(path: Path, progress: Progress | None = None):
+def _read_truth(path: Path, progress: Progress | None = None) -> Trajectory:
     log = read_uavlog(path, progress=progress)
     if log.ground_truth is None:
         raise FormatError(path, "this UAV log has no groundtruth.tum")

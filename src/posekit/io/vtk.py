@@ -378,7 +378,7 @@ def read_vtk_cloud(path: str | PathLike[str], progress: Progress | None = None) 
     match = re.search(r"viewpoint ((?:\S+ ){6}\S+)", title)
     if match:
         vp = [float(v) for v in match.group(1).split()]
-        changes["viewpoint"] = Viewpoint(origin=vp[:3], quat_wxyz=vp[3:])
+        changes["viewpoint"] = Viewpoint(origin=np.array(vp[:3]), quat_wxyz=np.array(vp[3:]))
     return cloud.with_fields(**changes) if changes else cloud
 
 

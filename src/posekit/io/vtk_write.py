@@ -14,6 +14,7 @@ from typing import Literal
 
 import numpy as np
 
+from posekit.errors import ArgumentError
 from posekit.types.cloud import PointCloud, TriangleMesh
 from posekit.util.atomic import atomic_write
 
@@ -44,7 +45,7 @@ def write_vtk(obj: PointCloud | TriangleMesh, path: str | PathLike[str], *,
     ``COLOR_SCALARS`` (uint8 in BINARY, 0–1 floats in ASCII); float colours are rounded to uint8.
     """
     if encoding not in ("ascii", "binary"):
-        raise ValueError(f"encoding must be 'ascii' or 'binary', got {encoding!r}")
+        raise ArgumentError(f"encoding must be 'ascii' or 'binary', got {encoding!r}")
     xyz, normals, colors, fields = _point_arrays(obj)
     n = xyz.shape[0]
     ftype = "f4" if precision == "float32" else "f8"
@@ -103,10 +104,10 @@ def write_vtk(obj: PointCloud | TriangleMesh, path: str | PathLike[str], *,
         if values.dtype == np.bool_:
             values = values.astype(np.uint8)
         if not name or any(ch.isspace() for ch in name):
-            raise ValueError(f"VTK array names must be single words, got {name!r}")
+            raise ArgumentError(f"VTK array names must be single words, got {name!r}")
         ncomp = int(np.prod(values.shape[1:])) if values.ndim > 1 else 1
         if not 1 <= ncomp <= 4:
-            raise ValueError(f"VTK SCALARS need 1-4 components; field {name!r} has {ncomp}")
+            raise ArgumentError(f"VTK SCALARS need 1-4 components; field {name!r} has {ncomp}")
         text(f"SCALARS {name} {_NAMES[values.dtype.str[1:]]} {ncomp}")
         text("LOOKUP_TABLE default")
         block(values.reshape(n, ncomp), ncomp)

@@ -19,10 +19,15 @@ steep slope, obstacle (a slope or a step between neighbours too large to drive),
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
+import numpy.typing as npt
 
 from posekit.errors import ConfigError, DataError
+from posekit.geometry.se3 import transform_points
+from posekit.mapping.map_io import encode_png
+from posekit.util.atomic import atomic_write_bytes
 
 __all__ = [
     "CLASS_NAMES",
@@ -82,7 +87,7 @@ class HeightMapConfig:
             raise ConfigError("need max_drivable_slope <= max_slope")
 
 
-def distance_weight(distance: np.ndarray, scale: float = 8.0) -> np.ndarray:
+def distance_weight(distance: np.ndarray, scale: float = HeightMapConfig.weight_distance) -> np.ndarray:
     """``w(d) = (1 + d / scale)^-0.5`` (Fig. 4 of the rover design)."""
     return (1.0 + np.asarray(distance, dtype=np.float64) / scale) ** -0.5
 
@@ -113,7 +118,7 @@ def ground_levels(cell: np.ndarray, z: np.ndarray, w: np.ndarray, k: float) -> t
         empty = np.zeros(0)
         return np.zeros(0, dtype=np.int64), empty, empty, np.zeros(0, np.int64), np.zeros(0, np.int64), empty
     starts = np.flatnonzero(np.concatenate(([True], c[1:] != c[:-1])))
-    counts = np.diff(np.append(starts, n_pts))
+    counts = cast(npt.NDArray[np.intp], np.diff(np.append(starts, n_pts)))
     group = np.repeat(np.arange(starts.shape[0]), counts)
     rank = np.arange(n_pts) - starts[group] + 1  # 1-based i of Algorithm 2
     cw = np.cumsum(ww)
@@ -135,7 +140,7 @@ def ground_levels(cell: np.ndarray, z: np.ndarray, w: np.ndarray, k: float) -> t
     return c[starts], sum_wz / sum_w, sum_w, counts, cut - 1, top
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class HeightMapEstimate:
     """The height map on a regular grid (row 0 = smallest y, like the occupancy grid).
 
@@ -246,8 +251,6 @@ class HeightMap:
 
     def add_scan(self, points_sensor: np.ndarray, T_world_sensor: np.ndarray) -> None:
         """Add a scan given in the sensor frame with its ``(4, 4)`` pose ``T_world_sensor``."""
-        from posekit.geometry.se3 import transform_points
-
         T = np.asarray(T_world_sensor, dtype=np.float64)
         if T.shape != (4, 4):
             raise DataError(f"T_world_sensor must be (4, 4), got {T.shape}")
@@ -274,7 +277,7 @@ class HeightMap:
         shape = (int(ny), int(nx))
 
         def full(values: np.ndarray, fill: float, dtype: type = np.float64) -> np.ndarray:
-            out = np.full(shape[0] * shape[1], fill, dtype=dtype)
+            out: np.ndarray = np.full(shape[0] * shape[1], fill, dtype=dtype)
             out[ids] = values
             return out.reshape(shape)
 
@@ -295,12 +298,15 @@ class HeightMap:
             top=full(top, np.nan), slope=slope, step=step, classes=classes)
 
 
-def height_map_image(estimate: HeightMapEstimate, *, max_confidence: float | None = None) -> np.ndarray:
+def height_map_image(estimate: HeightMapEstimate, *, max_confidence: float | None = None,
+                     max_slope: float = HeightMapConfig.max_slope,
+                     min_confidence: float = HeightMapConfig.min_confidence) -> np.ndarray:
     """``(ny, nx, 3)`` uint8 RGB picture, north up, in the colours of the design's Fig. 5.
 
-    Drivable and steep cells run from green (flat) to orange (at the obstacle slope), with
-    brightness growing with confidence; obstacles are red, uncertain cells cyan (some points)
-    to purple (hardly any), unknown cells black.
+    Drivable and steep cells run from green (flat) to orange (at the obstacle slope ``max_slope``,
+    rad), with brightness growing with confidence (full at ``max_confidence``; default: the 95th
+    percentile); obstacles are red, uncertain cells cyan (confidence near ``min_confidence``) to
+    purple (hardly any), unknown cells black.
     """
     cls = estimate.classes
     conf = estimate.confidence
@@ -308,14 +314,14 @@ def height_map_image(estimate: HeightMapEstimate, *, max_confidence: float | Non
         if np.any(conf > 0) else 1.0
     bright = 0.45 + 0.55 * np.clip(conf / max(cmax, 1e-12), 0.0, 1.0)
     slope = np.nan_to_num(estimate.slope, nan=0.0)
-    s = np.clip(slope / np.deg2rad(35.0), 0.0, 1.0)
+    s = np.clip(slope / max_slope, 0.0, 1.0)
     green = np.array([40, 200, 60], dtype=np.float64)
     orange = np.array([255, 150, 0], dtype=np.float64)
     rgb = (1 - s)[..., None] * green + s[..., None] * orange
     rgb *= bright[..., None]
     rgb[cls == OBSTACLE] = (220, 20, 20)
     u = cls == UNCERTAIN
-    frac = np.clip(conf / 3.0, 0, 1)[..., None]
+    frac = np.clip(conf / min_confidence, 0, 1)[..., None]
     rgb[u] = ((1 - frac) * np.array([150, 60, 200]) + frac * np.array([0, 200, 220]))[u]
     rgb[cls == UNKNOWN] = 0
     return np.ascontiguousarray(np.round(rgb).astype(np.uint8)[::-1])
@@ -323,9 +329,6 @@ def height_map_image(estimate: HeightMapEstimate, *, max_confidence: float | Non
 
 def write_height_map_png(estimate: HeightMapEstimate, path, **options: object) -> None:
     """Write :func:`height_map_image` as PNG (atomically)."""
-    from posekit.mapping.map_io import encode_png
-    from posekit.util.atomic import atomic_write_bytes
-
     atomic_write_bytes(path, encode_png(height_map_image(estimate, **options)))  # type: ignore[arg-type]
 
 

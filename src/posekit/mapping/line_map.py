@@ -17,14 +17,20 @@ A global segment's line is the total-least-squares line of all end points associ
 
 from __future__ import annotations
 
+import functools
 import json
+import math
 import os
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from posekit.errors import DataError, FormatError
+from posekit.fusion.intersection import covariance_intersection
+from posekit.geometry.so2 import wrap_angle
 from posekit.mapping.line_segments import LineSegments
+from posekit.mapping.map_io import encode_png
 from posekit.mapping.pso import PsoConfig, PsoResult, pso_minimize
 from posekit.mapping.segment_association import AssociationConfig, associate_segments
 from posekit.util.atomic import atomic_write_bytes, atomic_write_text
@@ -239,12 +245,10 @@ class LineMap:
 
     def write_png(self, path: str | os.PathLike[str], **options: object) -> None:
         """Write :meth:`render` as PNG."""
-        from posekit.mapping.map_io import encode_png
-
         atomic_write_bytes(path, encode_png(self.render(**options)))  # type: ignore[arg-type]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class AlignmentResult:
     """Outcome of :func:`align_pose`.
 
@@ -271,7 +275,7 @@ class AlignmentResult:
 
 
 def align_pose(line_map: LineMap, segments_sensor: LineSegments, initial_pose: np.ndarray,
-               search_radius: np.ndarray = (0.3, 0.3, 0.1), *, config: PsoConfig | None = None,
+               search_radius: ArrayLike = (0.3, 0.3, 0.1), *, config: PsoConfig | None = None,
                rounds: int = 3, initial_association: AssociationConfig | None = None,
                rng: np.random.Generator | None = None) -> AlignmentResult:
     """Align a frame's segments to the map by PSO on the global fitness (eq. 9-11).
@@ -294,7 +298,7 @@ def align_pose(line_map: LineMap, segments_sensor: LineSegments, initial_pose: n
     start = pose.copy()
     model = line_map.segments()
     result = None
-    initial_fitness = None
+    initial_fitness = math.nan  # set in the first round, which raises when nothing is associated
     n_assoc = 0
     radius = np.broadcast_to(np.asarray(search_radius, dtype=np.float64), (3,))
     base = line_map.association
@@ -313,10 +317,9 @@ def align_pose(line_map: LineMap, segments_sensor: LineSegments, initial_pose: n
             break
         lines = model.lines[assoc[used]]
         ends = segments_sensor.endpoints[used]
-        if initial_fitness is None:
+        if round_ == 0:
             initial_fitness = float(fitness(lines, ends, start))
-        result = pso_minimize(lambda x, lines=lines, ends=ends: fitness(lines, ends, x), pose, search_radius,
-                              config, rng)
+        result = pso_minimize(functools.partial(fitness, lines, ends), pose, radius, config, rng)
         pose = result.x
     final_assoc = associate_segments(model, segments_sensor.transformed(pose), line_map.association)
     used = final_assoc >= 0
@@ -340,9 +343,6 @@ def align_pose_ci(line_map: LineMap, segments_sensor: LineSegments, pose_a: np.n
     sigmas
         The swarm searches ``fused +- sigmas * std`` (at least ``min_radius``).
     """
-    from posekit.fusion.intersection import covariance_intersection
-    from posekit.geometry.so2 import wrap_angle
-
     a = np.asarray(pose_a, dtype=np.float64)
     b = np.asarray(pose_b, dtype=np.float64).copy()
     b[2] = a[2] + wrap_angle(b[2] - a[2])  # fuse the angle next to a's, not across the wrap

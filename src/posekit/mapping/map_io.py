@@ -22,6 +22,7 @@ from posekit.mapping.occupancy_grid import OccupancyGrid, probability_from_log_o
 from posekit.util.atomic import atomic_write_bytes, atomic_write_text
 
 __all__ = [
+    "ImageEncodingError",
     "MapServerMap",
     "MapThresholds",
     "encode_png",
@@ -30,6 +31,11 @@ __all__ = [
     "write_map_png",
     "write_map_server",
 ]
+
+class ImageEncodingError(DataError, ValueError):
+    """An image cannot be encoded (not uint8, or the encoder failed); a :class:`ValueError` too, as
+    :func:`encode_png` raised before."""
+
 
 OCCUPIED_VALUE = 0
 FREE_VALUE = 254
@@ -73,17 +79,23 @@ def map_image(grid: OccupancyGrid, thresholds: MapThresholds | None = None, *,
 
 
 def encode_png(image: np.ndarray) -> bytes:
-    """PNG bytes of a ``(H, W)`` grey or ``(H, W, 3)`` RGB uint8 image (OpenCV encoder)."""
+    """PNG bytes of a ``(H, W)`` grey or ``(H, W, 3)`` RGB uint8 image (OpenCV encoder).
+
+    Raises
+    ------
+    ImageEncodingError
+        The image is not uint8, or OpenCV could not encode it.
+    """
     import cv2
 
     img = np.asarray(image)
     if img.dtype != np.uint8:
-        raise ValueError(f"PNG images must be uint8, got {img.dtype}")
+        raise ImageEncodingError(f"PNG images must be uint8, got {img.dtype}")
     if img.ndim == 3:
         img = img[:, :, ::-1]  # OpenCV writes BGR
     ok, buf = cv2.imencode(".png", np.ascontiguousarray(img))
     if not ok:
-        raise ValueError("OpenCV could not encode the image as PNG")
+        raise ImageEncodingError("OpenCV could not encode the image as PNG")
     return buf.tobytes()
 
 
@@ -199,9 +211,10 @@ def read_map_server(yaml_path: str | os.PathLike[str]) -> MapServerMap:
     else:
         import cv2
 
-        img = cv2.imread(str(image_path), cv2.IMREAD_GRAYSCALE)
-        if img is None:
+        loaded = cv2.imread(str(image_path), cv2.IMREAD_GRAYSCALE)
+        if loaded is None:
             raise FormatError(image_path, "OpenCV could not read the map image")
+        img = loaded
     negate = int(meta.get("negate", 0))
     value = img.astype(np.float64)
     p = value / 255.0 if negate else (255.0 - value) / 255.0
@@ -213,4 +226,4 @@ def read_map_server(yaml_path: str | os.PathLike[str]) -> MapServerMap:
     if len(origin) != 3:
         raise FormatError(yaml_path, f"origin must be [x, y, yaw], got {meta['origin']}")
     return MapServerMap(data=data[::-1].copy(), resolution=float(meta["resolution"]),
-                        origin=origin)  # type: ignore[arg-type]
+                        origin=origin)

@@ -16,7 +16,9 @@ from pathlib import Path
 import numpy as np
 
 from posekit.errors import ConfigError, DataError
+from posekit.mapping.map_io import write_map_png, write_map_server
 from posekit.mapping.occupancy_grid import OccupancyGrid, OccupancyGridConfig
+from posekit.util.atomic import atomic_write_text
 from posekit.util.progress import Progress
 
 __all__ = ["MapLevel", "MultiLevelConfig", "MultiLevelGrid"]
@@ -120,9 +122,6 @@ class MultiLevelGrid:
         A ``<stem>_levels.yaml`` index lists each layer's floor height and files; a layer that
         received no scan has no files (``map: null``).
         """
-        from posekit.mapping.map_io import write_map_png, write_map_server
-        from posekit.util.atomic import atomic_write_text
-
         out = Path(directory)
         paths = []
         lines = ["levels:"]

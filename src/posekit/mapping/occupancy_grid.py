@@ -71,6 +71,9 @@ class OccupancyGridConfig:
     scans_per_batch
         Scans ray-cast together in one vectorised batch (speed only; results are identical).
         1 (one scan per pass) measured fastest on intel.clf: 3,068 vs 2,736 scans/s at 32.
+    max_cells
+        Growing the grid beyond this many cells raises :class:`~posekit.errors.DataError` (poses or
+        ranges gone wrong; 400 M cells hold 1.6 GB of float32 log-odds).
     """
 
     resolution: float = 0.05
@@ -82,6 +85,7 @@ class OccupancyGridConfig:
     no_return_ray_length: float = 0.0
     grow_margin: float = 5.0
     scans_per_batch: int = 1
+    max_cells: int = 400_000_000
 
     def __post_init__(self) -> None:
         if not self.resolution > 0:
@@ -157,6 +161,20 @@ def bresenham_cells(start: np.ndarray, end: np.ndarray) -> tuple[np.ndarray, np.
     return ray, cells
 
 
+class _BoxKey:
+    """Flat grid index (grid width ``nx``) -> index inside the box of cells ``lo..hi`` (inclusive)."""
+
+    def __init__(self, lo: np.ndarray, hi: np.ndarray, nx: int) -> None:
+        self.nx = nx
+        self.width = int(hi[0] - lo[0]) + 1
+        self.size = self.width * (int(hi[1] - lo[1]) + 1)
+        self.base = int(lo[1]) * nx + int(lo[0])
+
+    def __call__(self, cells: np.ndarray) -> np.ndarray:
+        rows = (cells - self.base) // self.nx
+        return cells - self.base - rows * (self.nx - self.width)
+
+
 class OccupancyGrid:
     """A growing 2D log-odds occupancy grid.
 
@@ -202,7 +220,7 @@ class OccupancyGrid:
     @property
     def shape(self) -> tuple[int, int]:
         """``(ny, nx)`` cells."""
-        return self.log_odds.shape  # type: ignore[return-value]
+        return self.log_odds.shape
 
     @property
     def extent(self) -> tuple[float, float, float, float]:
@@ -249,7 +267,7 @@ class OccupancyGrid:
             lo = np.minimum(cell_min - margin * (cell_min < 0), 0)
             hi = np.maximum(cell_max + 1 + margin * (cell_max >= np.array([nx, ny])), [nx, ny])
         new_nx, new_ny = int(hi[0] - lo[0]), int(hi[1] - lo[1])
-        if new_nx * new_ny > 400_000_000:
+        if new_nx * new_ny > self.config.max_cells:
             raise DataError(f"occupancy grid would grow to {new_nx} x {new_ny} cells at "
                             f"{self.resolution} m: check the poses and ranges (or the resolution)")
         log_odds = np.zeros((new_ny, new_nx), dtype=np.float32)
@@ -410,22 +428,30 @@ class OccupancyGrid:
         ray step lies inside it), so its size is bounded by the usable range, not by the map:
         ``stamp[key(c)]`` with ``key`` the cell's index inside that box.
         """
-        cfg = self.config
-        nx = self.shape[1]
-        bw = int(hi[0] - lo[0]) + 1
-        size = bw * (int(hi[1] - lo[1]) + 1)
-        base = int(lo[1]) * nx + int(lo[0])
-        if self._stamp.shape[0] < size:
-            self._stamp = np.empty(size, dtype=np.int32)
-        stamp = self._stamp
-
-        def key(cells: np.ndarray) -> np.ndarray:  # flat grid index -> index inside the batch's box
-            rows = (cells - base) // nx
-            return cells - base - rows * (nx - bw)
+        key = _BoxKey(lo, hi, self.shape[1])
+        if self._stamp.shape[0] < key.size:
+            self._stamp = np.empty(key.size, dtype=np.int32)
         longest = int(max(np.diff(free_bounds).max(initial=0), np.diff(hit_bounds).max(initial=0)))
         if self._arange.shape[0] < longest:
             self._arange = np.arange(max(longest, 2 * self._arange.shape[0]), dtype=np.int32)
-        ar = self._arange
+        parts, kinds, per_scan = self._distinct_per_scan(S, free_cells, free_bounds, hit_cells, hit_bounds, key)
+        if S == 1:
+            self._apply_single(*parts)
+            return
+        cells = np.concatenate(parts)
+        if cells.size == 0:
+            return
+        self._apply_merged(cells, np.concatenate(kinds), per_scan, key)
+
+    def _distinct_per_scan(self, S: int, free_cells: np.ndarray, free_bounds: np.ndarray, hit_cells: np.ndarray,
+                           hit_bounds: np.ndarray, key: _BoxKey
+                           ) -> tuple[list[np.ndarray], list[np.ndarray], np.ndarray]:
+        """Per scan, its distinct free cells (those it also hits removed) and its distinct hit cells.
+
+        Returns ``parts`` (free, hit, free, hit, ... flat indices), ``kinds`` (their hit flags) and
+        ``(S,)`` cells per scan.
+        """
+        stamp, ar = self._stamp, self._arange
         parts: list[np.ndarray] = []
         kinds: list[np.ndarray] = []  # True = hit
         per_scan = np.zeros(S, dtype=np.int64)
@@ -445,21 +471,25 @@ class OccupancyGrid:
             parts += (fc, hc)
             kinds += (np.zeros(fc.size, dtype=bool), np.ones(hc.size, dtype=bool))
             per_scan[s] = fc.size + hc.size
-        if S == 1:
-            # one scan: its cells are already distinct and each gets a hit or a miss, never both,
-            # so clamping after the single increment is exact
-            flat = self.log_odds.reshape(-1)
-            fc, hc = parts
-            flat[fc] = np.maximum(flat[fc] + np.float32(self._miss), np.float32(cfg.log_odds_min))
-            flat[hc] = np.minimum(flat[hc] + np.float32(self._hit), np.float32(cfg.log_odds_max))
-            observed = self.observed.reshape(-1)
-            observed[fc] = True
-            observed[hc] = True
-            return
-        cells = np.concatenate(parts)
-        if cells.size == 0:
-            return
-        is_hit = np.concatenate(kinds)
+        return parts, kinds, per_scan
+
+    def _apply_single(self, fc: np.ndarray, hc: np.ndarray) -> None:
+        """One scan: its cells are already distinct and each gets a hit or a miss, never both, so
+        clamping after the single increment is exact."""
+        cfg = self.config
+        flat = self.log_odds.reshape(-1)
+        flat[fc] = np.maximum(flat[fc] + np.float32(self._miss), np.float32(cfg.log_odds_min))
+        flat[hc] = np.minimum(flat[hc] + np.float32(self._hit), np.float32(cfg.log_odds_max))
+        observed = self.observed.reshape(-1)
+        observed[fc] = True
+        observed[hc] = True
+
+    def _apply_merged(self, cells: np.ndarray, is_hit: np.ndarray, per_scan: np.ndarray, key: _BoxKey) -> None:
+        """Several scans' distinct cells (``cells``, scan by scan, ``per_scan`` each) added at once:
+        hit and miss counts per cell, clamped once, except where a bound may be reached in between
+        (replayed scan by scan, :meth:`_replay`)."""
+        cfg = self.config
+        stamp = self._stamp
         # distinct cells of the whole batch, and each element's position among them
         idx = np.arange(cells.size, dtype=np.int32)
         keys = key(cells)
@@ -478,22 +508,30 @@ class OccupancyGrid:
         new = np.clip(up + n_free * m, cfg.log_odds_min, cfg.log_odds_max)
         replay = (n_hit > 0) & (n_free > 0) & ((up > cfg.log_odds_max) | (down < cfg.log_odds_min))
         if replay.any():
-            slot = np.full(unique.size, -1, dtype=np.int64)
-            slot[replay] = np.arange(int(replay.sum()))
-            value = current[replay]
-            el_slot = slot[cid]
-            ends = np.cumsum(per_scan)
-            for s in range(S):
-                sl = el_slot[ends[s] - per_scan[s]:ends[s]]
-                hk = is_hit[ends[s] - per_scan[s]:ends[s]]
-                keep = sl >= 0
-                if not keep.any():
-                    continue
-                np.add.at(value, sl[keep], np.where(hk[keep], h, m))  # distinct slots within a scan
-                np.clip(value, cfg.log_odds_min, cfg.log_odds_max, out=value)
-            new[replay] = value
+            new[replay] = self._replay(replay, current, cid, is_hit, per_scan)
         flat[unique] = new.astype(np.float32)
         self.observed.reshape(-1)[unique] = True
+
+    def _replay(self, replay: np.ndarray, current: np.ndarray, cid: np.ndarray, is_hit: np.ndarray,
+                per_scan: np.ndarray) -> np.ndarray:
+        """Values of the distinct cells flagged ``replay`` after adding the batch scan by scan, clamped
+        after each (``cid``: each element's distinct cell; ``current``: the values before the batch)."""
+        cfg = self.config
+        h, m = self._hit, self._miss
+        slot = np.full(replay.size, -1, dtype=np.int64)
+        slot[replay] = np.arange(int(replay.sum()))
+        value = current[replay]
+        el_slot = slot[cid]
+        ends = np.cumsum(per_scan)
+        for s in range(per_scan.size):
+            sl = el_slot[ends[s] - per_scan[s]:ends[s]]
+            hk = is_hit[ends[s] - per_scan[s]:ends[s]]
+            keep = sl >= 0
+            if not keep.any():
+                continue
+            np.add.at(value, sl[keep], np.where(hk[keep], h, m))  # distinct slots within a scan
+            np.clip(value, cfg.log_odds_min, cfg.log_odds_max, out=value)
+        return value
 
     def reset(self) -> None:
         """Forget every observation (keeps the extent)."""

@@ -60,7 +60,7 @@ class PsoConfig:
             raise ConfigError(f"inertia/c1/c2 out of range: {self.inertia}, {self.c1}, {self.c2}")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class PsoResult:
     """Outcome of :func:`pso_minimize`.
 

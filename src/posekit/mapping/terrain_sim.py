@@ -21,16 +21,39 @@ __all__ = ["LidarConfig", "LidarScan3D", "SimulatedTerrain", "TerrainConfig", "s
 
 @dataclass(frozen=True)
 class TerrainConfig:
-    """Terrain generation settings (m)."""
+    """Terrain generation settings (m).
+
+    Attributes
+    ----------
+    size
+        Side of the square terrain (m).
+    raster
+        Cell of the height raster (m).
+    undulation, wavelength, undulation_waves, wavelength_jitter
+        The undulations: ``undulation_waves`` plane waves of amplitude ``undulation / undulation_waves``
+        (m) in random directions, wavelength ``wavelength`` (m) divided by a uniform factor in
+        ``wavelength_jitter``.
+    roughness, roughness_waves, roughness_wavelength
+        Small-scale roughness: ``roughness_waves`` waves of amplitude ``roughness / roughness_waves``
+        (m), random wave vectors of scale ``2π / roughness_wavelength``.
+    rocks, rock_radius, rock_height, rock_margin
+        Number of rocks (spherical caps), their base radius and height ranges (m), and the margin
+        (m) between the terrain's border and any rock centre.
+    """
 
     size: float = 30.0
     raster: float = 0.02
     undulation: float = 0.4
     wavelength: float = 9.0
+    undulation_waves: int = 4
+    wavelength_jitter: tuple[float, float] = (0.6, 1.4)
     roughness: float = 0.03
+    roughness_waves: int = 6
+    roughness_wavelength: float = 1.0
     rocks: int = 25
     rock_radius: tuple[float, float] = (0.2, 0.8)
     rock_height: tuple[float, float] = (0.1, 0.5)
+    rock_margin: float = 2.0
 
 
 class SimulatedTerrain:
@@ -54,14 +77,15 @@ class SimulatedTerrain:
         xs = self.x0 + np.arange(n) * cfg.raster
         X, Y = np.meshgrid(xs, xs)
         z = np.zeros_like(X)
-        for _ in range(4):
+        for _ in range(cfg.undulation_waves):
             kx, ky = rng.normal(size=2)
-            k = 2 * np.pi / cfg.wavelength * np.array([kx, ky]) / np.hypot(kx, ky) * rng.uniform(0.6, 1.4)
-            z += cfg.undulation / 4 * np.sin(k[0] * X + k[1] * Y + rng.uniform(0, 2 * np.pi))
-        for _ in range(6):  # small-scale roughness
-            k = rng.normal(size=2) * 2 * np.pi / 1.0
-            z += cfg.roughness / 6 * np.sin(k[0] * X + k[1] * Y + rng.uniform(0, 2 * np.pi))
-        self.rock_centers = rng.uniform(-cfg.size / 2 + 2, cfg.size / 2 - 2, size=(cfg.rocks, 2))
+            k = 2 * np.pi / cfg.wavelength * np.array([kx, ky]) / np.hypot(kx, ky) * rng.uniform(*cfg.wavelength_jitter)
+            z += cfg.undulation / cfg.undulation_waves * np.sin(k[0] * X + k[1] * Y + rng.uniform(0, 2 * np.pi))
+        for _ in range(cfg.roughness_waves):  # small-scale roughness
+            k = rng.normal(size=2) * 2 * np.pi / cfg.roughness_wavelength
+            z += cfg.roughness / cfg.roughness_waves * np.sin(k[0] * X + k[1] * Y + rng.uniform(0, 2 * np.pi))
+        self.rock_centers = rng.uniform(-cfg.size / 2 + cfg.rock_margin, cfg.size / 2 - cfg.rock_margin,
+                                        size=(cfg.rocks, 2))
         self.rock_radii = rng.uniform(*cfg.rock_radius, size=cfg.rocks)
         self.rock_heights = np.minimum(rng.uniform(*cfg.rock_height, size=cfg.rocks), self.rock_radii)
         ground = z.copy()
@@ -115,6 +139,10 @@ class LidarConfig:
         Standard deviation of the range noise (m).
     march_step
         Ray-marching step before bisection (m).
+    bisection_steps
+        Bisection steps after the march (30 halve ``march_step`` to about 5e-11 m).
+    spurious_range
+        A spurious return lies at a uniform fraction in this range of its beam's true range.
     """
 
     channels: int = 32
@@ -123,13 +151,15 @@ class LidarConfig:
     max_range: float = 25.0
     range_noise: float = 0.01
     march_step: float = 0.05
+    bisection_steps: int = 30
+    spurious_range: tuple[float, float] = (0.2, 0.95)
 
     def __post_init__(self) -> None:
         if self.channels < 1 or self.azimuth_steps < 1:
             raise ConfigError("channels and azimuth_steps must be >= 1")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class LidarScan3D:
     """One simulated scan in the world frame.
 
@@ -153,8 +183,8 @@ def simulate_lidar_scan(terrain: SimulatedTerrain, origin_world: np.ndarray, *, 
                         rng: np.random.Generator | None = None) -> LidarScan3D:
     """Scan ``terrain`` from ``origin_world`` ``(3,)`` (level sensor, heading ``yaw`` rad).
 
-    ``spurious_fraction`` of the returns are moved to a uniform fraction in ``[0.2, 0.95]`` of
-    their range along the beam (they stay above the surface).
+    ``spurious_fraction`` of the returns are moved to a uniform fraction in ``config.spurious_range``
+    (``[0.2, 0.95]`` by default) of their range along the beam (they stay above the surface).
     """
     cfg = config or LidarConfig()
     rng = rng if rng is not None else np.random.default_rng(0)
@@ -178,7 +208,7 @@ def simulate_lidar_scan(terrain: SimulatedTerrain, origin_world: np.ndarray, *, 
     lo = np.maximum(hit_t[found] - cfg.march_step, 0.0)
     hi = hit_t[found]
     dd = d[found]
-    for _ in range(30):  # bisection to ~5e-11 m
+    for _ in range(cfg.bisection_steps):  # bisection to ~5e-11 m
         mid = 0.5 * (lo + hi)
         p = o + mid[:, None] * dd
         below = p[:, 2] <= terrain.height(p[:, 0], p[:, 1])
@@ -186,5 +216,5 @@ def simulate_lidar_scan(terrain: SimulatedTerrain, origin_world: np.ndarray, *, 
         lo = np.where(below, lo, mid)
     r = 0.5 * (lo + hi) + rng.normal(0.0, cfg.range_noise, found.size)
     spurious = rng.random(found.size) < spurious_fraction
-    r = np.where(spurious, r * rng.uniform(0.2, 0.95, found.size), r)
+    r = np.where(spurious, r * rng.uniform(*cfg.spurious_range, found.size), r)
     return LidarScan3D(points_world=o + r[:, None] * dd, origin_world=o, spurious=spurious)

@@ -17,6 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.ndimage import label
 
 from posekit.errors import ConfigError, DataError
 
@@ -74,8 +75,6 @@ class CandidateMap:
 
     def candidates(self, p_candidate: float = 0.7, min_cells: int = 1) -> list[Candidate]:
         """Connected groups of cells above ``p_candidate``, most probable first."""
-        from scipy.ndimage import label
-
         p = self.probability
         lab, n = label(p > p_candidate, structure=np.ones((3, 3), bool))
         out = []

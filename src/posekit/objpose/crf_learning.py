@@ -19,12 +19,15 @@ scores the higher F1 on the held-out real mOSD scenes, which is why it is the de
 
 from __future__ import annotations
 
+import io
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from posekit.errors import ConfigError, DataError, FormatError
+from posekit.objpose.crf_features import gabor_bank, unary_features
+from posekit.objpose.crf_ssvm import fit_ssvm
 from posekit.objpose.segmentation import (
     ColourModel,
     _bin_index,
@@ -32,40 +35,9 @@ from posekit.objpose.segmentation import (
     segment_unary,
     segmentation_scores,
 )
+from posekit.util.atomic import atomic_write_bytes
 
-__all__ = ["UnaryWeights", "gabor_bank", "unary_features"]
-
-
-def gabor_bank(scales: tuple[float, ...] = (1.5, 3.0), orientations: int = 2) -> list[np.ndarray]:
-    """Even (cosine) Gabor kernels, zero mean, unit L1 norm; wavelength 4·sigma."""
-    out = []
-    for s in scales:
-        r = int(np.ceil(3 * s))
-        y, x = np.mgrid[-r:r + 1, -r:r + 1].astype(float)
-        for k in range(orientations):
-            th = np.pi * k / orientations
-            xr = x * np.cos(th) + y * np.sin(th)
-            g = np.exp(-(x * x + y * y) / (2 * s * s)) * np.cos(2 * np.pi * xr / (4 * s))
-            g -= g.mean()
-            out.append(g / np.abs(g).sum())
-    return out
-
-
-def unary_features(rgb: np.ndarray, colours: ColourModel, *, lab: np.ndarray | None = None) -> np.ndarray:
-    """``(H, W, 6)`` features: log n_fg, log n_bg of the pixel's colour bin, 4 |Gabor| responses.
-
-    ``lab``: the :func:`lab_from_rgb` image when the caller has it already. The Gabor filters
-    run as direct float32 correlations (OpenCV; the kernels are symmetric, so correlation =
-    convolution), zero padding at the border like ``fftconvolve(mode="same")``.
-    """
-    import cv2
-
-    lab = lab_from_rgb(rgb) if lab is None else lab
-    idx = _bin_index(lab)
-    L = np.ascontiguousarray(lab[..., 0] / 100.0, dtype=np.float32)
-    gab = [np.abs(cv2.filter2D(L, cv2.CV_32F, k.astype(np.float32), borderType=cv2.BORDER_CONSTANT))
-           for k in gabor_bank()]
-    return np.stack([colours.log_fg[idx], colours.log_bg[idx], *gab], axis=-1)
+__all__ = ["UnaryWeights"]
 
 
 @dataclass(frozen=True)
@@ -93,7 +65,6 @@ class UnaryWeights:
         ``pairwise_grid`` by F1.
         """
         if method == "ssvm":
-            from posekit.objpose.crf_ssvm import fit_ssvm
 
             r = fit_ssvm(images, masks, colours, C=C, loss=loss, max_iterations=max_iterations)
             return cls(r.w, r.bias, r.pairwise)
@@ -128,6 +99,8 @@ class UnaryWeights:
                           for f, im, m in zip(feats, images, masks, strict=True)])
             if best is None or f1 > best[0] + 1e-4:
                 best = (f1, wv)
+        if best is None:
+            raise ConfigError("CRF learning needs at least one pairwise weight in pairwise_grid")
         return cls(w, b, float(best[1]))
 
     def unary_image(self, lab: np.ndarray, colours: ColourModel) -> np.ndarray:
@@ -150,10 +123,6 @@ class UnaryWeights:
 
     def save(self, path: str | Path) -> None:
         """Write the weights as a .npz (``w``, ``bias``, ``pairwise``), atomically."""
-        import io
-
-        from posekit.util.atomic import atomic_write_bytes
-
         buf = io.BytesIO()
         np.savez(buf, w=self.w, bias=self.bias, pairwise=self.pairwise)
         atomic_write_bytes(path, buf.getvalue())

@@ -4,7 +4,7 @@ The CRF scores a labelling ``y`` (1 = foreground) of image ``x`` by ``theta . Ps
 
 ``Psi(x, y) = (1/N) [ sum_i y_i g_i,  sum_i y_i,  -sum_(i,j) e_ij [y_i != y_j] ]``
 
-(``g_i``: the standardised unary features of :func:`~posekit.objpose.crf_learning.unary_features`,
+(``g_i``: the standardised unary features of :func:`~posekit.objpose.crf_features.unary_features`,
 ``e_ij``: the contrast factors of :func:`~posekit.objpose.segmentation.contrast_weights`,
 ``N`` pixels), so ``theta = (w_D, bias, w_V)`` and MAP inference is the graph cut that
 :func:`~posekit.objpose.segmentation.graph_cut` solves. Learning minimises
@@ -26,8 +26,10 @@ import logging
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import minimize
 
 from posekit.errors import ConfigError, DataError
+from posekit.objpose.crf_features import unary_features
 from posekit.objpose.segmentation import ColourModel, contrast_weights, graph_cut, lab_from_rgb
 
 __all__ = ["SsvmResult", "fit_ssvm"]
@@ -78,8 +80,6 @@ class _Example:
 
 def _solve_qp(dpsi: np.ndarray, losses: np.ndarray, C: float, theta0: np.ndarray) -> tuple[np.ndarray, float]:
     """``min 1/2 |theta|^2 + C xi`` s.t. ``dpsi @ theta >= losses - xi``, ``xi >= 0``, ``theta[-1] >= 0``."""
-    from scipy.optimize import minimize
-
     d = dpsi.shape[1]
     x0 = np.append(theta0, max(0.0, float(np.max(losses - dpsi @ theta0))))
     cons = [{"type": "ineq", "fun": lambda x: dpsi @ x[:d] - losses + x[d], "jac": lambda x: np.c_[dpsi, np.ones(len(dpsi))]}]
@@ -107,10 +107,8 @@ def fit_ssvm(images: list[np.ndarray], masks: list[np.ndarray], colours: ColourM
         Stop when the most violated constraint exceeds the working set's slack by less than
         this (in units of the balanced loss).
     features
-        The images' :func:`~posekit.objpose.crf_learning.unary_features`, when already computed.
+        The images' :func:`~posekit.objpose.crf_features.unary_features`, when already computed.
     """
-    from posekit.objpose.crf_learning import unary_features
-
     if loss not in ("foreground", "balanced"):
         raise ConfigError(f"structured SVM loss must be 'foreground' or 'balanced', got {loss!r}")
     if len(images) != len(masks) or not images:

@@ -12,6 +12,7 @@ as its hidden back face, scores as well as the true pose.
 from __future__ import annotations
 
 import numpy as np
+from scipy.ndimage import binary_dilation, minimum_filter
 
 from posekit.objpose.models import ObjectModel
 
@@ -87,8 +88,6 @@ class FreeSpace:
 
     def __init__(self, depth: np.ndarray, fx: float, fy: float, cx: float, cy: float, *,
                  margin: float = 0.01, window: int = 3, mask: np.ndarray | None = None) -> None:
-        from scipy.ndimage import minimum_filter
-
         d = np.asarray(depth, dtype=np.float64)
         d = np.where(np.isfinite(d) & (d > 0), d, np.inf)
         if window > 1:
@@ -96,8 +95,6 @@ class FreeSpace:
         self.depth = np.where(np.isfinite(d), d, np.nan)
         self.mask = None
         if mask is not None:
-            from scipy.ndimage import binary_dilation
-
             m = np.asarray(mask, dtype=bool)
             self.mask = binary_dilation(m, np.ones((window, window), bool)) if window > 1 else m
         self.fx, self.fy, self.cx, self.cy, self.margin = fx, fy, cx, cy, margin

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -326,6 +327,17 @@ class PointModel(ObjectModel):
         return {"kind": "points", "name": self.name, "n_points": len(self.points), "radius_m": self.radius}
 
 
+def _spec_numbers(spec: str, parts: list[str], n: int) -> list[float]:
+    """The ``n`` sizes (m) of a box or cylinder spec; :class:`ConfigError` for anything else."""
+    try:
+        values = [float(v) for v in parts]
+    except ValueError as exc:
+        raise ConfigError(f"model spec {spec!r}: expected box:SXxSYxSZ or cylinder:R,H in metres") from exc
+    if len(values) != n:
+        raise ConfigError(f"model spec {spec!r}: expected box:SXxSYxSZ or cylinder:R,H in metres")
+    return values
+
+
 def model_from_spec(spec: str) -> ObjectModel:
     """Parse ``box:SXxSYxSZ``, ``cylinder:R,H``, ``cup:R,H`` (open top) or a mesh/cloud path.
 
@@ -334,24 +346,19 @@ def model_from_spec(spec: str) -> ObjectModel:
     """
     kind, _, rest = spec.partition(":")
     kind = kind.lower()
-    try:
-        if kind == "box":
-            parts = [float(v) for v in rest.lower().split("x")]
-            if len(parts) != 3:
-                raise ValueError
-            return BoxModel(tuple(parts))  # type: ignore[arg-type]
-        if kind in ("cylinder", "cup"):
-            r, h = (float(v) for v in rest.split(","))
-            return CylinderModel(r, h, closed_top=(kind == "cylinder"))
-    except ValueError as exc:
-        raise ConfigError(f"model spec {spec!r}: expected box:SXxSYxSZ or cylinder:R,H in metres") from exc
+    if kind == "box":
+        sx, sy, sz = _spec_numbers(spec, rest.lower().split("x"), 3)
+        return BoxModel((sx, sy, sz))
+    if kind in ("cylinder", "cup"):
+        r, h = _spec_numbers(spec, rest.split(","), 2)
+        return CylinderModel(r, h, closed_top=(kind == "cylinder"))
     path = Path(spec)
     if not path.exists():
         raise ConfigError(f"model {spec!r} is neither box:..., cylinder:R,H, cup:R,H nor an existing mesh file")
     import trimesh
 
     try:
-        mesh = trimesh.load(path, force="mesh")
+        mesh = cast("trimesh.Trimesh", trimesh.load(path, force="mesh"))
     except (ValueError, OSError) as exc:
         raise FormatError(path, f"expected a triangle mesh (.ply/.stl/.obj/.off): {exc}") from exc
     return PointModel.from_mesh(np.asarray(mesh.vertices), np.asarray(mesh.faces), name=path.name)

@@ -7,6 +7,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.ndimage import binary_erosion, label
 
 from posekit.errors import DataError
 from posekit.geometry.se3 import se3_inverse
@@ -14,6 +15,8 @@ from posekit.objpose.likelihood import FreeSpace
 from posekit.objpose.models import ObjectModel
 from posekit.objpose.scaling_series import ScalingSeriesConfig, scaling_series
 from posekit.objpose.validation import ValidationConfig, surface_fraction, validate_pose
+from posekit.registration import IcpConfig, icp_3d
+from posekit.registration.config import ConvergenceConfig, Metric, RejectionConfig, SearchConfig
 from posekit.types.camera import CameraIntrinsics
 
 __all__ = ["ObjectPose", "PoseConfig", "estimate_pose", "estimate_pose_from_points", "points_from_mask"]
@@ -33,12 +36,16 @@ class PoseConfig:
     icp_max_distance: float = 0.02      #: m, correspondence reach of the ICP refinement
     icp_iterations: int = 30
     model_samples: int = 8000           #: model surface samples used as the ICP target
-    icp_metric: str = "point_to_point"  #: or "point_to_plane" (weak along a cylinder axis)
+    icp_metric: Metric = "point_to_point"  #: or "point_to_plane" (weak along a cylinder axis)
     max_points: int = 1500              #: foreground points used by ICP and validation
     restarts: int = 2                   #: extra Scaling Series runs when validation fails
     free_space: bool = True             #: use the depth image as negative information
     free_space_margin: float = 0.01     #: m
     try_flips: bool = True              #: on a first rejected pose, also try it turned over (model x, y)
+    icp_min_fitness: float = 0.3        #: the ICP refinement's minimum fraction of paired points
+    flip_seed: int = 12345              #: seed of the turned-over poses' ICP samples (not the restarts')
+    centre_offset: float = 0.5          #: start the centre this × the model radius behind the points' centroid
+    extent_warning: float = 2.5         #: log when the points span more than this × the model diameter
 
 
 @dataclass(frozen=True)
@@ -75,8 +82,6 @@ def points_from_mask(depth: np.ndarray, mask: np.ndarray, camera: CameraIntrinsi
         raise DataError(f"camera is {camera.width}x{camera.height} but the images are "
                         f"{depth.shape[1]}x{depth.shape[0]}")
     if erode_px > 0 and mask.any():
-        from scipy.ndimage import binary_erosion
-
         mask = binary_erosion(mask, structure=np.ones((2 * erode_px + 1,) * 2, bool))
     ok = mask & np.isfinite(depth) & (depth > 0) & (depth < max_depth)
     v, u = np.nonzero(ok)
@@ -86,8 +91,6 @@ def points_from_mask(depth: np.ndarray, mask: np.ndarray, camera: CameraIntrinsi
 
 def _largest_region(mask: np.ndarray) -> np.ndarray:
     """The largest 8-connected region of a binary image mask."""
-    from scipy.ndimage import label
-
     lab, n = label(mask, structure=np.ones((3, 3), bool))
     if n <= 1:
         return mask
@@ -105,14 +108,11 @@ _FLIPS = (np.diag([1.0, -1.0, -1.0, 1.0]), np.diag([-1.0, 1.0, -1.0, 1.0]))
 
 def _icp(model: ObjectModel, points: np.ndarray, T_camera_model: np.ndarray, cfg: PoseConfig,
          rng: np.random.Generator) -> tuple[np.ndarray, bool]:
-    from posekit.registration import IcpConfig, icp_3d
-    from posekit.registration.config import ConvergenceConfig, RejectionConfig, SearchConfig
-
     target, _ = model.sample_surface(cfg.model_samples, rng)
     icfg = IcpConfig(metric=cfg.icp_metric,
                      search=SearchConfig(backend="kdtree", max_distance=cfg.icp_max_distance),
                      rejection=RejectionConfig(kind="fixed", max_distance=cfg.icp_max_distance),
-                     convergence=ConvergenceConfig(max_iterations=cfg.icp_iterations, min_fitness=0.3,
+                     convergence=ConvergenceConfig(max_iterations=cfg.icp_iterations, min_fitness=cfg.icp_min_fitness,
                                                    inlier_distance=cfg.icp_max_distance))
     res = icp_3d(points, target, se3_inverse(T_camera_model), icfg)
     return se3_inverse(res.T_target_source), bool(res.converged)
@@ -131,14 +131,14 @@ def estimate_pose_from_points(model: ObjectModel, points_camera: np.ndarray, con
         return ObjectPose(None, False, 0.0, f"only {n} foreground points with depth "
                                             f"(< {cfg.validation.min_points}): nothing to fit", n, timings)
     extent = float(np.linalg.norm(pts.max(0) - pts.min(0)))
-    if extent > 2.5 * model.radius * 2:
+    if extent > cfg.extent_warning * model.radius * 2:
         log.info("foreground extent %.2f m exceeds the model diameter", extent)
     if len(pts) > cfg.max_points:
         pts = pts[rng.choice(len(pts), cfg.max_points, replace=False)]
     t0 = time.perf_counter()
     if t_initial is None:
         c = pts.mean(axis=0)
-        t_initial = c + c / np.linalg.norm(c) * 0.5 * model.radius   # the centre lies behind the surface
+        t_initial = c + c / np.linalg.norm(c) * cfg.centre_offset * model.radius  # the centre lies behind the surface
     best: tuple | None = None
     for attempt in range(1 + max(0, cfg.restarts)):
         ss = scaling_series(model, pts, t_initial, cfg.scaling_series, free_space=free_space, rng=rng)
@@ -157,7 +157,7 @@ def estimate_pose_from_points(model: ObjectModel, points_camera: np.ndarray, con
             # over (first attempt only: the restarts sample afresh, and rejections stay cheap).
             # Their own generator leaves the restarts' samples as they would be without.
             t1 = time.perf_counter()
-            turn_rng = np.random.default_rng(12345)
+            turn_rng = np.random.default_rng(cfg.flip_seed)
             for flip in _FLIPS:
                 T_f, conv_f = _icp(model, pts, T @ flip, cfg, turn_rng) if cfg.icp else (T @ flip, False)
                 v_f = validate_pose(model, pts, T_f, cfg.validation, free_space=free_space)
@@ -195,8 +195,6 @@ def estimate_pose(model: ObjectModel, depth: np.ndarray, mask: np.ndarray, camer
         mask = _largest_region(mask)
     pts = points_from_mask(depth, mask, camera, erode_px=cfg.erode_px, max_depth=cfg.max_depth)
     if len(pts) == 0:
-        from scipy.ndimage import binary_erosion
-
         k = np.ones((2 * cfg.erode_px + 1,) * 2, bool)
         if cfg.erode_px > 0 and not binary_erosion(mask, structure=k).any():
             return ObjectPose(None, False, 0.0, f"the largest foreground region ({int(mask.sum())} px) vanishes "

@@ -14,12 +14,15 @@ form: a literal ``w_V ||x_i - x_j||^2`` would make cuts cheapest between *simila
 
 from __future__ import annotations
 
+import io
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from posekit.errors import DataError, FormatError
+from posekit.util.atomic import atomic_write_bytes
+from posekit.util.optional import require
 
 __all__ = ["ColourModel", "contrast_weights", "graph_cut", "lab_from_rgb", "segment", "segment_unary",
            "segmentation_scores"]
@@ -106,10 +109,6 @@ class ColourModel:
         return (self.log_fg - self.log_bg)[_bin_index(lab)]
 
     def save(self, path: str | Path) -> None:
-        import io
-
-        from posekit.util.atomic import atomic_write_bytes
-
         buf = io.BytesIO()
         np.savez(buf, name=self.name, log_fg=self.log_fg, log_bg=self.log_bg, threshold=self.threshold)
         atomic_write_bytes(path, buf.getvalue())
@@ -170,8 +169,6 @@ def graph_cut(unary: np.ndarray, edges_x: np.ndarray, edges_y: np.ndarray, weigh
     non-negative edge factors (:func:`contrast_weights`); ``weight >= 0``. Returns the (H, W)
     bool labelling (True = foreground). The graph is built with one vectorised edge insertion.
     """
-    from posekit.util.optional import require
-
     maxflow = require("maxflow", extra="objpose", purpose="graph-cut CRF segmentation (PyPI: PyMaxflow)")
     H, W = unary.shape
     n = H * W

@@ -64,6 +64,7 @@ def size_models_on_plane(pts: np.ndarray, up: np.ndarray, c0: np.ndarray,
         ext = np.percentile(q, 99.5, axis=0) - np.percentile(q, 0.5, axis=0)
         if best is None or ext.prod() < best[0]:
             best = (ext.prod(), ext)
+    assert best is not None  # 45 footprint angles
     ext = best[1]
     # cylinder: algebraic circle fit to the side wall (points below the top cap), then a few
     # Gauss-Newton steps on the geometric distance | |p - c| - r | (the algebraic fit is biased

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
+from posekit.errors import ConfigError
 from posekit.odometry.motion_model import MotionNoise
 from posekit.registration.config import (
     ConvergenceConfig,
@@ -39,8 +40,6 @@ class LocalMapConfig:
 
     def __post_init__(self) -> None:
         if self.buffer_scans < 1:
-            from posekit.errors import ConfigError
-
             raise ConfigError(f"local_map.buffer_scans must be >= 1, got {self.buffer_scans}")
 
 
@@ -61,10 +60,15 @@ class FailureConfig:
     retry_guesses
         When the match from the odometry guess is rejected, try the constant-velocity guess
         too (see :func:`posekit.odometry.step.match_with_fallbacks`).
+    distinct_guess_translation, distinct_guess_rotation
+        The constant-velocity guess is tried only when it differs from the odometry guess by more
+        than this (m, rad).
     cycle_translation, cycle_rotation
         A registration that hit the iteration limit while alternating between poses closer
         than this (m, rad) counts as converged (see :func:`posekit.odometry.step.register`);
         0 turns the check off.
+    cycle_iterations
+        ICP iterations run from the result that hit the limit to see whether it cycles.
     compare_translation, compare_rotation
         When the constant-velocity guess lies farther than this (m, rad) from the odometry
         guess, both are registered and the accepted match with the higher fitness is kept,
@@ -77,8 +81,11 @@ class FailureConfig:
     min_fitness: float = 0.3
     reset_after: int = 10
     retry_guesses: bool = True
+    distinct_guess_translation: float = 0.01
+    distinct_guess_rotation: float = 0.01
     cycle_translation: float = 0.002
     cycle_rotation: float = 0.002
+    cycle_iterations: int = 2
     compare_translation: float = 0.1
     compare_rotation: float = 0.1
 
@@ -131,6 +138,4 @@ class OdometryConfig:
 
     def __post_init__(self) -> None:
         if self.fusion == "ci" and not self.icp.covariance.enabled:
-            from dataclasses import replace
-
             object.__setattr__(self, "icp", replace(self.icp, covariance=replace(self.icp.covariance, enabled=True)))

@@ -64,6 +64,7 @@ def fuse_increments(z_icp: ArrayLike, P_icp: ArrayLike, z_odom: ArrayLike, P_odo
     a = np.asarray(z_icp, dtype=np.float64).copy()
     b = np.asarray(z_odom, dtype=np.float64).copy()
     b[2] = a[2] + wrap_angle(b[2] - a[2])
-    x, P, omega = covariance_intersection(a, P_icp, b, P_odom, method=method)
+    x, P, omega = covariance_intersection(a, np.asarray(P_icp, dtype=np.float64), b,
+                                          np.asarray(P_odom, dtype=np.float64), method=method)
     x[2] = wrap_angle(x[2])
     return x, P, omega

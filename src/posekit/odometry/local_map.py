@@ -108,10 +108,9 @@ class LocalMapOdometry:
                 self.map.insert(points, self.pose)
                 inserted = True
             self.velocity.update(None, self.pose, inserted)
-            return StepDiagnostics(index, time_s, "first", "" if inserted else
-                                   f"too few valid points: {n_valid} < {cfg.min_valid_points}",
-                                   *self.pose, n_valid, map_points=self.map.n_points,
-                                   map_scans=len(self.map), inserted=inserted)
+            return StepDiagnostics.first_scan(index, time_s, self.pose, n_valid, cfg.min_valid_points,
+                                              map_points=self.map.n_points, map_scans=len(self.map),
+                                              inserted=inserted)
         prev = self.pose
         t0 = time.perf_counter()
         T_prev = se2_from_xytheta(prev)

@@ -38,6 +38,7 @@ from posekit.odometry.wheel import (
     laser_poses_from_robot,
     odometry_at_times,
 )
+from posekit.types.laserlog import OdometryRecord, ScanRecord
 from posekit.types.scan import LaserScan
 from posekit.util.progress import Progress, report
 
@@ -148,8 +149,6 @@ def _odom_in_file_order(laserlog) -> np.ndarray:
     corrected pose after every keyframe that way, and chaining across the reset would mix the
     raw and the corrected frames.
     """
-    from posekit.types.laserlog import OdometryRecord, ScanRecord
-
     chained = None
     last_raw = None
     last_scan_pose = None
@@ -158,7 +157,7 @@ def _odom_in_file_order(laserlog) -> np.ndarray:
     for rec in laserlog.records:
         if isinstance(rec, OdometryRecord):
             pose = rec.pose_xytheta
-            if chained is None:
+            if chained is None or last_raw is None:  # the first ODOM record (both are set together)
                 chained = np.array(pose, dtype=np.float64)
             elif not (after_scan and last_scan_pose is not None and np.array_equal(pose, last_scan_pose)):
                 chained = xytheta_compose(chained, xytheta_between(last_raw, pose))
@@ -181,8 +180,6 @@ def _odom_in_file_order(laserlog) -> np.ndarray:
 
 def _has_gmapping_resets(laserlog) -> bool:
     """True when an ``ODOM`` record right after a scan jumps to that scan's pose (a corrected log)."""
-    from posekit.types.laserlog import OdometryRecord, ScanRecord
-
     last_raw = None
     scan_pose = None
     for rec in laserlog.records:
@@ -235,8 +232,7 @@ def odometry_inputs(laserlog, *, odometry: str = "auto") -> OdometryInputs:
             odometry = "none"
     if odometry == "odom":
         robot = _odom_in_file_order(laserlog)
-        poses = xytheta_compose(robot, mount)
-        return OdometryInputs(times, scans, poses, "ODOM", mount)
+        return OdometryInputs(times, scans, xytheta_compose(robot, mount), "ODOM", mount)
     if odometry == "ticks":
         tick_times, ticks = laserlog.wheel_ticks_arrays()
         robot = integrate_wheel_ticks(ticks[:, 0], ticks[:, 1], MINES_ROBOT)
@@ -248,7 +244,7 @@ def odometry_inputs(laserlog, *, odometry: str = "auto") -> OdometryInputs:
         return OdometryInputs(times, scans, odometry_at_times(scan_times, tick_times, laser), "wheel ticks",
                               MINES_ROBOT.laser_xytheta)
     if odometry == "scan":
-        poses = []
+        poses: list[np.ndarray] = []
         for r in records:
             if r.odom_pose_xytheta is not None:
                 if r.laser_pose_xytheta is not None and r.message in ("FLASER", "ROBOTLASER1"):
@@ -336,13 +332,14 @@ def run_odometry(
         step = estimator.step(k, float(inputs.times[k]), scan.points(), increment)
         if scan.beam_count != first_beams:
             note = f"beam count {scan.beam_count} differs from the first scan's {first_beams}"
-            step = StepDiagnostics(**{**step.__dict__, "reason": f"{step.reason}; {note}" if step.reason else note})
-        if prev_pose is not None:
-            last_motion = xytheta_between(prev_pose, estimator.pose)
+            step = replace(step, reason=f"{step.reason}; {note}" if step.reason else note)
+        new_pose = estimator.pose  # set by every step
+        if prev_pose is not None and new_pose is not None:
+            last_motion = xytheta_between(prev_pose, new_pose)
         steps.append(step)
         report(progress, k + 1, n)
     poses = np.array([[s.x, s.y, s.theta] for s in steps])
     if odo is not None:  # express in the odometry frame of the first scan
         poses = xytheta_compose(odo[0], poses)
-        steps = [StepDiagnostics(**{**s.__dict__, "x": p[0], "y": p[1], "theta": p[2]}) for s, p in zip(steps, poses)]
-    return OdometryResult(inputs.times.copy(), poses, tuple(steps))
+        steps = [replace(s, x=p[0], y=p[1], theta=p[2]) for s, p in zip(steps, poses)]
+    return OdometryResult(times=inputs.times.copy(), poses_xytheta=poses, steps=tuple(steps))

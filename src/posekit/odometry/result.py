@@ -7,6 +7,8 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from posekit.types.trajectory import Trajectory
+
 __all__ = ["STATUS", "OdometryResult", "StepDiagnostics"]
 
 #: Per-scan status values: ``first`` (the first scan: the origin), ``matched`` (ICP accepted),
@@ -18,7 +20,7 @@ log = logging.getLogger(__name__)
 STATUS = ("first", "matched", "fused", "failed", "skipped")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class StepDiagnostics:
     """One scan's record.
 
@@ -71,7 +73,8 @@ class StepDiagnostics:
                 map_scans: int, inserted: bool, icp_seconds: float) -> StepDiagnostics:
         """The record of one odometry step: the matching ``outcome`` (status, reason, corrections,
         CI weight), the new ``pose`` ``[x, y, θ]`` and the registration ``result`` (or ``None``)."""
-        return cls(index, time_s, outcome.status, outcome.reason, *pose, n_valid,
+        return cls(index=index, time=time_s, status=outcome.status, reason=outcome.reason, x=pose[0], y=pose[1],
+                   theta=pose[2], valid_points=n_valid,
                    fitness=result.fitness if result is not None else float("nan"),
                    rmse=result.rmse if result is not None else float("nan"),
                    n_pairs=result.n_pairs if result is not None else 0,
@@ -81,6 +84,15 @@ class StepDiagnostics:
                    map_points=map_points, map_scans=map_scans, inserted=inserted, icp_seconds=icp_seconds)
 
     @classmethod
+    def first_scan(cls, index: int, time_s: float, pose: np.ndarray, n_valid: int, min_valid_points: int, *,
+                   map_points: int, map_scans: int, inserted: bool) -> StepDiagnostics:
+        """The record of the first scan (the origin ``pose``); its reason says when it had fewer than
+        ``min_valid_points`` valid points (and so did not become the reference)."""
+        reason = "" if inserted else f"too few valid points: {n_valid} < {min_valid_points}"
+        return cls(index=index, time=time_s, status="first", reason=reason, x=pose[0], y=pose[1], theta=pose[2],
+                   valid_points=n_valid, map_points=map_points, map_scans=map_scans, inserted=inserted)
+
+    @classmethod
     def columns(cls) -> list[str]:
         return [f.name for f in fields(cls)]
 
@@ -88,7 +100,7 @@ class StepDiagnostics:
         return [getattr(self, name) for name in self.columns()]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class OdometryResult:
     """Laser odometry over a sequence of scans.
 
@@ -122,7 +134,7 @@ class OdometryResult:
                 out[key] = out.get(key, 0) + 1
         return out
 
-    def trajectory(self):
+    def trajectory(self) -> Trajectory:
         """The poses as an SE(2) :class:`~posekit.types.trajectory.Trajectory`.
 
         A trajectory needs strictly increasing times; CARMEN scan stamps (``ipc_ts``) are not
@@ -130,8 +142,6 @@ class OdometryResult:
         poses are sorted by time (stable) and a pose whose time repeats the previous one is
         dropped, with a log message giving the count.
         """
-        from posekit.types.trajectory import Trajectory
-
         order = np.argsort(self.times, kind="stable")
         times = self.times[order]
         keep = np.concatenate(([True], np.diff(times) > 0))

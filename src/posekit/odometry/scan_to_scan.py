@@ -50,10 +50,9 @@ class ScanToScanOdometry:
         if self.pose is None:
             self.pose = np.zeros(3)
             inserted = n_valid >= cfg.min_valid_points and self._set_reference(points)
-            return StepDiagnostics(index, time_s, "first", "" if inserted else
-                                   f"too few valid points: {n_valid} < {cfg.min_valid_points}",
-                                   *self.pose, n_valid, map_points=self._reference_points,
-                                   map_scans=int(inserted), inserted=inserted)
+            return StepDiagnostics.first_scan(index, time_s, self.pose, n_valid, cfg.min_valid_points,
+                                              map_points=self._reference_points, map_scans=int(inserted),
+                                              inserted=inserted)
         prev = self.pose
         t0 = time.perf_counter()
         T_prev = se2_from_xytheta(prev)

@@ -31,6 +31,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from posekit.errors import DataError
 from posekit.geometry.se2 import xytheta_between, xytheta_compose, xytheta_from_se2
 from posekit.odometry.config import OdometryConfig
 from posekit.odometry.fused import fuse_increments, relative_covariance_from_icp
@@ -41,7 +42,7 @@ from posekit.registration.result import IcpResult
 __all__ = ["ConstantVelocity", "StepOutcome", "decide", "match_with_fallbacks", "register"]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class StepOutcome:
     """The pose chosen for one scan and why."""
 
@@ -60,7 +61,7 @@ def register(points: np.ndarray, target: Target, T_init: np.ndarray, config: Odo
     Point-to-line ICP on real scans sometimes ends in a 2-cycle: two correspondence sets that
     map into each other, the pose alternating between two points a fraction of a millimetre
     apart, until ``max_iterations``.  When a registration stops at the iteration limit, two
-    more iterations are run from its result; if they come back within
+    more iterations (``failure.cycle_iterations``) are run from its result; if they come back within
     ``failure.cycle_translation`` / ``failure.cycle_rotation`` the result is accepted as
     converged and its reason says so.
     """
@@ -69,7 +70,7 @@ def register(points: np.ndarray, target: Target, T_init: np.ndarray, config: Odo
         return result
     icp = config.icp
     again = icp_2d(points, target, result.T_target_source,
-                   replace(icp, convergence=replace(icp.convergence, max_iterations=2)))
+                   replace(icp, convergence=replace(icp.convergence, max_iterations=config.failure.cycle_iterations)))
     diff = xytheta_between(xytheta_from_se2(result.T_target_source), xytheta_from_se2(again.T_target_source))
     dt, dr = float(np.hypot(diff[0], diff[1])), float(abs(diff[2]))
     if (dt <= config.failure.cycle_translation and dr <= config.failure.cycle_rotation
@@ -107,7 +108,9 @@ def decide(
     """
     predicted = xytheta_compose(prev_pose, increment_odom)
     if result is None:
-        return StepOutcome(predicted, False, "skipped", error or "registration did not run")
+        return StepOutcome(pose=predicted, accepted=False, status="skipped", reason=error or "registration did not run")
+    if T_target_result_pose is None:
+        raise DataError("decide: a registration result needs its world pose T_target_result_pose, got None")
     icp_pose = xytheta_from_se2(T_target_result_pose)
     corr = xytheta_between(predicted, icp_pose)
     dt, dr = float(np.hypot(corr[0], corr[1])), float(abs(corr[2]))
@@ -121,16 +124,19 @@ def decide(
         reason = (f"correction exceeds gate: {dt:.3f} m / {np.degrees(dr):.1f} deg from odometry "
                   f"(limits {fail.max_correction_translation} m / {np.degrees(fail.max_correction_rotation):.1f} deg)")
     if reason:
-        return StepOutcome(predicted, False, "failed", reason, dt, dr)
+        return StepOutcome(pose=predicted, accepted=False, status="failed", reason=reason, correction_translation=dt,
+                           correction_rotation=dr)
     if config.fusion == "none" or result.covariance is None:
-        return StepOutcome(icp_pose, True, "matched", "", dt, dr)
+        return StepOutcome(pose=icp_pose, accepted=True, status="matched", reason="", correction_translation=dt,
+                           correction_rotation=dr)
     # CI fusion of the two relative motions, in the previous scan's frame
     z_icp = xytheta_between(prev_pose, icp_pose)
     P_icp = relative_covariance_from_icp(result.covariance, result.T_target_source, T_target_prev)
     P_icp = P_icp + np.diag([1e-10, 1e-10, 1e-12])  # keep it positive definite
     P_odom = odometry_increment_covariance(increment_odom, config.motion_noise)
     z, _, omega = fuse_increments(z_icp, P_icp, increment_odom, P_odom, config.ci_method)
-    return StepOutcome(xytheta_compose(prev_pose, z), True, "fused", "", dt, dr, omega)
+    return StepOutcome(pose=xytheta_compose(prev_pose, z), accepted=True, status="fused", reason="",
+                       correction_translation=dt, correction_rotation=dr, omega=omega)
 
 
 Attempt = Callable[[np.ndarray], tuple[IcpResult | None, str | None, np.ndarray | None]]
@@ -192,14 +198,15 @@ def match_with_fallbacks(prev_pose: np.ndarray, increment_odom: np.ndarray, incr
     The accepted outcome (or the odometry guess's rejection when every guess failed) and its
     registration result.
     """
+    fail = config.failure
     guesses = [("odometry", np.asarray(increment_odom, dtype=np.float64))]
-    if config.failure.retry_guesses:
+    if fail.retry_guesses:
         for name, g in (("constant-velocity", increment_cv),):
             if g is None:
                 continue
-            if all(np.hypot(*(g - other)[:2]) > 0.01 or abs(g[2] - other[2]) > 0.01 for _, other in guesses):
+            if all(np.hypot(*(g - other)[:2]) > fail.distinct_guess_translation
+                   or abs(g[2] - other[2]) > fail.distinct_guess_rotation for _, other in guesses):
                 guesses.append((name, np.asarray(g, dtype=np.float64)))
-    fail = config.failure
     compare = len(guesses) > 1 and (np.hypot(*(guesses[1][1] - guesses[0][1])[:2]) > fail.compare_translation
                                     or abs(guesses[1][1][2] - guesses[0][1][2]) > fail.compare_rotation)
     first: tuple[StepOutcome, IcpResult | None] | None = None

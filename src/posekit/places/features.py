@@ -9,13 +9,16 @@ feature actually used is recorded with every vocabulary and result.
 from __future__ import annotations
 
 import logging
+import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 from numpy.typing import NDArray
 
 from posekit.errors import ConfigError, FormatError
+from posekit.vision.features import surf_available
 
 __all__ = ["FeatureConfig", "ImageFeatures", "available_feature", "extract", "read_gray"]
 
@@ -39,8 +42,6 @@ class ImageFeatures:
 
 def available_feature(kind: str = "auto") -> str:
     """The feature that ``kind`` resolves to on this OpenCV ("surf" or "sift")."""
-    from posekit.vision.features import surf_available
-
     has_surf = surf_available()  # the contrib wheels have SURF_create but refuse to run it (non-free)
     if kind == "auto":
         return "surf" if has_surf else "sift"
@@ -52,7 +53,7 @@ def available_feature(kind: str = "auto") -> str:
     return kind
 
 
-def read_gray(path: str | Path) -> NDArray[np.uint8]:
+def read_gray(path: str | os.PathLike[str]) -> NDArray[np.uint8]:
     """Read an image as 8-bit grey; FormatError for a missing, empty or unreadable file."""
     import cv2
 
@@ -64,7 +65,7 @@ def read_gray(path: str | Path) -> NDArray[np.uint8]:
     image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
     if image is None:
         raise FormatError(path, "not a readable image (OpenCV could not decode it)")
-    return image
+    return cast(NDArray[np.uint8], image)  # IMREAD_GRAYSCALE decodes to 8 bits
 
 
 def extract(image: NDArray[np.uint8], config: FeatureConfig | None = None) -> ImageFeatures:
@@ -73,7 +74,7 @@ def extract(image: NDArray[np.uint8], config: FeatureConfig | None = None) -> Im
 
     cfg = config or FeatureConfig()
     kind = available_feature(cfg.kind)
-    img = np.asarray(image)
+    img: np.ndarray = np.asarray(image)
     if img.ndim == 3:
         img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
     scale = 1.0
@@ -81,9 +82,9 @@ def extract(image: NDArray[np.uint8], config: FeatureConfig | None = None) -> Im
         scale = cfg.min_size / min(img.shape)
         img = cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_CUBIC)
     if kind == "surf":
-        detector = cv2.xfeatures2d.SURF_create(hessianThreshold=cfg.surf_hessian)
+        detector = cv2.xfeatures2d.SURF_create(hessianThreshold=cfg.surf_hessian)  # type: ignore[attr-defined]
     else:
-        detector = cv2.SIFT_create(nfeatures=cfg.max_features)
+        detector = cv2.SIFT_create(nfeatures=cfg.max_features)  # type: ignore[attr-defined]
     keypoints, descriptors = detector.detectAndCompute(img, None)
     if descriptors is None or len(keypoints) == 0:
         return ImageFeatures(np.empty((0, 2)), np.empty((0, 64 if kind == "surf" else 128), np.float32), kind)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -13,7 +14,7 @@ from numpy.typing import NDArray
 from posekit.errors import DataError, FormatError
 from posekit.places.chow_liu import learn_chow_liu
 from posekit.places.fabmap import FabMap, FabMapConfig
-from posekit.places.features import FeatureConfig, available_feature, extract, read_gray
+from posekit.places.features import FeatureConfig, ImageFeatures, available_feature, extract, read_gray
 from posekit.places.geometric import GeometricCheckConfig, verify_pair
 from posekit.places.tfidf import TfIdf
 from posekit.places.vocabulary import Vocabulary, build_vocabulary
@@ -48,7 +49,7 @@ class PlacesResult:
     timings: dict[str, float]
 
 
-def sorted_images(folder: str | Path) -> list[Path]:
+def sorted_images(folder: str | os.PathLike[str]) -> list[Path]:
     """Image files of a folder in natural order (``2.jpg`` before ``10.jpg``)."""
     import re
 
@@ -62,7 +63,7 @@ def sorted_images(folder: str | Path) -> list[Path]:
     return sorted(files, key=key)
 
 
-def read_ground_truth(path: str | Path, n: int) -> NDArray[np.bool_]:
+def read_ground_truth(path: str | os.PathLike[str], n: int) -> NDArray[np.bool_]:
     """Ground-truth loop matrix ``(n, n)`` from an image (non-zero = loop), ``.npy`` or a CSV of 1-based pairs."""
     path = Path(path)
     if not path.exists():
@@ -95,7 +96,8 @@ def read_ground_truth(path: str | Path, n: int) -> NDArray[np.bool_]:
     return gt
 
 
-def _features(paths: list[Path], cfg: FeatureConfig, progress: Progress | None, offset: int, total: int):
+def _features(paths: list[Path], cfg: FeatureConfig, progress: Progress | None, offset: int,
+              total: int) -> list[ImageFeatures]:
     out = []
     for k, p in enumerate(paths):
         out.append(extract(read_gray(p), cfg))
@@ -119,10 +121,10 @@ def run_places(images: list[Path], train: list[Path] | None = None, config: Plac
     t0 = time.perf_counter()
     total = len(images) + len(train)
     feats = _features(images, cfg.features, progress, 0, total)
-    train_feats = [feats[images.index(p)] if p in images else None for p in train]
-    missing = [p for p, f in zip(train, train_feats) if f is None]
+    known = [feats[images.index(p)] if p in images else None for p in train]
+    missing = [p for p, f in zip(train, known) if f is None]
     extra = iter(_features(missing, cfg.features, progress, len(images), total))
-    train_feats = [f if f is not None else next(extra) for f in train_feats]
+    train_feats = [f if f is not None else next(extra) for f in known]
     timings["features_s"] = time.perf_counter() - t0
     empty = [str(p) for p, f in zip(images, feats) if len(f.descriptors) == 0]
     if empty:
@@ -130,7 +132,8 @@ def run_places(images: list[Path], train: list[Path] | None = None, config: Plac
                     feature, ", ".join(empty[:3]))
     t0 = time.perf_counter()
     if vocabulary is None:
-        descriptors = np.vstack([f.descriptors for f in train_feats if len(f.descriptors)] or [np.empty((0, 128))])
+        blocks: list[np.ndarray] = [f.descriptors for f in train_feats if len(f.descriptors)]
+        descriptors = np.vstack(blocks or [np.empty((0, 128))])
         n_words = min(cfg.n_words, max(len(descriptors) // 4, 2))
         if n_words < cfg.n_words:
             log.warning("only %d training descriptors: vocabulary reduced to %d words", len(descriptors), n_words)

@@ -14,7 +14,9 @@ Pipeline (one small module per stage)::
     database.py    versioned .npz + JSON database (no pickle)
     matching.py    k-NN by L1 / L2 / chi-square (brute force or k-d tree)
     pose.py        centroid + axis + CRH roll hypotheses, verification
-    recognize.py   the orchestrator (filters -> ... -> ICP -> verification -> min-MSE pose)
+    candidates.py  hypotheses of a cluster: the view sweep or the k nearest views (hypotheses.py: batched)
+    icp_stages.py  coarse-to-fine ICP of a hypothesis, point-to-plane polish onto the fused model
+    recognize.py   the orchestrator (filters -> ... -> ICP -> verification -> best pose per cluster)
     scene_gen.py   synthetic table scenes with ground truth and structured-light noise
 
 Example::

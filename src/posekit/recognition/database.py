@@ -31,7 +31,10 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-from posekit.errors import FormatError
+from posekit.errors import ConfigError, FormatError
+from posekit.recognition.crh import CRH_SIZE
+from posekit.recognition.esf import ESF_SIZE
+from posekit.recognition.vfh import VFH_SIZE
 from posekit.util.atomic import atomic_write_bytes
 
 __all__ = ["FORMAT", "VERSION", "ViewDatabase", "derived", "load_database", "save_database"]
@@ -83,13 +86,11 @@ class ViewDatabase:
         return self.model_points[a:b], self.model_normals[a:b]
 
     def descriptors(self, name: str) -> np.ndarray:
-        if name == "vfh":
-            return self.desc_vfh
-        if name == "esf":
-            return self.desc_esf
-        if name == "cvfh":
-            return self.desc_cvfh
-        raise KeyError(name)
+        """The training views' descriptors ``name`` (vfh, esf or cvfh; CVFH: one row per region)."""
+        arrays = {"vfh": self.desc_vfh, "esf": self.desc_esf, "cvfh": self.desc_cvfh}
+        if name not in arrays:
+            raise ConfigError(f"unknown descriptor {name!r}; use vfh, esf or cvfh")
+        return arrays[name]
 
 
 _T = TypeVar("_T")
@@ -111,8 +112,9 @@ def save_database(db: ViewDatabase, path: str | PathLike[str]) -> None:
     """Write ``db`` atomically to ``path`` (an ``.npz`` file)."""
     manifest = {"format": FORMAT, "version": VERSION, "objects": db.objects,
                 "training_config": db.training_config,
-                "descriptors": {"vfh": 308, "esf": 640, "crh": 90, "cvfh": 308}}
-    arrays = {name: np.asarray(getattr(db, name)) for name in _ARRAYS}
+                "descriptors": {"vfh": VFH_SIZE, "esf": ESF_SIZE, "crh": CRH_SIZE, "cvfh": VFH_SIZE}}
+    # values typed Any: numpy's stubs check savez's **arrays against its bool allow_pickle too
+    arrays: dict[str, Any] = {name: np.asarray(getattr(db, name)) for name in _ARRAYS}
     arrays["manifest"] = np.frombuffer(json.dumps(manifest).encode("utf-8"), dtype=np.uint8)
     buf = io.BytesIO()
     np.savez_compressed(buf, **arrays)

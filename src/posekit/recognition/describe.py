@@ -10,8 +10,8 @@ import numpy as np
 from posekit.errors import DataError
 from posekit.recognition.crh import crh, rotation_to_z
 from posekit.recognition.cvfh import cvfh
-from posekit.recognition.esf import esf
-from posekit.recognition.vfh import vfh
+from posekit.recognition.esf import ESF_SIZE, esf
+from posekit.recognition.vfh import VFH_SIZE, vfh
 
 __all__ = ["ObjectDescription", "axis_rotation", "describe"]
 
@@ -54,13 +54,13 @@ def describe(points: np.ndarray, normals: np.ndarray, *, esf_samples: int = 2000
     if np.linalg.norm(mn) == 0:
         raise DataError("object cloud normals cancel out")
     mn = mn / np.linalg.norm(mn)
-    d_vfh = vfh(points, normals) if "vfh" in which else np.zeros(308)
-    d_esf = esf(points, n_samples=esf_samples, rng=rng) if "esf" in which else np.zeros(640)
+    d_vfh = vfh(points, normals) if "vfh" in which else np.zeros(VFH_SIZE)
+    d_esf = esf(points, n_samples=esf_samples, rng=rng) if "esf" in which else np.zeros(ESF_SIZE)
     if "cvfh" in which:
         if curvature is None:
             raise DataError("cvfh needs the curvature of every point")
         d_cvfh = cvfh(points, normals, curvature, tolerance=cvfh_tolerance)
     else:
-        d_cvfh = np.zeros((0, 308))
+        d_cvfh = np.zeros((0, VFH_SIZE))
     return ObjectDescription(d_vfh, d_esf, crh(normals, axis_rotation(c, mn, "view_ray")),
                              crh(normals, axis_rotation(c, mn, "mean_normal")), c, mn, d_cvfh)

@@ -69,6 +69,7 @@ def estimate_normals(points: np.ndarray, *, k: int | None = None, radius: float 
         cov = np.einsum("nki,nkj->nij", d, d) / kk
         normals, curvature = _pca(cov)
     else:
+        assert radius is not None  # exactly one of k and radius, checked above
         if not radius > 0:
             raise ConfigError(f"normal radius must be > 0, got {radius}")
         lists = tree.query_ball_point(pts, radius)

@@ -20,7 +20,7 @@ from typing import Literal
 
 __all__ = ["FilterStep", "IcpStageConfig", "MatchingConfig", "NormalConfig", "PoseConfig",
            "RecognitionConfig", "SegmentationConfig", "TrainingConfig", "VerificationConfig",
-           "default_filters"]
+           "VisibilityConfig", "default_filters"]
 
 
 @dataclass(frozen=True)
@@ -148,6 +148,15 @@ class IcpStageConfig:
     partial cluster (cut by the image border, occluded) does not pull the pose;
     a hypothesis that verifies with a score from ``polish_min_score`` up to the acceptance
     score gets the same stage on its cluster's points before it is judged (above 1: never).
+
+    ``min_pairs``: the pairs an ICP stage needs within its reach (fewer: the stage failed);
+    ``normal_neighbors``: the neighbours of the normals of the point-to-plane targets.
+    The probe stage's early rejection counts the source points within ``probe_check_factor`` ×
+    ``verification.inlier_distance`` of the cluster and needs ``probe_min_inlier_factor`` ×
+    ``verification.min_inlier_fraction`` of them. The polish needs ``polish_min_points`` scene
+    points; the winner's final stage takes the full-resolution points within
+    ``fine_crop_factor`` × ``fine_max_distance`` of the box around cluster and posed model, and
+    its pose is kept when the inlier fraction drops by at most ``fine_max_inlier_drop``.
     """
 
     enabled: bool = True
@@ -166,6 +175,29 @@ class IcpStageConfig:
     fine_iterations: int = 15
     fine_max_points: int = 1000
     polish_min_score: float = 0.4
+    min_pairs: int = 6
+    normal_neighbors: int = 10
+    probe_check_factor: float = 2.0
+    probe_min_inlier_factor: float = 0.5
+    polish_min_points: int = 10
+    fine_crop_factor: float = 2.0
+    fine_max_inlier_drop: float = 0.05
+
+
+@dataclass(frozen=True)
+class VisibilityConfig:
+    """The splat z-buffer that finds the fused model points visible at a hypothesised pose
+    (:func:`~posekit.recognition.pose.visible_model_points`): a virtual camera looking at the
+    posed model's centre, its field of view ``margin`` × the model's radius about the centre
+    (at most ``max_fov_deg``), ``2 × margin × radius / pixel`` pixels across (clipped to
+    ``min_width``–``max_width``), a point visible within ``depth_tolerance`` × the pixel of
+    the nearest surface."""
+
+    margin: float = 1.2
+    min_width: int = 16
+    max_width: int = 600
+    max_fov_deg: float = 170.0
+    depth_tolerance: float = 2.0
 
 
 @dataclass(frozen=True)
@@ -184,7 +216,7 @@ class VerificationConfig:
     the minimum ``mse``. ``accept_score``: a cluster's remaining hypotheses are skipped once
     one passes with at least this score (above 1: refine them all; 0.95 rather than 0.9:
     on one LM-O scene the can turned by 180° about its axis verified at 0.93, its true pose,
-    found by a later hypothesis, at 0.99)."""
+    found by a later hypothesis, at 0.99). ``visibility``: the render of the visible model."""
 
     enabled: bool = True
     inlier_distance: float = 0.005
@@ -194,12 +226,17 @@ class VerificationConfig:
     min_visible_fraction: float = 0.3
     accept_score: float = 0.95
     select: Literal["score", "mse"] = "score"
+    visibility: VisibilityConfig = field(default_factory=VisibilityConfig)
 
 
 @dataclass(frozen=True)
 class RecognitionConfig:
     """Everything ``posekit recognize`` does, in order. ``max_median_range`` (m): a scene whose
-    median point range is larger is refused as "probably millimetres" (mixed units)."""
+    median point range is larger is refused as "probably millimetres" (mixed units), the median
+    taken over an even sample of about ``units_check_points`` points. ``max_extent_factor``: a
+    cluster more than this × the largest model diameter across is not matched.
+    ``default_leaf`` (m): the scene's voxel leaf (verification, occlusion cells) when no
+    ``voxel_grid`` filter sets one (the training default)."""
 
     filters: tuple[FilterStep, ...] = field(default_factory=default_filters)
     normals: NormalConfig = field(default_factory=NormalConfig)
@@ -210,6 +247,9 @@ class RecognitionConfig:
     verification: VerificationConfig = field(default_factory=VerificationConfig)
     seed: int = 0
     max_median_range: float = 50.0
+    units_check_points: int = 20000
+    max_extent_factor: float = 1.5
+    default_leaf: float = 0.005
 
 
 @dataclass(frozen=True)
@@ -219,7 +259,11 @@ class TrainingConfig:
     :func:`~posekit.recognition.views.icosphere_viewpoints` (level 2 vertices, drop_nadir:
     the design's 161 views). ``distance_factor``: camera distance = factor × the model's
     bounding radius. ``voxel`` (m): view clouds are downsampled like the scene (use the same
-    leaf as the scene's voxel filter)."""
+    leaf as the scene's voxel filter). A rendered sample is visible within ``depth_tolerance``
+    × the model's pixel (at least ``min_depth_tolerance``, m) of the nearest surface; the CVFH
+    regions of a view grow within ``cvfh_tolerance_factor`` × ``voxel``; the fused model of a
+    mesh (or of a point model of more than ``fuse_thin_above`` points) is thinned to a voxel
+    grid of ``voxel / fused_voxel_divisor``."""
 
     kind: Literal["vertices", "faces"] = "faces"
     level: int = 1
@@ -236,3 +280,8 @@ class TrainingConfig:
     normals: NormalConfig = field(default_factory=NormalConfig)
     esf_samples: int = 20000
     seed: int = 0
+    depth_tolerance: float = 2.0
+    min_depth_tolerance: float = 0.002
+    cvfh_tolerance_factor: float = 3.0
+    fused_voxel_divisor: float = 2.5
+    fuse_thin_above: int = 50000

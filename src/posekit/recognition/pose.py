@@ -29,6 +29,7 @@ from scipy.spatial import cKDTree
 
 from posekit.recognition.crh import rotation_to_z, rotation_z
 from posekit.recognition.occlusion import OccluderDepth
+from posekit.recognition.pipeline_config import VisibilityConfig
 from posekit.recognition.views import CameraModel, render_points
 
 __all__ = ["Verification", "initial_pose", "transform", "verify", "verify_visible", "visible_model_points"]
@@ -50,10 +51,12 @@ def initial_pose(c_scene: np.ndarray, R_scene_axis: np.ndarray, c_view: np.ndarr
 
 
 def visible_model_points(model_points: np.ndarray, T_camera_object: np.ndarray,
-                         pixel: float = 0.002) -> np.ndarray:
+                         pixel: float = 0.002, config: VisibilityConfig | None = None) -> np.ndarray:
     """The fused model points (object frame) a camera at the origin would see at
     ``T_camera_object``, by the splat z-buffer of :func:`~posekit.recognition.views.render_points`
-    with pixels of about ``pixel`` metres at the object."""
+    with pixels of about ``pixel`` metres at the object (render settings ``config``, default
+    :class:`~posekit.recognition.pipeline_config.VisibilityConfig`)."""
+    cfg = config or VisibilityConfig()
     pc = transform(T_camera_object, model_points)
     c = pc.mean(axis=0)
     dist = float(np.linalg.norm(c))
@@ -62,10 +65,11 @@ def visible_model_points(model_points: np.ndarray, T_camera_object: np.ndarray,
         return model_points
     T_virtual = np.eye(4)
     T_virtual[:3, :3] = rotation_to_z(c)
-    width = int(np.clip(np.ceil(2.4 * radius / pixel), 16, 600))
-    fov = float(np.degrees(2 * np.arctan(1.2 * radius / (dist - radius))))
-    view = render_points(model_points, T_virtual @ T_camera_object, CameraModel(width, width, min(fov, 170.0)),
-                         depth_tolerance=2 * pixel)
+    width = int(np.clip(np.ceil(2 * cfg.margin * radius / pixel), cfg.min_width, cfg.max_width))
+    fov = float(np.degrees(2 * np.arctan(cfg.margin * radius / (dist - radius))))
+    view = render_points(model_points, T_virtual @ T_camera_object,
+                         CameraModel(width, width, min(fov, cfg.max_fov_deg)),
+                         depth_tolerance=cfg.depth_tolerance * pixel)
     return model_points[view.index]
 
 
@@ -114,7 +118,8 @@ def verify(model_points_camera: np.ndarray, scene_points: np.ndarray, inlier_dis
 def verify_visible(model_points_object: np.ndarray, T_camera_object: np.ndarray, cluster_points: np.ndarray,
                    inlier_distance: float, cluster_tree: cKDTree, model_tree_object: cKDTree, *,
                    pixel: float, occluders: OccluderDepth | None = None,
-                   occlusion_margin: float | None = None, unclustered_tree: cKDTree | None = None) -> Verification:
+                   occlusion_margin: float | None = None, unclustered_tree: cKDTree | None = None,
+                   visibility: VisibilityConfig | None = None) -> Verification:
     """Occlusion-aware verification (see the module notes).
 
     Parameters
@@ -139,8 +144,11 @@ def verify_visible(model_points_object: np.ndarray, T_camera_object: np.ndarray,
         something there, the segmentation cut it off — e.g. a handle 3.5 cm from the body of
         the LM-O can, split off by the missing pixels between them), so it is left out like a
         hidden point.
+    visibility
+        Settings of the visibility render (default
+        :class:`~posekit.recognition.pipeline_config.VisibilityConfig`).
     """
-    vis = visible_model_points(model_points_object, T_camera_object, pixel=pixel)
+    vis = visible_model_points(model_points_object, T_camera_object, pixel=pixel, config=visibility)
     pc = transform(T_camera_object, vis)
     if occluders is not None:
         hidden = occluders.occluded(pc, 2 * inlier_distance if occlusion_margin is None else occlusion_margin)

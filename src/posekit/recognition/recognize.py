@@ -32,6 +32,13 @@ Per cluster:
 5. the winner is polished point-to-plane: the full-resolution scene points around it onto
    the fused model.
 
+In the code: :func:`recognize` checks the scene's points, filters and segments them and builds
+what every cluster shares once (``_Scene``: descriptor index, :class:`~.icp_stages.HypothesisRefiner`,
+:class:`~.icp_stages.ModelPolisher`, the verification strategy); per cluster ``_recognize_cluster``
+runs normals → descriptors → candidates (``_sweep_search`` or ``_knn_search``, each giving typed
+:class:`~.candidates.Hypothesis` objects to ``_refine_and_verify``) → ``_fine_stage`` → a
+:class:`Detection`.
+
 A cluster can end without a detection; the reason is in :attr:`ClusterReport.reason`
 ("larger than any model", "no hypothesis passed verification", …) — never a silent guess.
 """
@@ -39,35 +46,45 @@ A cluster can end without a detection; the reason is in :attr:`ClusterReport.rea
 from __future__ import annotations
 
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, replace
+from functools import partial
+from typing import Any
 
 import numpy as np
 from scipy.spatial import cKDTree
 
-from posekit.config import load_config
-from posekit.errors import ConfigError, DataError, PosekitError
-from posekit.recognition.candidates import SweepHypotheses, all_view_distances, knn_hypotheses, view_sources
+from posekit.errors import DataError
+from posekit.recognition.candidates import (
+    ClusterQuery,
+    Hypothesis,
+    SweepHypotheses,
+    ViewCache,
+    all_view_distances,
+    knn_hypotheses,
+)
 from posekit.recognition.database import ViewDatabase, derived
-from posekit.recognition.describe import axis_rotation, describe
+from posekit.recognition.describe import ObjectDescription, axis_rotation, describe
 from posekit.recognition.filters import finite_rows, voxel_grid
+from posekit.recognition.icp_stages import HypothesisRefiner, ModelPolisher
 from posekit.recognition.matching import DescriptorIndex
 from posekit.recognition.normals import estimate_normals
 from posekit.recognition.occlusion import OccluderDepth
-from posekit.recognition.pipeline_config import RecognitionConfig
+from posekit.recognition.pipeline_config import RecognitionConfig, VerificationConfig, VisibilityConfig
 from posekit.recognition.pose import Verification, transform, verify, verify_visible
-from posekit.recognition.refine import refine_point_to_point
 from posekit.recognition.segment import Segmentation, apply_filters, segment_scene
-from posekit.registration import IcpConfig, build_target, icp_3d
+from posekit.registration import Target, build_target
 from posekit.util.progress import Progress, report
 
-__all__ = ["ClusterReport", "Detection", "RecognitionResult", "recognize"]
+__all__ = ["ClusterReport", "Detection", "RecognitionResult", "VerifiedHypothesis", "recognize"]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Detection:
     """One recognised object: ``T_camera_object`` (4, 4) maps object (model) coordinates into
-    the scene's camera frame (m)."""
+    the scene's camera frame (m); ``score``, ``mse`` (m²), ``inlier_fraction`` and
+    ``explained_fraction`` are its verification's; ``view`` the training view that seeded it
+    and ``descriptor_distance`` that view's distance to the cluster's descriptor."""
 
     object_name: str
     object_index: int
@@ -80,10 +97,18 @@ class Detection:
     view: int
     descriptor_distance: float
 
+    def to_dict(self) -> dict[str, Any]:
+        """The detection as ``detections.json`` writes it (JSON types, MSE as ``mse_m2``)."""
+        return {"object": self.object_name, "T_camera_object": self.T_camera_object.tolist(), "score": self.score,
+                "mse_m2": self.mse, "inlier_fraction": self.inlier_fraction,
+                "explained_fraction": self.explained_fraction, "cluster": self.cluster, "view": self.view,
+                "descriptor_distance": self.descriptor_distance}
 
-@dataclass(frozen=True)
+
+@dataclass(frozen=True, kw_only=True)
 class ClusterReport:
-    """What happened to one cluster: size, extent, the detection or why there is none."""
+    """What happened to one cluster: size, extent (m), the hypotheses scored, the detection or
+    why there is none."""
 
     index: int
     n_points: int
@@ -93,9 +118,18 @@ class ClusterReport:
     detected: bool
     reason: str
 
+    def to_dict(self) -> dict[str, Any]:
+        """The report as ``detections.json`` writes it (JSON types, units in the keys)."""
+        return {"index": self.index, "n_points": self.n_points, "centroid_m": self.centroid.tolist(),
+                "extent_m": self.extent, "n_hypotheses": self.n_hypotheses, "detected": self.detected,
+                "reason": self.reason}
 
-@dataclass(frozen=True)
+
+@dataclass(frozen=True, kw_only=True)
 class RecognitionResult:
+    """Detections (at most one per cluster), a report per cluster, the segmentation, wall time
+    per stage (s) and notes on the scene."""
+
     detections: list[Detection]
     clusters: list[ClusterReport]
     segmentation: Segmentation
@@ -103,73 +137,68 @@ class RecognitionResult:
     notes: list[str] = field(default_factory=list)
 
 
+@dataclass(frozen=True, kw_only=True)
+class VerifiedHypothesis:
+    """A hypothesis after refinement: its pose ``T_camera_object`` (4, 4) and verification."""
+
+    hypothesis: Hypothesis
+    T_camera_object: np.ndarray
+    verification: Verification
+
+
 class _Timer:
+    """Wall time per stage (s): :meth:`lap` adds the time since the last mark to a stage."""
+
     def __init__(self) -> None:
         self.t: dict[str, float] = {}
+        self._mark = time.perf_counter()
 
-    def add(self, name: str, t0: float) -> float:
+    def restart(self) -> None:
+        self._mark = time.perf_counter()
+
+    def lap(self, name: str) -> None:
         now = time.perf_counter()
-        self.t[name] = self.t.get(name, 0.0) + now - t0
-        return now
+        self.t[name] = self.t.get(name, 0.0) + now - self._mark
+        self._mark = now
 
 
-def _icp_config(max_distance: float, iterations: int, inlier: float, metric: str = "point_to_plane",
-                tol: float = 1e-7) -> IcpConfig:
-    return load_config(IcpConfig, {
-        "metric": metric,
-        "search": {"backend": "kdtree", "max_distance": max_distance},
-        "minimizer": {"kernel": "none"},
-        "preprocess": {"min_points": 6, "normal_neighbors": 10},
-        "convergence": {"max_iterations": iterations, "inlier_distance": inlier, "min_fitness": 0.0,
-                        "translation_tol": tol, "rotation_tol": tol},
-        "covariance": {"enabled": False},
-    })
+# --- verification strategies (``verification.occlusion_aware``) ---------------------------
+
+@dataclass(frozen=True, kw_only=True)
+class _VisibleModelVerifier:
+    """:func:`~.pose.verify_visible`: the fused model (voxelised ``model_points``) visible at
+    the pose, less what ``occluders`` hide and what lies on ``unclustered`` object points."""
+
+    model_points: list[np.ndarray]
+    model_trees: list[cKDTree]
+    inlier_distance: float
+    pixel: float
+    occluders: OccluderDepth | None
+    unclustered: cKDTree | None
+    min_visible: float
+    visibility: VisibilityConfig
+
+    def check(self, obj: int, T: np.ndarray, source: np.ndarray, cluster: ClusterQuery) -> Verification:
+        return verify_visible(self.model_points[obj], T, cluster.points, self.inlier_distance, cluster.tree,
+                              self.model_trees[obj], pixel=self.pixel, occluders=self.occluders,
+                              occlusion_margin=self.inlier_distance, unclustered_tree=self.unclustered,
+                              visibility=self.visibility)
 
 
-def _icp_stages(cfg: RecognitionConfig) -> list[IcpConfig]:
-    """The ICP configs of the coarse-to-fine stages: stage 0 (the probe) with the full reach,
-    every later stage rejecting pairs beyond its own reach on the same target."""
-    ic, inlier = cfg.icp, cfg.verification.inlier_distance
-    factors = ic.schedule or (1.0,)
-    if any(not f > 0 for f in factors):
-        raise ConfigError(f"icp.schedule factors must be > 0, got {factors}")
-    reach = ic.max_distance * max(factors)
-    n_later = max(len(factors) - 1, 1)
-    out = []
-    for i, f in enumerate(factors):
-        iters = ic.probe_iterations if i == 0 else max(ic.iterations // n_later, 1)
-        c = _icp_config(reach, iters, inlier, ic.probe_metric if i == 0 else ic.metric, tol=ic.tolerance)
-        if f * ic.max_distance < reach:
-            c = replace(c, rejection=replace(c.rejection, kind="fixed", max_distance=f * ic.max_distance))
-        out.append(c)
-    return out
+@dataclass(frozen=True, kw_only=True)
+class _ViewVerifier:
+    """:func:`~.pose.verify`: the matched view's ``source`` points as they are."""
+
+    model_trees: list[cKDTree]
+    inlier_distance: float
+    min_visible: float = 0.0
+
+    def check(self, obj: int, T: np.ndarray, source: np.ndarray, cluster: ClusterQuery) -> Verification:
+        return verify(transform(T, source), cluster.points, self.inlier_distance, cluster.tree,
+                      self.model_trees[obj], T)
 
 
-def _refine(src: np.ndarray, target, T0: np.ndarray, stages: list[IcpConfig], tree: cKDTree,
-            cfg: RecognitionConfig) -> np.ndarray | None:
-    """Coarse-to-fine ICP of one hypothesis; ``None`` when the probe stage leaves fewer than
-    half the required inliers within 2 × the inlier distance (early rejection)."""
-    ic, vc = cfg.icp, cfg.verification
-    factors = ic.schedule or (1.0,)
-    n_later = max(len(factors) - 1, 1)
-    T = T0
-    for i, f in enumerate(factors):
-        iters = ic.probe_iterations if i == 0 else max(ic.iterations // n_later, 1)
-        if ic.metric == "point_to_point" and (i > 0 or ic.probe_metric == "point_to_point"):
-            r = refine_point_to_point(src, tree, T, [(f * ic.max_distance, iters)], tolerance=ic.tolerance)
-            if not r.ok:
-                return None if i == 0 else T
-            T = r.T_target_source
-        else:
-            try:
-                T = icp_3d(src, target, T, stages[i]).T_target_source
-            except PosekitError:
-                return None if i == 0 else T
-        if i == 0:
-            d1, _ = tree.query(transform(T, src), k=1, distance_upper_bound=2 * vc.inlier_distance)
-            if np.isfinite(d1).mean() < 0.5 * vc.min_inlier_fraction:
-                return None
-    return T
+_Verifier = _VisibleModelVerifier | _ViewVerifier
 
 
 def _better(a: Verification, b: Verification, select: str) -> bool:
@@ -177,6 +206,8 @@ def _better(a: Verification, b: Verification, select: str) -> bool:
         return a.mse < b.mse
     return (a.score, -a.mse) > (b.score, -b.mse)
 
+
+# --- the scene: what every cluster shares ------------------------------------------------
 
 def _model_structures(db: ViewDatabase, leaf: float) -> tuple[list, list, list]:
     """Per object: the fused model points, their k-d tree and the model voxelised to ``leaf``
@@ -189,25 +220,278 @@ def _model_structures(db: ViewDatabase, leaf: float) -> tuple[list, list, list]:
     return derived(db, "model_structures", (float(leaf),), build)
 
 
-def _polish_targets(db: ViewDatabase, config: IcpConfig) -> list:
-    """Per object, the fused model as a registration target (object frame, with normals) for
-    the point-to-plane polish, built once per database and settings (:func:`~.database.derived`):
-    the scene is registered to the model, so no normals are estimated per cluster."""
-    return derived(db, "polish_targets", (config.search.max_distance, config.preprocess.normal_neighbors),
-                   lambda: [build_target(db.model_cloud(j)[0], "kdtree", dim=3, config=config)
-                            for j in range(len(db.objects))])
-
-
 def _scene_leaf(cfg: RecognitionConfig) -> float:
-    """The scene's voxel leaf (m): the last voxel filter's, else the training default 5 mm."""
+    """The scene's voxel leaf (m): the last voxel filter's, else ``default_leaf``."""
     leaves = [f.leaf for f in cfg.filters if f.kind == "voxel_grid"]
-    return float(leaves[-1]) if leaves else 0.005
+    return float(leaves[-1]) if leaves else cfg.default_leaf
+
+
+def _fine_pool(raw: np.ndarray, seg: Segmentation, cfg: RecognitionConfig) -> np.ndarray:
+    """The full-resolution points off the plane: the fine stage's targets and the occluders."""
+    if seg.plane is not None and seg.plane:
+        sc = cfg.segmentation
+        return np.compress(seg.plane.distances(raw) > max(sc.plane_threshold, sc.plane_margin), raw, axis=0)
+    return raw
+
+
+def _occluders(raw: np.ndarray, seg: Segmentation, fine_pool: np.ndarray, leaf: float) -> OccluderDepth | None:
+    """The depth of the off-plane scene points, in cells of about ``leaf`` at the objects."""
+    if not len(seg.object_points):
+        return None
+    z_med = float(np.median(seg.object_points[:, 2]))
+    cell = leaf / max(z_med, 1e-3)  # guard: objects at the sensor
+    return OccluderDepth(fine_pool, cell=cell, field_of_view=OccluderDepth.field_of_view_of(raw, inset=cell))
+
+
+def _unclustered_tree(seg: Segmentation) -> cKDTree | None:
+    """A k-d tree of the object points no cluster kept (``None`` when every one is kept)."""
+    if seg.clusters and len(seg.object_points):
+        in_cluster = np.zeros(len(seg.object_points), dtype=bool)
+        in_cluster[np.concatenate(seg.clusters)] = True
+        if not in_cluster.all():
+            return cKDTree(seg.object_points[~in_cluster])
+    return None
+
+
+def _verifier(raw: np.ndarray, seg: Segmentation, fine_pool: np.ndarray, leaf: float, models: tuple[list, list],
+              vc: VerificationConfig) -> _Verifier:
+    """The verification strategy of ``vc`` (``models``: the model trees and voxelised models)."""
+    model_trees, model_vox = models
+    if not vc.occlusion_aware:
+        return _ViewVerifier(model_trees=model_trees, inlier_distance=vc.inlier_distance)
+    return _VisibleModelVerifier(model_points=model_vox, model_trees=model_trees, inlier_distance=vc.inlier_distance,
+                                 pixel=leaf, occluders=_occluders(raw, seg, fine_pool, leaf),
+                                 unclustered=_unclustered_tree(seg), min_visible=vc.min_visible_fraction,
+                                 visibility=vc.visibility)
+
+
+@dataclass(frozen=True, kw_only=True)
+class _Scene:
+    """Everything the clusters of one scene share: the database and settings, the descriptor
+    index, the view CRHs of the roll axis, the stages (refiner, polisher, verifier, the
+    candidate search), the voxelised fused models and the fine stage's point pool."""
+
+    db: ViewDatabase
+    cfg: RecognitionConfig
+    index: DescriptorIndex
+    crh_db: np.ndarray
+    max_diameter: float
+    refiner: HypothesisRefiner
+    polisher: ModelPolisher
+    verifier: _Verifier
+    search: Callable[[_Scene, _ClusterWork, _Timer], tuple[VerifiedHypothesis | None, int]]
+    model_points: list[np.ndarray]
+    fine_pool: np.ndarray
+    views: ViewCache
+
+    @classmethod
+    def build(cls, raw: np.ndarray, seg: Segmentation, db: ViewDatabase, cfg: RecognitionConfig) -> _Scene:
+        mcfg = cfg.matching
+        index = DescriptorIndex(db.descriptors(mcfg.descriptor), mcfg.metric, mcfg.backend)
+        crh_db = db.crh_view_ray if cfg.pose.roll_axis == "view_ray" else db.crh_mean_normal
+        max_diameter = max(o["diameter_m"] for o in db.objects)
+        refiner = HypothesisRefiner.from_config(cfg)
+        leaf = _scene_leaf(cfg)
+        _, model_trees, model_vox = _model_structures(db, leaf)
+        polisher = ModelPolisher.from_config(db, cfg)
+        fine_pool = _fine_pool(raw, seg, cfg)
+        return cls(db=db, cfg=cfg, index=index, crh_db=crh_db, max_diameter=max_diameter, refiner=refiner,
+                   polisher=polisher, verifier=_verifier(raw, seg, fine_pool, leaf, (model_trees, model_vox),
+                                                         cfg.verification),
+                   search=_sweep_search if mcfg.sweep_objects > 0 else _knn_search, model_points=model_vox,
+                   fine_pool=fine_pool, views=ViewCache(db, cfg))
+
+
+# --- one cluster: describe -> candidates -> ICP -> verification -> fine stage -------------
+
+@dataclass(frozen=True, kw_only=True)
+class _ClusterWork:
+    """A described cluster: what the candidates need (``query``) and its registration target."""
+
+    query: ClusterQuery
+    target: Target
 
 
 def _normals(points: np.ndarray, cfg: RecognitionConfig) -> tuple[np.ndarray, np.ndarray]:
     if cfg.normals.radius is not None:
         return estimate_normals(points, radius=cfg.normals.radius)
     return estimate_normals(points, k=cfg.normals.k)
+
+
+def _cluster_work(scene: _Scene, cpts: np.ndarray, centroid: np.ndarray, desc: ObjectDescription) -> _ClusterWork:
+    """The cluster's roll axis, its CRH about it and its registration target (probe stage)."""
+    roll_axis = scene.cfg.pose.roll_axis
+    target = build_target(cpts, "kdtree", dim=3, config=scene.refiner.stages[0])
+    query = ClusterQuery(points=cpts, tree=target.tree, centroid=centroid, description=desc,
+                         roll_histogram=desc.crh_view_ray if roll_axis == "view_ray" else desc.crh_mean_normal,
+                         R_axis=axis_rotation(desc.centroid, desc.mean_normal, roll_axis))
+    return _ClusterWork(query=query, target=target)
+
+
+def _polish_on_cluster(scene: _Scene, work: _ClusterWork, obj: int, source: np.ndarray, T: np.ndarray,
+                       ver: Verification, tm: _Timer) -> tuple[np.ndarray, Verification]:
+    """A close but unaccepted fit (a partial cluster pulls the view's points astray): the
+    cluster's own points onto the fused model, point-to-plane; the better of the two."""
+    T_p = scene.polisher.polish(work.query.points, obj, T)
+    tm.lap("icp")
+    if T_p is not None:
+        ver_p = scene.verifier.check(obj, T_p, source, work.query)
+        tm.lap("verification")
+        if ver_p.score > ver.score:
+            return T_p, ver_p
+    return T, ver
+
+
+def _refine_one(scene: _Scene, work: _ClusterWork, h: Hypothesis, tm: _Timer) -> VerifiedHypothesis | None:
+    """ICP and verification of one hypothesis; ``None`` when rejected after the probe stage."""
+    icp, vc = scene.cfg.icp, scene.cfg.verification
+    source = scene.views.get(h.view).source
+    T = h.T_camera_object
+    if icp.enabled:
+        refined = scene.refiner.refine(source, work.target, work.query.tree, T)
+        tm.lap("icp")
+        if refined is None:
+            return None
+        T = refined
+    ver = scene.verifier.check(h.object_index, T, source, work.query)
+    tm.lap("verification")
+    if icp.enabled and icp.polish_min_score <= ver.score < vc.accept_score:
+        T, ver = _polish_on_cluster(scene, work, h.object_index, source, T, ver, tm)
+    return VerifiedHypothesis(hypothesis=h, T_camera_object=T, verification=ver)
+
+
+def _refine_and_verify(scene: _Scene, work: _ClusterWork, hyps: Iterable[Hypothesis],
+                       tm: _Timer) -> VerifiedHypothesis | None:
+    """Refine ``hyps`` in order; the best that passes verification (``None`` if none does),
+    stopping at the first that reaches ``verification.accept_score``."""
+    vc = scene.cfg.verification
+    best = None
+    for h in hyps:  # a lazy sweep computes an object's hypotheses here
+        tm.lap("hypotheses")
+        cand = _refine_one(scene, work, h, tm)
+        if cand is None:
+            continue
+        ver = cand.verification
+        if vc.enabled and not ver.passes(vc.min_inlier_fraction, vc.min_explained_fraction, scene.verifier.min_visible):
+            continue
+        if best is None or _better(ver, best.verification, vc.select):
+            best = cand
+        if ver.score >= vc.accept_score:  # good enough: leave the other hypotheses
+            break
+    return best
+
+
+def _sweep_search(scene: _Scene, work: _ClusterWork, tm: _Timer) -> tuple[VerifiedHypothesis | None, int]:
+    """The view sweep of the descriptor's first objects, then of the others when no fit
+    reaches ``matching.sweep_fallback_score``; the best fit and the hypotheses scored."""
+    db, cfg = scene.db, scene.cfg
+    mcfg, n_obj = cfg.matching, len(db.objects)
+    all_d = all_view_distances(work.query.description, mcfg, db)
+    tm.lap("matching")
+    first = SweepHypotheses(work.query, all_d, db, cfg, (0, mcfg.sweep_objects))
+    tm.lap("hypotheses")
+    best = _refine_and_verify(scene, work, first, tm)
+    n_hyp = first.n_scored
+    if mcfg.sweep_objects < n_obj and (best is None or best.verification.score < mcfg.sweep_fallback_score):
+        # no convincing fit among the descriptor's first objects: sweep the others too
+        more = SweepHypotheses(work.query, all_d, db, cfg, (mcfg.sweep_objects, n_obj))
+        other = _refine_and_verify(scene, work, more, tm)
+        n_hyp += more.n_scored
+        if other is not None and (best is None or _better(other.verification, best.verification,
+                                                          cfg.verification.select)):
+            best = other
+    return best, n_hyp
+
+
+def _knn_search(scene: _Scene, work: _ClusterWork, tm: _Timer) -> tuple[VerifiedHypothesis | None, int]:
+    """The design's k nearest views (``matching.sweep_objects: 0``); the best fit and the
+    hypotheses scored."""
+    hyps, n_hyp = knn_hypotheses(work.query, scene.index, scene.db, scene.cfg, scene.views, scene.crh_db)
+    tm.lap("matching")
+    tm.lap("hypotheses")
+    return _refine_and_verify(scene, work, hyps, tm), n_hyp
+
+
+def _fine_stage(scene: _Scene, work: _ClusterWork, best: VerifiedHypothesis, tm: _Timer) -> VerifiedHypothesis:
+    """The winner polished point-to-plane: the full-resolution scene points around the cluster
+    and the posed model, registered to the fused model (object frame; its k-d tree and normals
+    are per database); kept unless its inlier fraction drops by more than
+    ``icp.fine_max_inlier_drop``."""
+    icp = scene.cfg.icp
+    if not (icp.enabled and icp.fine_iterations > 0):
+        return best
+    tm.restart()
+    obj, T = best.hypothesis.object_index, best.T_camera_object
+    both = np.vstack([work.query.points, transform(T, scene.model_points[obj])])
+    margin = icp.fine_crop_factor * icp.fine_max_distance
+    lo, hi = both.min(axis=0) - margin, both.max(axis=0) + margin
+    inside = np.ones(len(scene.fine_pool), dtype=bool)
+    for a in range(3):
+        inside &= (scene.fine_pool[:, a] >= lo[a]) & (scene.fine_pool[:, a] <= hi[a])
+    T_f = scene.polisher.polish(np.compress(inside, scene.fine_pool, axis=0), obj, T)
+    if T_f is not None:
+        ver_f = scene.verifier.check(obj, T_f, scene.views.get(best.hypothesis.view).source, work.query)
+        if ver_f.inlier_fraction >= best.verification.inlier_fraction - icp.fine_max_inlier_drop:
+            best = replace(best, T_camera_object=T_f, verification=ver_f)
+    tm.lap("fine_icp")
+    return best
+
+
+def _detection(scene: _Scene, ci: int, best: VerifiedHypothesis) -> Detection:
+    h, ver = best.hypothesis, best.verification
+    return Detection(object_name=scene.db.objects[h.object_index]["name"], object_index=h.object_index, cluster=ci,
+                     T_camera_object=best.T_camera_object, score=ver.score, mse=ver.mse,
+                     inlier_fraction=ver.inlier_fraction, explained_fraction=ver.explained_fraction, view=h.view,
+                     descriptor_distance=h.descriptor_distance)
+
+
+def _recognize_cluster(scene: _Scene, ci: int, cpts: np.ndarray, tm: _Timer) -> tuple[Detection | None, ClusterReport]:
+    """Cluster ``ci`` (points ``cpts``): its detection (or ``None``) and its report."""
+    cfg = scene.cfg
+    c = cpts.mean(axis=0)
+    extent = float(np.linalg.norm(cpts.max(axis=0) - cpts.min(axis=0)))
+    cluster_report = partial(ClusterReport, index=ci, n_points=len(cpts), centroid=c, extent=extent)
+    if extent > cfg.max_extent_factor * scene.max_diameter:
+        return None, cluster_report(n_hypotheses=0, detected=False,
+                                    reason=f"cluster extent {extent:.3f} m is larger than any model (largest "
+                                           f"diameter {scene.max_diameter:.3f} m)")
+    tm.restart()
+    cn, ccurv = _normals(cpts, cfg)
+    tm.lap("normals")
+    mcfg = cfg.matching
+    try:
+        desc = describe(cpts, cn, esf_samples=mcfg.esf_samples, rng=np.random.default_rng([cfg.seed, ci]),
+                        which=(mcfg.descriptor,), curvature=ccurv, cvfh_tolerance=mcfg.cvfh_tolerance)
+    except DataError as exc:
+        return None, cluster_report(n_hypotheses=0, detected=False, reason=f"no descriptor: {exc}")
+    tm.lap("descriptors")
+    work = _cluster_work(scene, cpts, c, desc)
+    best, n_hyp = scene.search(scene, work, tm)
+    if best is None:
+        vc = cfg.verification
+        return None, cluster_report(n_hypotheses=n_hyp, detected=False,
+                                    reason=f"no hypothesis of {n_hyp} passed verification (inlier >= "
+                                           f"{vc.min_inlier_fraction}, explained >= {vc.min_explained_fraction})")
+    best = _fine_stage(scene, work, best, tm)
+    return _detection(scene, ci, best), cluster_report(n_hypotheses=n_hyp, detected=True, reason="detected")
+
+
+# --- the scene's points and the orchestrator ------------------------------------------------
+
+def _scene_points(scene_points: np.ndarray, cfg: RecognitionConfig) -> np.ndarray:
+    """The finite ``(N, 3)`` scene points (m), refused when they look like millimetres (the
+    median range of an even sample of about ``units_check_points`` points)."""
+    raw = np.asarray(scene_points, dtype=np.float64)
+    if raw.ndim != 2 or raw.shape[1] != 3:
+        raise DataError(f"scene points must have shape (N, 3), got {raw.shape}")
+    raw = np.compress(finite_rows(raw), raw, axis=0)
+    if len(raw) == 0:
+        raise DataError("scene has no finite points")
+    median_range = float(np.median(np.linalg.norm(raw[:: max(1, len(raw) // cfg.units_check_points)], axis=1)))
+    if median_range > cfg.max_median_range:
+        raise DataError(f"scene points have a median range of {median_range:.1f} m (> {cfg.max_median_range} m): "
+                        "the scene looks like millimetres; convert it to metres (×0.001)")
+    return raw
 
 
 def recognize(scene_points: np.ndarray, db: ViewDatabase, config: RecognitionConfig | None = None,
@@ -222,6 +506,8 @@ def recognize(scene_points: np.ndarray, db: ViewDatabase, config: RecognitionCon
         The trained view database.
     config
         Pipeline settings (default :class:`RecognitionConfig`).
+    progress
+        Told the clusters done so far.
 
     Returns
     -------
@@ -229,189 +515,23 @@ def recognize(scene_points: np.ndarray, db: ViewDatabase, config: RecognitionCon
         Detections (at most one per cluster), a report per cluster, timings per stage (s).
     """
     cfg = config or RecognitionConfig()
-    raw = np.asarray(scene_points, dtype=np.float64)
-    if raw.ndim != 2 or raw.shape[1] != 3:
-        raise DataError(f"scene points must have shape (N, 3), got {raw.shape}")
-    raw = np.compress(finite_rows(raw), raw, axis=0)
-    if len(raw) == 0:
-        raise DataError("scene has no finite points")
-    # the units check: the median range of an even sample of about 20 000 points
-    median_range = float(np.median(np.linalg.norm(raw[:: max(1, len(raw) // 20000)], axis=1)))
-    if median_range > cfg.max_median_range:
-        raise DataError(f"scene points have a median range of {median_range:.1f} m (> {cfg.max_median_range} m): "
-                        "the scene looks like millimetres; convert it to metres (×0.001)")
+    raw = _scene_points(scene_points, cfg)
     rng = np.random.default_rng(cfg.seed)
     tm = _Timer()
-    t = time.perf_counter()
     pts = apply_filters(raw, cfg.filters)
-    t = tm.add("filters", t)
+    tm.lap("filters")
     seg = segment_scene(pts, cfg.segmentation, rng)
-    t = tm.add("segmentation", t)
-    mcfg = cfg.matching
-    index = DescriptorIndex(db.descriptors(mcfg.descriptor), mcfg.metric, mcfg.backend)
-    crh_db = db.crh_view_ray if cfg.pose.roll_axis == "view_ray" else db.crh_mean_normal
-    max_diam = max(o["diameter_m"] for o in db.objects)
-    vc = cfg.verification
-    stages = _icp_stages(cfg)
+    tm.lap("segmentation")
+    scene = _Scene.build(raw, seg, db, cfg)
     detections, reports = [], []
-    leaf = _scene_leaf(cfg)
-    _, model_trees, model_vox = _model_structures(db, leaf)
-    polish_cfg = _icp_config(cfg.icp.fine_max_distance, cfg.icp.fine_iterations, vc.inlier_distance,
-                             tol=cfg.icp.tolerance)
-    polish_targets = _polish_targets(db, polish_cfg)
-    # the full-resolution points off the plane: the fine stage's targets and the occluders
-    fine_pool = raw
-    if seg.plane is not None and seg.plane:
-        fine_pool = np.compress(seg.plane.distances(raw) > max(cfg.segmentation.plane_threshold,
-                                                                cfg.segmentation.plane_margin), raw, axis=0)
-    occluders = None
-    if vc.occlusion_aware and len(seg.object_points):
-        z_med = float(np.median(seg.object_points[:, 2]))
-        cell = leaf / max(z_med, 1e-3)
-        occluders = OccluderDepth(fine_pool, cell=cell,
-                                  field_of_view=OccluderDepth.field_of_view_of(raw, inset=cell))
-    unclustered = None  # object points no cluster kept (verification leaves model points on them out)
-    if seg.clusters and len(seg.object_points):
-        in_cluster = np.zeros(len(seg.object_points), dtype=bool)
-        in_cluster[np.concatenate(seg.clusters)] = True
-        if not in_cluster.all():
-            unclustered = cKDTree(seg.object_points[~in_cluster])
-    view_cache: dict[int, tuple] = {}
     for ci, idx in enumerate(seg.clusters):
         report(progress, ci, len(seg.clusters))
-        cpts = seg.object_points[idx]
-        c = cpts.mean(axis=0)
-        extent = float(np.linalg.norm(cpts.max(axis=0) - cpts.min(axis=0)))
-
-        def done(n_hyp: int, ok: bool, why: str, ci=ci, cpts=cpts, c=c, extent=extent) -> None:
-            reports.append(ClusterReport(ci, len(cpts), c, extent, n_hyp, ok, why))
-
-        if extent > 1.5 * max_diam:
-            done(0, False, f"cluster extent {extent:.3f} m is larger than any model (largest diameter "
-                           f"{max_diam:.3f} m)")
-            continue
-        t = time.perf_counter()
-        cn, ccurv = _normals(cpts, cfg)
-        t = tm.add("normals", t)
-        try:
-            desc = describe(cpts, cn, esf_samples=mcfg.esf_samples, rng=np.random.default_rng([cfg.seed, ci]),
-                            which=(mcfg.descriptor,), curvature=ccurv, cvfh_tolerance=mcfg.cvfh_tolerance)
-        except DataError as exc:
-            done(0, False, f"no descriptor: {exc}")
-            continue
-        t = tm.add("descriptors", t)
-        R_s = axis_rotation(desc.centroid, desc.mean_normal, cfg.pose.roll_axis)
-        h_s = desc.crh_view_ray if cfg.pose.roll_axis == "view_ray" else desc.crh_mean_normal
-        target = build_target(cpts, "kdtree", dim=3, config=stages[0])
-        tree = target.tree
-        sweep = mcfg.sweep_objects > 0
-        if sweep:
-            all_d = all_view_distances(desc, mcfg, db)
-            t = tm.add("matching", t)
-            to_refine = SweepHypotheses(desc, cpts, tree, all_d, db, cfg, h_s, R_s, (0, mcfg.sweep_objects))
-        else:
-            to_refine, n_hyp = knn_hypotheses(index, desc, mcfg, db, cfg, cpts, tree, view_cache, crh_db,
-                                               h_s, R_s, c)
-            t = tm.add("matching", t)
-
-        def check(obj: int, T: np.ndarray, src: np.ndarray, occluders=occluders, cpts=cpts, tree=tree
-                  ) -> Verification:
-            if vc.occlusion_aware:
-                return verify_visible(model_vox[obj], T, cpts, vc.inlier_distance, tree, model_trees[obj],
-                                      pixel=leaf, occluders=occluders, occlusion_margin=vc.inlier_distance,
-                                      unclustered_tree=unclustered)
-            return verify(transform(T, src), cpts, vc.inlier_distance, tree, model_trees[obj], T)
-
-        def _polish(points: np.ndarray, obj: int, T: np.ndarray) -> np.ndarray | None:
-            """Point-to-plane :func:`~posekit.registration.icp_3d` of scene ``points`` (camera
-            frame) onto the fused model of ``obj`` (object frame, its target built once per
-            database) from ``T`` (within ``icp.fine_max_distance``); ``None`` if it failed."""
-            if len(points) > cfg.icp.fine_max_points:
-                points = points[:: int(np.ceil(len(points) / cfg.icp.fine_max_points))]
-            if len(points) < 10:
-                return None
-            try:
-                r = icp_3d(points, polish_targets[obj], np.linalg.inv(T), polish_cfg)
-            except PosekitError:
-                return None
-            return np.linalg.inv(r.T_target_source) if r.n_pairs >= polish_cfg.preprocess.min_points else None
-
-        def refine_and_verify(hyps: Iterable, t: float, target=target, tree=tree, check=check, cpts=cpts,
-                              _polish=_polish) -> tuple:
-            """Refine ``hyps`` ``(object, view, distance, T0)`` in order; the best that passes
-            verification (or ``None``) and the timer mark."""
-            best = None
-            for obj, v, dist, T0 in hyps:  # a lazy sweep computes an object's hypotheses here
-                t = tm.add("hypotheses", t)
-                if v not in view_cache:
-                    view_cache[v] = view_sources(db, v, cfg)
-                src = view_cache[v][0]
-                T = T0
-                if cfg.icp.enabled:
-                    T = _refine(src, target, T0, stages, tree, cfg)
-                    t = tm.add("icp", t)
-                    if T is None:  # rejected after the probe stage
-                        continue
-                ver = check(obj, T, src)
-                t = tm.add("verification", t)
-                if cfg.icp.enabled and cfg.icp.polish_min_score <= ver.score < vc.accept_score:
-                    # close but not there (a partial cluster pulls the view's points astray):
-                    # the cluster's own points onto the fused model, point-to-plane
-                    T_p = _polish(cpts, obj, T)
-                    t = tm.add("icp", t)
-                    if T_p is not None:
-                        ver_p = check(obj, T_p, src)
-                        t = tm.add("verification", t)
-                        if ver_p.score > ver.score:
-                            T, ver = T_p, ver_p
-                if vc.enabled and not ver.passes(vc.min_inlier_fraction, vc.min_explained_fraction,
-                                                 vc.min_visible_fraction if vc.occlusion_aware else 0.0):
-                    continue
-                if best is None or _better(ver, best[4], vc.select):
-                    best = (ver.mse, obj, v, T, ver, dist)
-                if ver.score >= vc.accept_score:  # good enough: leave the other hypotheses
-                    break
-            return best, t
-
-        t = tm.add("hypotheses", t)
-        best, t = refine_and_verify(to_refine, t)
-        if sweep:
-            n_hyp = to_refine.n_scored
-        if (sweep and mcfg.sweep_objects < len(db.objects)
-                and (best is None or best[4].score < mcfg.sweep_fallback_score)):
-            # no convincing fit among the descriptor's first objects: sweep the others too
-            more = SweepHypotheses(desc, cpts, tree, all_d, db, cfg, h_s, R_s, (mcfg.sweep_objects, len(db.objects)))
-            other, t = refine_and_verify(more, t)
-            n_hyp += more.n_scored
-            if other is not None and (best is None or _better(other[4], best[4], vc.select)):
-                best = other
-        if best is None:
-            done(n_hyp, False, f"no hypothesis of {n_hyp} passed verification "
-                               f"(inlier >= {vc.min_inlier_fraction}, explained >= {vc.min_explained_fraction})")
-            continue
-        _, obj, v, T, ver, dist = best
-        if cfg.icp.enabled and cfg.icp.fine_iterations > 0:
-            t = time.perf_counter()
-            # the full-resolution scene points around the cluster and the posed model, registered
-            # to the fused model (object frame; its k-d tree and normals are per database)
-            both = np.vstack([cpts, transform(T, model_vox[obj])])
-            lo = both.min(axis=0) - 2 * cfg.icp.fine_max_distance
-            hi = both.max(axis=0) + 2 * cfg.icp.fine_max_distance
-            inside = np.ones(len(fine_pool), dtype=bool)
-            for a in range(3):
-                inside &= (fine_pool[:, a] >= lo[a]) & (fine_pool[:, a] <= hi[a])
-            crop = np.compress(inside, fine_pool, axis=0)
-            T_f = _polish(crop, obj, T)
-            if T_f is not None:
-                ver_f = check(obj, T_f, view_cache[v][0])
-                if ver_f.inlier_fraction >= ver.inlier_fraction - 0.05:
-                    T, ver = T_f, ver_f
-            t = tm.add("fine_icp", t)
-        detections.append(Detection(db.objects[obj]["name"], obj, ci, T, ver.score, ver.mse, ver.inlier_fraction,
-                                    ver.explained_fraction, v, dist))
-        done(n_hyp, True, "detected")
+        det, rep = _recognize_cluster(scene, ci, seg.object_points[idx], tm)
+        if det is not None:
+            detections.append(det)
+        reports.append(rep)
     report(progress, len(seg.clusters), len(seg.clusters))
     notes = list(seg.notes)
     if not seg.clusters:
         notes.append("no clusters in the scene (empty result)")
-    return RecognitionResult(detections, reports, seg, tm.t, notes)
+    return RecognitionResult(detections=detections, clusters=reports, segmentation=seg, timings=tm.t, notes=notes)

@@ -149,7 +149,8 @@ def render_view_batch(surface: ModelSurface, config: TrainingConfig, view_ids: l
     out = ViewRows([], [], [], [], [], np.zeros(0, dtype=np.int64))
     for n, i in enumerate(view_ids):
         T = camera_pose_looking_at(dirs[i], surface.distance, surface.centre)
-        view = render_points(surface.points, T, cam, depth_tolerance=max(2 * surface.pixel, 0.002))
+        view = render_points(surface.points, T, cam,
+                             depth_tolerance=max(cfg.depth_tolerance * surface.pixel, cfg.min_depth_tolerance))
         seen[view.index] = True
         pts, _ = voxel_grid(view.points_view, cfg.voxel)
         report(progress, progress_offset + n + 1, progress_total)
@@ -158,7 +159,8 @@ def render_view_batch(surface: ModelSurface, config: TrainingConfig, view_ids: l
         nrm, curv = estimate_normals(pts, k=cfg.normals.k) if cfg.normals.radius is None else \
             estimate_normals(pts, radius=cfg.normals.radius)
         desc = describe(pts, nrm, esf_samples=cfg.esf_samples, rng=np.random.default_rng([cfg.seed, j, i]),
-                        which=("vfh", "esf", "cvfh"), curvature=curv, cvfh_tolerance=3 * cfg.voxel)
+                        which=("vfh", "esf", "cvfh"), curvature=curv,
+                        cvfh_tolerance=cfg.cvfh_tolerance_factor * cfg.voxel)
         out.view_ids.append(int(i))
         out.T_view_model.append(T)
         out.points.append(pts)
@@ -177,8 +179,8 @@ def fuse_model(model: ModelSource, surface: ModelSurface, seen: np.ndarray, n_vi
         raise DataError(f"model {model.name}: no view had {cfg.min_view_points} points after the "
                         f"{cfg.voxel} m voxel grid (model too small or units wrong?)")
     fused = surface.points[np.asarray(seen, dtype=np.int64)]
-    if isinstance(model.geometry, TriangleMesh) or len(fused) > 50000:
-        fused, _ = voxel_grid(fused, cfg.voxel / 2.5)
+    if isinstance(model.geometry, TriangleMesh) or len(fused) > cfg.fuse_thin_above:
+        fused, _ = voxel_grid(fused, cfg.voxel / cfg.fused_voxel_divisor)
     fn, _ = estimate_normals(fused, k=cfg.normals.k, viewpoint=surface.centre)
     fn = -fn  # oriented outwards (away from the centre) for visibility culling
     ext = surface.hi - surface.lo

@@ -11,7 +11,8 @@ Public API::
 
 Modules: :mod:`.preprocess` (step 1), :mod:`.search_boxing` / :mod:`.search_kdtree` /
 :mod:`.search_brute` (step 2), :mod:`.weighting` (3), :mod:`.rejection` (4),
-:mod:`.residuals` (5), :mod:`.minimize` (6), :mod:`.icp` (7, the loop), :mod:`.covariance`
+:mod:`.residuals` (5), :mod:`.minimize` (6), :mod:`.metric_steps` (5–6 per metric, the
+strategies of the loop), :mod:`.icp` (7, the loop), :mod:`.covariance`
 (Censi 2007), :mod:`.config` (settings), :mod:`.result`; :mod:`.compiled` the optional
 numba engine (extra ``fast``, ``IcpConfig.engine``) with its kernels in
 :mod:`.compiled_search` and :mod:`.compiled_kernels`.

@@ -26,11 +26,11 @@ from __future__ import annotations
 import logging
 import math
 from types import ModuleType
-from typing import Any
+from typing import Any, Literal, overload
 
 import numpy as np
 
-from posekit.errors import DependencyError
+from posekit.errors import ArgumentError, DependencyError
 from posekit.util.optional import require
 
 __all__ = ["available", "boxing_query", "boxing_query_2d", "finish_line_2d", "gicp_normal_equations", "icp_loop_2d", "kernels",
@@ -39,6 +39,14 @@ __all__ = ["available", "boxing_query", "boxing_query_2d", "finish_line_2d", "gi
 log = logging.getLogger(__name__)
 
 _state: dict[str, Any] = {"tried": False, "module": None, "error": None}
+
+
+@overload
+def kernels(required: Literal[True]) -> ModuleType: ...
+
+
+@overload
+def kernels(required: bool = False) -> ModuleType | None: ...
 
 
 def kernels(required: bool = False) -> ModuleType | None:
@@ -153,7 +161,7 @@ def pca_normals(points: np.ndarray, neighbor_index: np.ndarray, keep_all: bool =
     pts = np.ascontiguousarray(points, dtype=np.float64)
     if points.shape[1] == 2:
         if keep_all:
-            raise ValueError("keep_all is implemented for 3D normals only")
+            raise ArgumentError("keep_all is implemented for 3D normals only")
         kern.pca_normals_2d(pts, idx, normals, ok)
     else:
         kern.pca_normals_3d(pts, idx, normals, ok, keep_all)

@@ -6,7 +6,10 @@ engines give the same answers (to rounding; ``tests/test_registration_compiled.p
 
 * :func:`icp_loop_2d` — steps 2–7 of :func:`.icp.register` for point-to-line (Gauss–Newton)
   and point-to-point (closed form) in 2D: boxing search, weighting, rejection, kernel
-  weights, normal equations, the 3×3 solve, the increment and the stop rules;
+  weights, normal equations, the 3×3 solve, the increment and the stop rules; one small
+  helper per step (:func:`_accept_pairs`, :func:`_line_step`, :func:`_point_step`,
+  :func:`_cycles` …), inlined by numba (``inline="always"``) so the loop runs as fast as one
+  function;
 * :func:`finish_line_2d` + :func:`censi_line_range_2d` — the end of the 2D point-to-line
   registration: fitness, RMSE and :func:`.covariance.censi_covariance` with range noise;
 * :func:`gicp_normal_equations` — :func:`.residuals.gicp_normal_equations` with the source
@@ -98,6 +101,169 @@ def _left_multiply_se2(T, cs, sn, tx, ty):
     return Tn
 
 
+@njit(cache=True, inline="always")
+def _move_points(src, T, p):
+    """``p = R src + t`` for every source point (step 2's query points)."""
+    r00, r01, t0 = T[0, 0], T[0, 1], T[0, 2]
+    r10, r11, t1 = T[1, 0], T[1, 1], T[1, 2]
+    for i in range(src.shape[0]):
+        x, y = src[i, 0], src[i, 1]
+        p[i, 0] = x * r00 + y * r01 + t0
+        p[i, 1] = x * r10 + y * r11 + t1
+
+
+@njit(cache=True, inline="always")
+def _accept_pairs(dist, idx, usable, reach, rej_kind, plain_rejection, rej_params, keep):
+    """Step 4: ``keep`` the usable pairs within the rejection threshold; returns their count."""
+    n = dist.shape[0]
+    for i in range(n):
+        keep[i] = usable[idx[i]]
+    if not plain_rejection:
+        th = _threshold(rej_kind, dist, keep, reach, rej_params[0], rej_params[1], rej_params[2],
+                        rej_params[3], rej_params[4])
+        for i in range(n):
+            keep[i] = keep[i] and dist[i] <= th
+    n_sel = 0
+    for i in range(n):
+        if keep[i]:
+            n_sel += 1
+    return n_sel
+
+
+@njit(cache=True, inline="always")
+def _pair_weight(w_kind, d, reach):
+    """weighting.pair_weights of one pair: 1 (uniform) or the distance weight."""
+    if w_kind == W_DISTANCE:
+        return min(max(1.0 - d / reach, 0.0), 1.0)
+    return 1.0
+
+
+@njit(cache=True, inline="always")
+def _line_step(p, tp, tn, dist, idx, keep, reach, w_kind, k_kind, kscale):
+    """Steps 3, 5, 6 of point-to-line: weights, kernel, normal equations, the 3×3 solve by
+    Cramer's rule (as minimize.solve_small). Returns ``(code, cos, sin, tx, ty, dt, dr,
+    cost)`` of the increment; ``code`` is 0 or the stop code of a failed solve."""
+    h00 = h01 = h02 = h11 = h12 = h22 = 0.0
+    g0 = g1 = g2 = 0.0
+    cost = 0.0
+    for i in range(p.shape[0]):
+        if not keep[i]:
+            continue
+        j = idx[i]
+        nx, ny = tn[j, 0], tn[j, 1]
+        px, py = p[i, 0], p[i, 1]
+        r = (px - tp[j, 0]) * nx + (py - tp[j, 1]) * ny
+        ww = _pair_weight(w_kind, dist[i], reach) * _kernel_weight(k_kind, r, kscale)
+        j2 = px * ny - py * nx
+        h00 += ww * nx * nx
+        h01 += ww * nx * ny
+        h02 += ww * nx * j2
+        h11 += ww * ny * ny
+        h12 += ww * ny * j2
+        h22 += ww * j2 * j2
+        g0 += ww * nx * r
+        g1 += ww * ny * r
+        g2 += ww * j2 * r
+        cost += r * (ww * r)
+    a, b, c, d, e, f, gg, h, ii = h00, h01, h02, h01, h11, h12, h02, h12, h22
+    A, B, C = e * ii - f * h, f * gg - d * ii, d * h - e * gg
+    det = a * A + b * B + c * C
+    sc = abs(a) + abs(e) + abs(ii)
+    if not abs(det) > 1e-14 * sc**3:
+        return STOP_SINGULAR, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, cost
+    inv = 1.0 / det
+    dx = -((A * g0 + (c * h - b * ii) * g1 + (b * f - c * e) * g2) * inv)
+    dy = -((B * g0 + (a * ii - c * gg) * g1 + (c * d - a * f) * g2) * inv)
+    dth = -((C * g0 + (b * gg - a * h) * g1 + (a * e - b * d) * g2) * inv)
+    if not (math.isfinite(dx) and math.isfinite(dy) and math.isfinite(dth)):
+        return STOP_NONFINITE, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, cost
+    return 0, math.cos(dth), math.sin(dth), dx, dy, math.hypot(dx, dy), abs(dth), cost
+
+
+@njit(cache=True, inline="always")
+def _point_step(p, tp, dist, idx, keep, reach, w_kind, k_kind, kscale, w):
+    """Steps 3, 5, 6 of point-to-point: weights with the kernel on the distance (kept in
+    ``w``) and the closed-form transform (minimize.closed_form_step). Returns ``(code, cos,
+    sin, tx, ty, dt, dr, cost)``; ``code`` is 0 or STOP_ZERO_WEIGHTS."""
+    sw = 0.0
+    spx = spy = sqx = sqy = 0.0
+    for i in range(p.shape[0]):
+        if not keep[i]:
+            continue
+        wi = _pair_weight(w_kind, dist[i], reach)
+        wi *= _kernel_weight(k_kind, dist[i], kscale)
+        w[i] = wi
+        j = idx[i]
+        sw += wi
+        spx += wi * p[i, 0]
+        spy += wi * p[i, 1]
+        sqx += wi * tp[j, 0]
+        sqy += wi * tp[j, 1]
+    if not sw > 0:
+        return STOP_ZERO_WEIGHTS, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    cpx, cpy, cqx, cqy = spx / sw, spy / sw, sqx / sw, sqy / sw
+    sxx = 0.0
+    sxy = 0.0
+    cost = 0.0
+    for i in range(p.shape[0]):
+        if not keep[i]:
+            continue
+        j = idx[i]
+        ax, ay = (p[i, 0] - cpx) * w[i], (p[i, 1] - cpy) * w[i]
+        bx, by = tp[j, 0] - cqx, tp[j, 1] - cqy
+        sxx += ax * bx + ay * by
+        sxy += ax * by - ay * bx
+        ex, ey = p[i, 0] - tp[j, 0], p[i, 1] - tp[j, 1]
+        cost += w[i] * (ex * ex + ey * ey)
+    th_ = math.atan2(sxy, sxx)
+    cs, sn = math.cos(th_), math.sin(th_)
+    sx_ = cqx - (cs * cpx - sn * cpy)
+    sy_ = cqy - (sn * cpx + cs * cpy)
+    return 0, cs, sn, sx_, sy_, math.hypot(sx_, sy_), math.acos(min(1.0, max(-1.0, (cs + cs) / 2.0))), cost
+
+
+@njit(cache=True, inline="always")
+def _same_pairs(prev_j, idx, keep):
+    """Whether the accepted pairs' target indices equal ``prev_j`` (same count checked before)."""
+    c_ = 0
+    for i in range(idx.shape[0]):
+        if keep[i]:
+            if prev_j[c_] != idx[i]:
+                return False
+            c_ += 1
+    return True
+
+
+@njit(cache=True, inline="always")
+def _cycles(T, hist, n_hist, cycle_tol):
+    """Whether ``T`` is within ``cycle_tol`` (every entry) of a remembered pose but the last."""
+    for hh in range(n_hist - 1):
+        m = 0.0
+        for a_ in range(3):
+            for b_ in range(3):
+                m = max(m, abs(T[a_, b_] - hist[hh, a_, b_]))
+        if m < cycle_tol:
+            return True
+    return False
+
+
+@njit(cache=True, inline="always")
+def _remember(T, idx, keep, prev_j, hist, n_hist):
+    """Keep this iteration's pairs in ``prev_j`` and ``T`` in the pose history; returns its length."""
+    c_ = 0
+    for i in range(idx.shape[0]):
+        if keep[i]:
+            prev_j[c_] = idx[i]
+            c_ += 1
+    L = hist.shape[0]
+    if n_hist == L:
+        for hh in range(L - 1):
+            hist[hh] = hist[hh + 1]
+        n_hist = L - 1
+    hist[n_hist] = T
+    return n_hist + 1
+
+
 @njit(cache=True)
 def icp_loop_2d(src, T0, first, L2, order, ox, oy, size, stride0, hi0, hi1, tp, tn, usable,
                 metric_line, reach, rej_kind, plain_rejection, rej_params, w_kind, k_kind, kscale,
@@ -119,167 +285,45 @@ def icp_loop_2d(src, T0, first, L2, order, ox, oy, size, stride0, hi0, hi1, tp, 
     prev_j = np.empty(n, dtype=np.int64)
     prev_len = -1
     prev_cost = np.inf
-    L = 4  # poses remembered: cycles of 2-4 iterations are detected
-    hist = np.empty((L, 3, 3))
+    hist = np.empty((4, 3, 3))  # poses remembered: cycles of 2-4 iterations are detected
     n_hist = 0
     code = STOP_MAX_ITER
     it = 0
     n_sel = 0
     step = 0.0
     for it in range(1, max_iterations + 1):
-        r00, r01, t0 = T[0, 0], T[0, 1], T[0, 2]
-        r10, r11, t1 = T[1, 0], T[1, 1], T[1, 2]
-        for i in range(n):
-            x, y = src[i, 0], src[i, 1]
-            p[i, 0] = x * r00 + y * r01 + t0
-            p[i, 1] = x * r10 + y * r11 + t1
+        _move_points(src, T, p)
         boxing_query_2d(p, first, L2, order, ox, oy, size, stride0, hi0, hi1, max_d2, missing, dist, idx)
-        for i in range(n):
-            keep[i] = usable[idx[i]]
-        if not plain_rejection:
-            th = _threshold(rej_kind, dist, keep, reach, rej_params[0], rej_params[1], rej_params[2],
-                            rej_params[3], rej_params[4])
-            for i in range(n):
-                keep[i] = keep[i] and dist[i] <= th
-        n_sel = 0
-        for i in range(n):
-            if keep[i]:
-                n_sel += 1
+        n_sel = _accept_pairs(dist, idx, usable, reach, rej_kind, plain_rejection, rej_params, keep)
         if n_sel < min_pairs:
             code = STOP_FEW_PAIRS
             break
-        # weights (step 3) and robust kernel, normal equations (steps 5-6)
         if metric_line:
-            h00 = h01 = h02 = h11 = h12 = h22 = 0.0
-            g0 = g1 = g2 = 0.0
-            cost = 0.0
-            for i in range(n):
-                if not keep[i]:
-                    continue
-                j = idx[i]
-                nx, ny = tn[j, 0], tn[j, 1]
-                px, py = p[i, 0], p[i, 1]
-                r = (px - tp[j, 0]) * nx + (py - tp[j, 1]) * ny
-                wi = 1.0
-                if w_kind == W_DISTANCE:
-                    wi = min(max(1.0 - dist[i] / reach, 0.0), 1.0)
-                ww = wi * _kernel_weight(k_kind, r, kscale)
-                j2 = px * ny - py * nx
-                h00 += ww * nx * nx
-                h01 += ww * nx * ny
-                h02 += ww * nx * j2
-                h11 += ww * ny * ny
-                h12 += ww * ny * j2
-                h22 += ww * j2 * j2
-                g0 += ww * nx * r
-                g1 += ww * ny * r
-                g2 += ww * j2 * r
-                cost += r * (ww * r)
-            # 3x3 solve by Cramer's rule, as minimize.solve_small
-            a, b, c, d, e, f, gg, h, ii = h00, h01, h02, h01, h11, h12, h02, h12, h22
-            A, B, C = e * ii - f * h, f * gg - d * ii, d * h - e * gg
-            det = a * A + b * B + c * C
-            sc = abs(a) + abs(e) + abs(ii)
-            if not abs(det) > 1e-14 * sc**3:
-                code = STOP_SINGULAR
-                break
-            inv = 1.0 / det
-            dx = -((A * g0 + (c * h - b * ii) * g1 + (b * f - c * e) * g2) * inv)
-            dy = -((B * g0 + (a * ii - c * gg) * g1 + (c * d - a * f) * g2) * inv)
-            dth = -((C * g0 + (b * gg - a * h) * g1 + (a * e - b * d) * g2) * inv)
-            if not (math.isfinite(dx) and math.isfinite(dy) and math.isfinite(dth)):
-                code = STOP_NONFINITE
-                break
-            cs, sn = math.cos(dth), math.sin(dth)
-            T = _left_multiply_se2(T, cs, sn, dx, dy)
-            dt = math.hypot(dx, dy)
-            dr = abs(dth)
+            fail, cs, sn, tx, ty, dt, dr, cost = _line_step(p, tp, tn, dist, idx, keep, reach, w_kind, k_kind,
+                                                            kscale)
         else:
-            # closed-form point-to-point (minimize.closed_form_step), kernel on the distance
-            sw = 0.0
-            spx = spy = sqx = sqy = 0.0
-            for i in range(n):
-                if not keep[i]:
-                    continue
-                wi = 1.0
-                if w_kind == W_DISTANCE:
-                    wi = min(max(1.0 - dist[i] / reach, 0.0), 1.0)
-                wi *= _kernel_weight(k_kind, dist[i], kscale)
-                w[i] = wi
-                j = idx[i]
-                sw += wi
-                spx += wi * p[i, 0]
-                spy += wi * p[i, 1]
-                sqx += wi * tp[j, 0]
-                sqy += wi * tp[j, 1]
-            if not sw > 0:
-                code = STOP_ZERO_WEIGHTS
-                break
-            cpx, cpy, cqx, cqy = spx / sw, spy / sw, sqx / sw, sqy / sw
-            sxx = 0.0
-            sxy = 0.0
-            cost = 0.0
-            for i in range(n):
-                if not keep[i]:
-                    continue
-                j = idx[i]
-                ax, ay = (p[i, 0] - cpx) * w[i], (p[i, 1] - cpy) * w[i]
-                bx, by = tp[j, 0] - cqx, tp[j, 1] - cqy
-                sxx += ax * bx + ay * by
-                sxy += ax * by - ay * bx
-                ex, ey = p[i, 0] - tp[j, 0], p[i, 1] - tp[j, 1]
-                cost += w[i] * (ex * ex + ey * ey)
-            th_ = math.atan2(sxy, sxx)
-            cs, sn = math.cos(th_), math.sin(th_)
-            sx_ = cqx - (cs * cpx - sn * cpy)
-            sy_ = cqy - (sn * cpx + cs * cpy)
-            T = _left_multiply_se2(T, cs, sn, sx_, sy_)
-            dt = math.hypot(sx_, sy_)
-            dr = math.acos(min(1.0, max(-1.0, (cs + cs) / 2.0)))
+            fail, cs, sn, tx, ty, dt, dr, cost = _point_step(p, tp, dist, idx, keep, reach, w_kind, k_kind,
+                                                             kscale, w)
+        if fail:
+            code = fail
+            break
+        T = _left_multiply_se2(T, cs, sn, tx, ty)
         # step 7: stop rules
         if dt < ttol and dr < rtol:
             code = STOP_UPDATE
             break
         if rel_cost_tol > 0 and prev_len >= 0 and dt < 100 * ttol and dr < 100 * rtol \
-                and prev_cost - cost <= rel_cost_tol * prev_cost and prev_len == n_sel:
-            same = True
-            c_ = 0
-            for i in range(n):
-                if keep[i]:
-                    if prev_j[c_] != idx[i]:
-                        same = False
-                        break
-                    c_ += 1
-            if same:
-                code = STOP_COST
-                break
+                and prev_cost - cost <= rel_cost_tol * prev_cost and prev_len == n_sel \
+                and _same_pairs(prev_j, idx, keep):
+            code = STOP_COST
+            break
         step = max(dt, dr)
-        if step < max_oscillation:
-            cyc = False
-            for hh in range(n_hist - 1):
-                m = 0.0
-                for a_ in range(3):
-                    for b_ in range(3):
-                        m = max(m, abs(T[a_, b_] - hist[hh, a_, b_]))
-                if m < cycle_tol:
-                    cyc = True
-                    break
-            if cyc:
-                code = STOP_CYCLE
-                break
+        if step < max_oscillation and _cycles(T, hist, n_hist, cycle_tol):
+            code = STOP_CYCLE
+            break
         prev_cost = cost
-        c_ = 0
-        for i in range(n):
-            if keep[i]:
-                prev_j[c_] = idx[i]
-                c_ += 1
+        n_hist = _remember(T, idx, keep, prev_j, hist, n_hist)
         prev_len = n_sel
-        if n_hist == L:
-            for hh in range(L - 1):
-                hist[hh] = hist[hh + 1]
-            n_hist = L - 1
-        hist[n_hist] = T
-        n_hist += 1
     return T, code, it, n_sel, step
 
 

@@ -4,7 +4,8 @@
 target point (:mod:`.search_boxing`, :mod:`.search_kdtree`, :mod:`.search_brute`), 3. weight
 the pairs (:mod:`.weighting`), 4. reject pairs (:mod:`.rejection`), 5. compute the error of
 each pair (:mod:`.residuals`), 6. minimise (:mod:`.minimize`), 7. loop until a convergence
-criterion holds; then the Censi covariance (:mod:`.covariance`).
+criterion holds; then the Censi covariance (:mod:`.covariance`). Steps 5–6 of each metric are
+one strategy of :mod:`.metric_steps`, chosen once before the loop.
 
 The numpy code here is the reference engine. With ``IcpConfig.engine`` resolving to numba
 (extra ``fast``), the same loop for 2D point-to-line / point-to-point on a boxing target, its
@@ -16,6 +17,7 @@ from __future__ import annotations
 
 import logging
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -23,15 +25,10 @@ import numpy as np
 from posekit.errors import ConfigError, DataError
 from posekit.registration import compiled
 from posekit.registration.compiled import use_compiled
-from posekit.registration.config import IcpConfig
+from posekit.registration.config import ConvergenceConfig, IcpConfig
 from posekit.registration.covariance import censi_covariance, inflate_degenerate
-from posekit.registration.minimize import (
-    apply_increment,
-    closed_form_step,
-    gauss_newton_step,
-    kernel_weights,
-    remap_degenerate,
-)
+from posekit.registration.metric_steps import MetricStep, Pairs, StepResult, choose_metric_step
+from posekit.registration.minimize import kernel_weights
 from posekit.registration.preprocess import (
     angular_downsample,
     as_points,
@@ -41,7 +38,7 @@ from posekit.registration.preprocess import (
     voxel_downsample,
 )
 from posekit.registration.rejection import rejection_threshold
-from posekit.registration.residuals import gicp_normal_equations, linearize, pair_residuals, plane_covariances
+from posekit.registration.residuals import plane_covariances
 from posekit.registration.result import IcpResult
 from posekit.registration.target import Target, build_target
 from posekit.registration.weighting import pair_weights
@@ -49,6 +46,8 @@ from posekit.registration.weighting import pair_weights
 __all__ = ["icp_2d", "icp_3d", "register"]
 
 log = logging.getLogger(__name__)
+
+_SINGULAR_HESSIAN = "degenerate: singular Hessian at the solution"
 
 
 def icp_2d(points_source: Any, target: Any, T_target_source_init: np.ndarray | None = None,
@@ -142,228 +141,296 @@ def _prepare_source(points_source: Any, cfg: IcpConfig, dim: int) -> np.ndarray:
     return np.ascontiguousarray(src)
 
 
+@dataclass(frozen=True, kw_only=True)
+class _Problem:
+    """What every iteration of one registration reads: the source, the target's padded
+    arrays (one padding row: the search's "no neighbour" index -1 or M reads it) and the
+    settings of steps 2–4 and 7."""
+
+    src: np.ndarray
+    dim: int
+    target: Target
+    target_points: np.ndarray
+    target_normals: np.ndarray | None
+    usable: np.ndarray
+    source_normals: np.ndarray | None
+    cfg: IcpConfig
+    plain_rejection: bool
+    rejection_sigma: float | None
+    cycle_tol: float
+
+
+@dataclass(frozen=True, kw_only=True)
+class _LoopOutcome:
+    """How the loop ended: the last pose, the last accepted pairs and their kept weights."""
+
+    T: np.ndarray
+    converged: bool
+    reason: str
+    iterations: int
+    sel: np.ndarray
+    j: np.ndarray
+    weights: np.ndarray | None
+
+
+@dataclass(frozen=True, kw_only=True)
+class _Quality:
+    """The end of a registration: fitness, RMSE, covariance and the final verdict."""
+
+    converged: bool
+    reason: str
+    fitness: float = 0.0
+    rmse: float = math.inf
+    covariance: np.ndarray | None = None
+    hessian: np.ndarray | None = None
+    degenerate: bool = False
+
+
+class _StopRules:
+    """Step 7: the stop rules after an update, with the state they remember."""
+
+    def __init__(self, conv: ConvergenceConfig, cycle_tol: float) -> None:
+        self.conv = conv
+        self.cycle_tol = cycle_tol
+        self.prev_cost = math.inf
+        self.prev_pairs: np.ndarray | None = None
+        self.history: list[np.ndarray] = []  # the last poses, to detect correspondence cycles
+
+    def check(self, T: np.ndarray, step: StepResult, j: np.ndarray) -> str:
+        """The reason to stop (converged) after ``step`` moved the pose to ``T``, else ``""``."""
+        conv = self.conv
+        ttol, rtol = conv.translation_tol, conv.rotation_tol
+        dt, dr, cost = step.translation, step.rotation, step.cost
+        if dt < ttol and dr < rtol:
+            return "converged: update below tolerance"
+        if (conv.relative_cost_tol > 0 and self.prev_pairs is not None and dt < 100 * ttol and dr < 100 * rtol
+                and self.prev_cost - cost <= conv.relative_cost_tol * self.prev_cost
+                and np.array_equal(self.prev_pairs, j)):
+            return "converged: relative cost decrease below tolerance"
+        # A pose seen 2-4 iterations ago again: the correspondences cycle; no iteration helps.
+        size = max(dt, dr)
+        if size < conv.max_oscillation and any(np.abs(T - back_T).max() < self.cycle_tol
+                                               for back_T in self.history[:-1]):
+            return f"converged: correspondences cycle (step {size:.2g})"
+        self.prev_cost, self.prev_pairs = cost, j
+        self.history.append(T)
+        if len(self.history) > 4:
+            self.history.pop(0)
+        return ""
+
+
+def _source_normals(src: np.ndarray, cfg: IcpConfig, gicp: bool,
+                    engine_compiled: bool) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Source normals for ``normal_compatibility`` weights and the GICP source covariances."""
+    if not (cfg.weighting.kind == "normal_compatibility" or gicp):
+        return None, None
+    src_normals, src_ok = estimate_normals(src, cfg.preprocess.normal_neighbors, cfg.preprocess.normal_radius,
+                                           workers=cfg.search.workers, compiled=engine_compiled,
+                                           keep_all=gicp)
+    if not gicp:
+        return src_normals, None
+    # every point's covariance is plane-regularised about its PCA normal (Segal et al., as
+    # small_gicp), planar or not; only points without neighbours keep an isotropic one
+    C_src = plane_covariances(src_normals)
+    if cfg.weighting.kind == "normal_compatibility":
+        src_normals = np.where(src_ok[:, None], src_normals, 0.0)
+    return src_normals, C_src
+
+
+def _problem(src: np.ndarray, target: Target, cfg: IcpConfig, metric: str, dim: int,
+             source_normals: np.ndarray | None, rejection_sigma: float | None) -> _Problem:
+    use_normals = metric != "point_to_point"
+    tn = target.normals_ext if use_normals or cfg.weighting.kind == "normal_compatibility" else None
+    # GICP pairs every found point (its covariance stands in for the normal)
+    usable = target.normal_ok_ext if use_normals and metric != "gicp" else target.found_ext
+    rej = cfg.rejection
+    conv = cfg.convergence
+    plain = rej.kind == "none" or (rej.kind == "fixed" and rej.max_distance >= target.max_distance)
+    return _Problem(src=src, dim=dim, target=target, target_points=target.points_ext, target_normals=tn,
+                    usable=usable, source_normals=source_normals, cfg=cfg, plain_rejection=plain,
+                    rejection_sigma=rejection_sigma,
+                    cycle_tol=10.0 * min(conv.translation_tol, conv.rotation_tol))
+
+
+def _match(prob: _Problem, T: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Steps 2 and 4: move the source, find partners, reject; ``(moved, dist, sel, j)``."""
+    d = prob.dim
+    p = prob.src @ T[:d, :d].T + T[:d, d]
+    dist, idx = prob.target.index.query_ext(p)
+    keep = prob.usable[idx]
+    if not prob.plain_rejection:
+        th = rejection_threshold(prob.cfg.rejection, dist[keep], prob.target.max_distance,
+                                 prob.rejection_sigma)
+        keep &= dist <= th
+    sel = np.flatnonzero(keep)
+    return p, dist, sel, idx[sel]
+
+
+def _pairs(prob: _Problem, T: np.ndarray, p: np.ndarray, dist: np.ndarray, sel: np.ndarray,
+           j: np.ndarray) -> Pairs:
+    """The accepted pairs with their step-3 weights."""
+    d = prob.dim
+    tn, src_normals = prob.target_normals, prob.source_normals
+    w = None if prob.cfg.weighting.kind == "uniform" else pair_weights(
+        prob.cfg.weighting, dist[sel], prob.target.max_distance,
+        None if src_normals is None else src_normals[sel] @ T[:d, :d].T,
+        None if tn is None else tn.take(j, axis=0))
+    return Pairs(moved=p, sel=sel, j=j, dist=dist[sel], p=p[sel], q=prob.target_points.take(j, axis=0),
+                 weights=w)
+
+
+def _iterate(prob: _Problem, metric_step: MetricStep, T: np.ndarray) -> _LoopOutcome:
+    """Steps 2–7, numpy: match, weight, reject, update, until a stop rule holds."""
+    conv = prob.cfg.convergence
+    rules = _StopRules(conv, prob.cycle_tol)
+    w = None
+    it = 0
+    sel = j = np.empty(0, dtype=np.int64)
+    for it in range(1, conv.max_iterations + 1):
+        p, dist, sel, j = _match(prob, T)
+        if len(sel) < conv.min_pairs:
+            reason = f"too few pairs: {len(sel)} < {conv.min_pairs} within reach"
+            return _LoopOutcome(T=T, converged=False, reason=reason, iterations=it, sel=sel, j=j, weights=w)
+        step = metric_step.step(T, _pairs(prob, T, p, dist, sel, j))
+        w = step.weights
+        if step.failure:
+            return _LoopOutcome(T=T, converged=False, reason=step.failure, iterations=it, sel=sel, j=j,
+                                weights=w)
+        T = step.T
+        reason = rules.check(T, step, j)
+        if reason:
+            return _LoopOutcome(T=T, converged=True, reason=reason, iterations=it, sel=sel, j=j, weights=w)
+    return _LoopOutcome(T=T, converged=False, reason=f"max_iterations ({conv.max_iterations}) reached",
+                        iterations=it, sel=sel, j=j, weights=w)
+
+
+def _iterate_compiled(prob: _Problem, metric_step: MetricStep, T: np.ndarray) -> _LoopOutcome:
+    """Steps 2–7 as one compiled kernel (:func:`.compiled.icp_loop_2d`), the same loop."""
+    cfg = prob.cfg
+    T, code, it, step, dist, idx, keep = compiled.icp_loop_2d(
+        prob.src, T, prob.target, cfg, metric_step.metric, prob.rejection_sigma, prob.plain_rejection,
+        prob.cycle_tol)
+    sel = np.flatnonzero(keep)
+    j = idx[sel]
+    converged, reason = compiled.stop_reason(compiled.kernels(required=True), code, step, len(sel), cfg)
+    w = None
+    if cfg.weighting.kind != "uniform":
+        w = pair_weights(cfg.weighting, dist[sel], prob.target.max_distance)
+    return _LoopOutcome(T=T, converged=converged, reason=reason, iterations=it, sel=sel, j=j,
+                        weights=metric_step.kept_weights(w, dist[sel]))
+
+
+def _fitness_verdict(converged: bool, reason: str, fitness: float,
+                     conv: ConvergenceConfig) -> tuple[bool, str]:
+    """A converged result with too few inliers is a wrong local minimum: not converged."""
+    if converged and fitness < conv.min_fitness:
+        return False, f"fitness {fitness:.3f} below min_fitness {conv.min_fitness} (after: {reason})"
+    return converged, reason
+
+
+def _inflate(covariance: np.ndarray, hessian: np.ndarray, length: float, prob: _Problem,
+             reason: str) -> tuple[np.ndarray, bool, str]:
+    """Covariance inflated along unobservable directions; ``(covariance, degenerate, reason)``."""
+    ccfg = prob.cfg.covariance
+    var = ccfg.degenerate_variance if ccfg.degenerate_variance is not None else prob.target.max_distance**2
+    covariance, weak = inflate_degenerate(covariance, hessian, length, ccfg.degeneracy_ratio, var)
+    if weak:
+        reason += f"; degenerate: {weak} unobservable direction(s), covariance inflated"
+        return covariance, True, reason
+    return covariance, False, reason
+
+
+def _finish_compiled_line(prob: _Problem, out: _LoopOutcome) -> _Quality:
+    """Fitness, RMSE and Censi covariance of 2D point-to-line, compiled."""
+    cfg = prob.cfg
+    n_in, se2, length, state, cov_c, hess_c = compiled.finish_line_2d(
+        prob.src, out.sel, out.j, out.T, prob.target, cfg, out.weights,
+        out.converged and cfg.covariance.enabled)
+    fitness = n_in / len(prob.src)
+    rmse = math.sqrt(se2 / n_in) if n_in else math.inf
+    converged, reason = _fitness_verdict(out.converged, out.reason, fitness, cfg.convergence)
+    if state == 2:
+        return _Quality(converged=False, reason=_SINGULAR_HESSIAN, fitness=fitness, rmse=rmse)
+    if state == 1:
+        covariance, degenerate, reason = _inflate(cov_c, hess_c, length, prob, reason)
+        return _Quality(converged=converged, reason=reason, fitness=fitness, rmse=rmse, covariance=covariance,
+                        hessian=hess_c, degenerate=degenerate)
+    return _Quality(converged=converged, reason=reason, fitness=fitness, rmse=rmse)
+
+
+def _finish(prob: _Problem, metric_step: MetricStep, out: _LoopOutcome) -> _Quality:
+    """Fitness, RMSE (inliers of the final pairs) and, when converged, the Censi covariance."""
+    cfg, d, sel, j = prob.cfg, prob.dim, out.sel, out.j
+    R, t = out.T[:d, :d], out.T[:d, d]
+    ps = prob.src[sel] @ R.T + t
+    q = prob.target_points.take(j, axis=0)
+    e = metric_step.final_errors(ps, q, j)
+    inl = np.abs(e) <= cfg.convergence.inlier_distance
+    n_in = int(inl.sum())
+    fitness = n_in / len(prob.src)
+    rmse = float(np.sqrt(np.mean(e[inl] ** 2))) if n_in else math.inf
+    converged, reason = _fitness_verdict(out.converged, out.reason, fitness, cfg.convergence)
+    if not (converged and cfg.covariance.enabled and metric_step.has_covariance):
+        return _Quality(converged=converged, reason=reason, fitness=fitness, rmse=rmse)
+    kernel, kscale = cfg.minimizer.kernel, cfg.minimizer.kernel_scale
+    wc = out.weights
+    if kernel != "none":
+        kw = kernel_weights(kernel, e, kscale)
+        wc = kw if wc is None else wc * kw
+    tn = prob.target_normals  # set whenever the metric is not point-to-point (see _problem)
+    nn = tn.take(j, axis=0) if metric_step.metric != "point_to_point" and tn is not None else None
+    try:
+        covariance, hessian = censi_covariance(metric_step.metric, ps, prob.src[sel], R, q, nn, j, wc,
+                                               cfg.covariance.sigma, cfg.covariance.noise_model)
+    except np.linalg.LinAlgError:
+        return _Quality(converged=False, reason=_SINGULAR_HESSIAN, fitness=fitness, rmse=rmse)
+    length = math.sqrt(float(np.mean(np.einsum("ij,ij->i", ps - t, ps - t))))
+    covariance, degenerate, reason = _inflate(covariance, hessian, length, prob, reason)
+    return _Quality(converged=converged, reason=reason, fitness=fitness, rmse=rmse, covariance=covariance,
+                    hessian=hessian, degenerate=degenerate)
+
+
+def _as_target(target: Any, dim: int, cfg: IcpConfig) -> Target:
+    if not isinstance(target, Target):
+        return build_target(target, dim=dim, config=cfg)
+    if target.dim != dim:
+        raise DataError(f"target was built for {target.dim}D points, registration is {dim}D")
+    return target
+
+
 def register(points_source: Any, target: Any, T_target_source_init: np.ndarray | None,
              config: IcpConfig | None, *, dim: int, rejection_sigma: float | None = None) -> IcpResult:
-    """The ICP loop for ``dim`` = 2 or 3 (use :func:`icp_2d` / :func:`icp_3d`)."""
+    """The ICP loop for ``dim`` = 2 or 3 (use :func:`icp_2d` / :func:`icp_3d`).
+
+    The metric's strategy (:func:`.metric_steps.choose_metric_step`) and the engine of the
+    loop (numpy or the compiled 2D kernel) are chosen once; then the loop of steps 2–7 runs
+    and the result is graded (fitness, RMSE, Censi covariance).
+    """
     cfg = config or IcpConfig()
     metric = _metric(cfg, dim)
     T = _initial(T_target_source_init, dim)
     src = _prepare_source(points_source, cfg, dim)
-    if not isinstance(target, Target):
-        target = build_target(target, dim=dim, config=cfg)
-    elif target.dim != dim:
-        raise DataError(f"target was built for {target.dim}D points, registration is {dim}D")
-    conv = cfg.convergence
+    target = _as_target(target, dim, cfg)
     engine_compiled = use_compiled(cfg.engine)
-    use_normals = metric != "point_to_point"
-    gicp = metric == "gicp"
     if cfg.minimizer.method == "svd" and metric != "point_to_point":
         raise ConfigError("minimizer svd (closed form) solves point_to_point only; use gauss_newton")
-    closed_form = metric == "point_to_point" and cfg.minimizer.method in ("auto", "svd")
-    # Target arrays with one padding row: the search's "no neighbour" index (-1 or M) reads it.
-    tp = target.points_ext
-    tn = None
-    if use_normals or cfg.weighting.kind == "normal_compatibility":
-        tn = target.normals_ext
-    usable = target.normal_ok_ext if use_normals else target.found_ext
-    src_normals = None
-    if cfg.weighting.kind == "normal_compatibility" or gicp:
-        src_normals, src_ok = estimate_normals(src, cfg.preprocess.normal_neighbors, cfg.preprocess.normal_radius,
-                                               workers=cfg.search.workers, compiled=engine_compiled, keep_all=gicp)
-    if gicp:
-        # every point's covariance is plane-regularised about its PCA normal (Segal et al., as
-        # small_gicp), planar or not; only points without neighbours keep an isotropic one
-        C_src = plane_covariances(src_normals)
-        if cfg.weighting.kind == "normal_compatibility":
-            src_normals = np.where(src_ok[:, None], src_normals, 0.0)
-        C_tgt = target.plane_covariances_ext
-        usable = target.found_ext
-    query = target.index.query_ext
-    reach = target.max_distance
-    rej = cfg.rejection
-    plain_rejection = rej.kind == "none" or (rej.kind == "fixed" and rej.max_distance >= reach)
-    kernel, kscale = cfg.minimizer.kernel, cfg.minimizer.kernel_scale
-    plain_weights = cfg.weighting.kind == "uniform"
-    ttol, rtol = conv.translation_tol, conv.rotation_tol
-    cycle_tol = 10.0 * min(ttol, rtol)
-    n_src = len(src)
-    scale = np.ones(3 if dim == 2 else 6)
-    scale[dim:] = 1.0 / max(math.sqrt(float(np.einsum("ij,ij->", src, src)) / n_src), 1e-9)
-    remap_ratio = conv.degeneracy_ratio
-    reason = ""
-    converged = False
-    sel = j = np.empty(0, dtype=np.int64)
-    w = None
-    prev_cost = math.inf
-    prev_pairs: np.ndarray | None = None
-    history: list[np.ndarray] = []  # the last poses, to detect correspondence cycles
-    it = 0
+    src_normals, C_src = _source_normals(src, cfg, metric == "gicp", engine_compiled)
+    prob = _problem(src, target, cfg, metric, dim, src_normals, rejection_sigma)
+    metric_step = choose_metric_step(metric, dim, cfg.minimizer, source=src, target=target,
+                                     source_covariances=C_src, remap_ratio=cfg.convergence.degeneracy_ratio,
+                                     engine_compiled=engine_compiled)
     fast = engine_compiled and compiled.covers(cfg, metric, dim, target.backend)
-    compiled_gicp = engine_compiled and gicp
-    if fast:  # the same loop, compiled (posekit.registration.compiled)
-        T, code, it, step, dist, idx, keep = compiled.icp_loop_2d(src, T, target, cfg, metric, rejection_sigma,
-                                                                  plain_rejection, cycle_tol)
-        sel = np.flatnonzero(keep)
-        j = idx[sel]
-        converged, reason = compiled.stop_reason(compiled.kernels(), code, step, len(sel), cfg)
-        w = None if plain_weights else pair_weights(cfg.weighting, dist[sel], reach)
-        if closed_form:
-            kw = kernel_weights(kernel, dist[sel], kscale)
-            if kw is not None:
-                w = kw if w is None else w * kw
-    else:
-        for it in range(1, conv.max_iterations + 1):
-            p = src @ T[:dim, :dim].T + T[:dim, dim]
-            dist, idx = query(p)
-            keep = usable[idx]
-            if not plain_rejection:
-                th = rejection_threshold(rej, dist[keep], reach, rejection_sigma)
-                keep &= dist <= th
-            sel = np.flatnonzero(keep)
-            j = idx[sel]
-            if len(sel) < conv.min_pairs:
-                reason = f"too few pairs: {len(sel)} < {conv.min_pairs} within reach"
-                break
-            ps, q = p[sel], tp.take(j, axis=0)
-            w = None if plain_weights else pair_weights(
-                cfg.weighting, dist[sel], reach,
-                None if src_normals is None else src_normals[sel] @ T[:dim, :dim].T,
-                None if tn is None else tn.take(j, axis=0))
-            if gicp:
-                if compiled_gicp:  # the same normal equations, compiled
-                    H, g, cost = compiled.gicp_normal_equations(p, sel, j, tp, C_src, C_tgt, T[:3, :3], w,
-                                                                kernel, kscale)
-                else:
-                    R = T[:3, :3]
-                    Cs = np.matmul(np.matmul(R, C_src[sel]), R.T)
-                    H, g, cost, maha = gicp_normal_equations(ps, q, Cs, C_tgt.take(j, axis=0), w)
-                    if kernel != "none":
-                        kw = kernel_weights(kernel, maha, kscale)  # Mahalanobis error, ~metres (C ~ I)
-                        H, g, cost, _ = gicp_normal_equations(ps, q, Cs, C_tgt.take(j, axis=0),
-                                                              kw if w is None else w * kw)
-                try:
-                    delta = -np.linalg.solve(H, g)
-                except np.linalg.LinAlgError:
-                    reason = "degenerate: singular normal equations (the pairs do not constrain the pose)"
-                    break
-                T = apply_increment(T, delta)
-                dt = math.hypot(*delta[:3])
-                dr = math.hypot(*delta[3:])
-            elif closed_form:
-                kw = kernel_weights(kernel, dist[sel], kscale)
-                if kw is not None:
-                    w = kw if w is None else w * kw
-                if w is not None and not w.sum() > 0:
-                    reason = "all pair weights are zero"
-                    break
-                step = closed_form_step(ps, q, w)
-                dt = float(np.hypot.reduce(step[:dim, dim]))
-                c = (np.trace(step[:dim, :dim]) - (dim - 2)) / 2.0
-                dr = math.acos(min(1.0, max(-1.0, c)))
-                e2 = np.einsum("ij,ij->i", ps - q, ps - q)
-                cost = float(e2.sum() if w is None else w @ e2)
-                T = step @ T
-            else:
-                r, Jm = linearize(metric, ps, q, tn.take(j, axis=0) if use_normals else None)
-                ww = w if (w is None or use_normals) else np.repeat(w, dim)
-                kw = kernel_weights(kernel, r if use_normals else np.repeat(dist[sel], dim), kscale)
-                if kw is not None:
-                    ww = kw if ww is None else ww * kw
-                try:
-                    delta, H, g, cost = gauss_newton_step(r, Jm, ww)
-                    if remap_ratio > 0:
-                        delta, _ = remap_degenerate(H, g, scale, remap_ratio)
-                except np.linalg.LinAlgError:
-                    reason = "degenerate: singular normal equations (the pairs do not constrain the pose)"
-                    break
-                if not np.isfinite(delta).all():
-                    reason = "degenerate: non-finite update"
-                    break
-                T = apply_increment(T, delta)
-                dt = math.hypot(*delta[:dim])
-                dr = abs(float(delta[2])) if dim == 2 else math.hypot(*delta[3:])
-            if dt < ttol and dr < rtol:
-                converged, reason = True, "converged: update below tolerance"
-                break
-            if (conv.relative_cost_tol > 0 and prev_pairs is not None and dt < 100 * ttol and dr < 100 * rtol
-                    and prev_cost - cost <= conv.relative_cost_tol * prev_cost and np.array_equal(prev_pairs, j)):
-                converged, reason = True, "converged: relative cost decrease below tolerance"
-                break
-            # A pose seen 2-4 iterations ago again: the correspondences cycle; no iteration helps.
-            step = max(dt, dr)
-            if step < conv.max_oscillation:
-                for back_T in history[:-1]:
-                    if np.abs(T - back_T).max() < cycle_tol:
-                        converged, reason = True, f"converged: correspondences cycle (step {step:.2g})"
-                        break
-                if converged:
-                    break
-            prev_cost, prev_pairs = cost, j
-            history.append(T)
-            if len(history) > 4:
-                history.pop(0)
-        else:
-            reason = f"max_iterations ({conv.max_iterations}) reached"
-    n_pairs = len(sel)
-    fitness = 0.0
-    rmse = math.inf
-    covariance = hessian = None
-    degenerate = False
+    out = (_iterate_compiled if fast else _iterate)(prob, metric_step, T)
     ccfg = cfg.covariance
-    if fast and metric == "point_to_line" and n_pairs >= 1 and (not ccfg.enabled or ccfg.noise_model == "range"):
-        # the same end, compiled: fitness, RMSE, Censi covariance
-        n_in, se2, length, state, cov_c, hess_c = compiled.finish_line_2d(
-            src, sel, j, T, target, cfg, w, converged and ccfg.enabled)
-        fitness = n_in / n_src
-        rmse = math.sqrt(se2 / n_in) if n_in else math.inf
-        if converged and fitness < conv.min_fitness:
-            converged = False
-            reason = f"fitness {fitness:.3f} below min_fitness {conv.min_fitness} (after: {reason})"
-        if state == 2:
-            converged = False
-            reason = "degenerate: singular Hessian at the solution"
-        elif state == 1:
-            var = ccfg.degenerate_variance if ccfg.degenerate_variance is not None else reach**2
-            covariance, weak = inflate_degenerate(cov_c, hess_c, length, ccfg.degeneracy_ratio, var)
-            hessian = hess_c
-            if weak:
-                degenerate = True
-                reason += f"; degenerate: {weak} unobservable direction(s), covariance inflated"
-    elif n_pairs >= 1 and len(j) == n_pairs:
-        R, t = T[:dim, :dim], T[:dim, dim]
-        ps = src[sel] @ R.T + t
-        q = tp.take(j, axis=0)
-        nn = tn.take(j, axis=0) if use_normals else None
-        if gicp:  # normal distance where the partner has a plane, distance otherwise
-            e = np.where(target.normal_ok_ext.take(j), pair_residuals("point_to_plane", ps, q, tn.take(j, axis=0)),
-                         pair_residuals("point_to_point", ps, q, None))
-        else:
-            e = pair_residuals(metric, ps, q, nn)
-        inl = np.abs(e) <= conv.inlier_distance
-        n_in = int(inl.sum())
-        fitness = n_in / n_src
-        rmse = float(np.sqrt(np.mean(e[inl] ** 2))) if n_in else math.inf
-        if converged and fitness < conv.min_fitness:
-            converged = False
-            reason = f"fitness {fitness:.3f} below min_fitness {conv.min_fitness} (after: {reason})"
-        if converged and cfg.covariance.enabled and not gicp:
-            wc = w
-            if kernel != "none":
-                kw = kernel_weights(kernel, e, kscale)
-                wc = kw if wc is None else wc * kw
-            try:
-                covariance, hessian = censi_covariance(metric, ps, src[sel], R, q, nn, j, wc,
-                                                       cfg.covariance.sigma, cfg.covariance.noise_model)
-            except np.linalg.LinAlgError:
-                converged = False
-                reason = "degenerate: singular Hessian at the solution"
-            else:
-                var = ccfg.degenerate_variance if ccfg.degenerate_variance is not None else reach**2
-                length = math.sqrt(float(np.mean(np.einsum("ij,ij->i", ps - t, ps - t))))
-                covariance, weak = inflate_degenerate(covariance, hessian, length, ccfg.degeneracy_ratio, var)
-                if weak:
-                    degenerate = True
-                    reason += f"; degenerate: {weak} unobservable direction(s), covariance inflated"
-    if not converged:
-        log.debug("ICP did not converge: %s", reason)
-    return IcpResult(T, converged, reason, fitness, rmse, n_pairs, it, covariance, hessian, metric, degenerate)
+    if len(out.sel) == 0:
+        quality = _Quality(converged=out.converged, reason=out.reason)
+    elif fast and metric == "point_to_line" and (not ccfg.enabled or ccfg.noise_model == "range"):
+        quality = _finish_compiled_line(prob, out)
+    else:
+        quality = _finish(prob, metric_step, out)
+    if not quality.converged:
+        log.debug("ICP did not converge: %s", quality.reason)
+    return IcpResult(T_target_source=out.T, converged=quality.converged, reason=quality.reason,
+                     fitness=quality.fitness, rmse=quality.rmse, n_pairs=len(out.sel),
+                     iterations=out.iterations, covariance=quality.covariance, hessian=quality.hessian,
+                     metric=metric, degenerate=quality.degenerate)

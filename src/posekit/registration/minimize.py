@@ -15,6 +15,7 @@ import math
 
 import numpy as np
 
+from posekit.errors import ArgumentError
 from posekit.geometry.so3 import so3_exp
 
 __all__ = [
@@ -43,10 +44,12 @@ def kernel_weights(kind: str, residuals: np.ndarray, scale: float) -> np.ndarray
     if kind == "tukey":
         u = np.minimum(a / scale, 1.0)
         return (1.0 - u * u) ** 2
-    raise ValueError(f"unknown robust kernel {kind!r}")
+    raise ArgumentError(f"unknown robust kernel {kind!r}")
 
 
-def gauss_newton_step(r: np.ndarray, J: np.ndarray, w: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, float]:
+def gauss_newton_step(
+    r: np.ndarray, J: np.ndarray, w: np.ndarray | None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """One weighted Gauss–Newton step.
 
     Parameters

@@ -18,6 +18,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from posekit.errors import DataError
+from posekit.registration.compiled import pca_normals
 
 __all__ = [
     "angular_downsample",
@@ -217,8 +218,6 @@ def estimate_normals(
     ub = np.inf if radius is None else radius
     dist, idx = tree.query(points, k=k, distance_upper_bound=ub, workers=workers)
     if compiled and radius is None and not (keep_all and dim == 2):
-        from posekit.registration.compiled import pca_normals
-
         return pca_normals(points, idx, keep_all)
     if radius is None:  # fast path: every neighbour found; coordinates gathered one axis at a time
         count = np.full(n, k)
@@ -299,9 +298,9 @@ def _smallest_eigen_sym3(a00, a11, a22, a01, a02, a12) -> tuple[np.ndarray, np.n
     n12 = c12[0] ** 2 + c12[1] ** 2 + c12[2] ** 2
     use02 = n02 > n01
     best = np.where(use02, n02, n01)
-    v = [np.where(use02, c02[i], c01[i]) for i in range(3)]
+    v01_02 = [np.where(use02, c02[i], c01[i]) for i in range(3)]
     use12 = n12 > best
     best = np.where(use12, n12, best)
     inv = 1.0 / np.sqrt(np.maximum(best, 1e-300))
-    v = np.column_stack([np.where(use12, c12[i], v[i]) * inv for i in range(3)])
+    v = np.column_stack([np.where(use12, c12[i], v01_02[i]) * inv for i in range(3)])
     return np.column_stack([lmin, lmid, lmax]), v

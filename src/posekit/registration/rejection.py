@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 
+from posekit.errors import ArgumentError
 from posekit.registration.config import RejectionConfig
 
 __all__ = ["AdaptiveThreshold", "rejection_threshold"]
@@ -47,7 +48,7 @@ def rejection_threshold(config: RejectionConfig, dist: np.ndarray, search_distan
         sigma = config.initial_sigma if adaptive_sigma is None else adaptive_sigma
         th = 3.0 * sigma
     else:  # pragma: no cover - the config type forbids it
-        raise ValueError(f"unknown rejection kind {kind!r}")
+        raise ArgumentError(f"unknown rejection kind {kind!r}")
     return min(th, search_distance)
 
 

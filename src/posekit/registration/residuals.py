@@ -23,7 +23,16 @@ from __future__ import annotations
 
 import numpy as np
 
+from posekit.errors import DataError
+
 __all__ = ["gicp_normal_equations", "linearize", "pair_residuals", "plane_covariances"]
+
+
+def _require_normals(metric: str, n: np.ndarray | None) -> np.ndarray:
+    """The target normals of a line/plane metric; a :class:`DataError` when none were given."""
+    if n is None:
+        raise DataError(f"the {metric} metric needs target normals, got None")
+    return n
 
 
 def pair_residuals(metric: str, p: np.ndarray, q: np.ndarray, n: np.ndarray | None) -> np.ndarray:
@@ -31,7 +40,7 @@ def pair_residuals(metric: str, p: np.ndarray, q: np.ndarray, n: np.ndarray | No
     diff = p - q
     if metric == "point_to_point":
         return np.sqrt(np.einsum("ij,ij->i", diff, diff))
-    return np.einsum("ij,ij->i", diff, n)
+    return np.einsum("ij,ij->i", diff, _require_normals(metric, n))
 
 
 def linearize(metric: str, p: np.ndarray, q: np.ndarray, n: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
@@ -65,6 +74,7 @@ def linearize(metric: str, p: np.ndarray, q: np.ndarray, n: np.ndarray | None) -
         J[:, 1, 3], J[:, 1, 5] = -p[:, 2], p[:, 0]
         J[:, 2, 3], J[:, 2, 4] = p[:, 1], -p[:, 0]
         return diff.reshape(-1), J.reshape(-1, 6)
+    n = _require_normals(metric, n)
     r = np.einsum("ij,ij->i", diff, n)
     if d == 2:
         J = np.empty((k, 3))

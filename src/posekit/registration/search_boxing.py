@@ -32,6 +32,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from posekit.errors import ArgumentError
+from posekit.registration.compiled import boxing_query, kernels
+
 __all__ = ["BoxingIndex"]
 
 
@@ -68,9 +71,9 @@ class BoxingIndex:
                  max_boxes: int = 1024, compiled: bool = False) -> None:
         pts = np.asarray(points, dtype=np.float64)
         if pts.ndim != 2 or pts.shape[1] not in (2, 3) or len(pts) == 0:
-            raise ValueError(f"boxing needs a non-empty (M, 2) or (M, 3) array, got {pts.shape}")
+            raise ArgumentError(f"boxing needs a non-empty (M, 2) or (M, 3) array, got {pts.shape}")
         if not max_distance > 0:
-            raise ValueError(f"boxing needs a positive search distance, got {max_distance}")
+            raise ArgumentError(f"boxing needs a positive search distance, got {max_distance}")
         self.dim = dim = pts.shape[1]
         self.max_distance = float(max_distance)
         self._max_d2 = self.max_distance**2
@@ -89,8 +92,6 @@ class BoxingIndex:
         self._strides = np.array(strides, dtype=np.int64)
         ncell = strides[0] * self.shape[0]
         if compiled:  # the two passes in compiled code (posekit.registration.compiled)
-            from posekit.registration.compiled import kernels
-
             counts, first, self.order, self.L2 = kernels(required=True).boxing_build(
                 pts, self.origin, size, self._strides, ncell)
         else:
@@ -133,8 +134,6 @@ class BoxingIndex:
             Index into the original target ``points``; ``-1`` when none.
         """
         if self.compiled:  # the same answers from the numba kernel
-            from posekit.registration.compiled import boxing_query
-
             return boxing_query(self, queries, -1)
         q = np.asarray(queries, dtype=np.float64)
         n = len(q)

@@ -23,6 +23,7 @@ from posekit.registration.preprocess import (
     valid_points,
     voxel_downsample,
 )
+from posekit.registration.residuals import plane_covariances
 from posekit.registration.search_boxing import BoxingIndex
 from posekit.registration.search_brute import BruteForceIndex
 from posekit.registration.search_kdtree import KdTreeIndex
@@ -87,8 +88,9 @@ class Target:
             self._tree = cKDTree(self.points)
         return self._tree
 
-    def _ensure_normals(self) -> None:
-        if self._normals_ext is None:
+    def _ensure_normals(self) -> tuple[np.ndarray, np.ndarray]:
+        """Compute the padded normals and their flags on first use; return ``(normals_ext, ok_ext)``."""
+        if self._normals_ext is None or self._normal_ok_ext is None:
             if self.compiled and self.dim == 2 and self.backend == "boxing" and self.normal_radius is None:
                 normals, ok = normals_2d(self.points, self.index, self.normal_neighbors)
             else:
@@ -101,30 +103,27 @@ class Target:
             # One extra row so that index -1 ("no neighbour") reads a zero normal marked unusable.
             self._normals_ext = np.vstack([normals, np.zeros((1, self.dim))])
             self._normal_ok_ext = np.r_[ok, False]
+        return self._normals_ext, self._normal_ok_ext
 
     @property
     def normals(self) -> np.ndarray:
         """``(M, d)`` unit normals (zeros where none could be estimated; computed on first use)."""
-        self._ensure_normals()
-        return self._normals_ext[:-1]
+        return self._ensure_normals()[0][:-1]
 
     @property
     def normal_ok(self) -> np.ndarray:
         """``(M,)`` bool: the point has a usable normal."""
-        self._ensure_normals()
-        return self._normal_ok_ext[:-1]
+        return self._ensure_normals()[1][:-1]
 
     @property
     def normals_ext(self) -> np.ndarray:
         """``(M+1, d)`` normals with a zero padding row (index ``-1``/``M`` = "no neighbour")."""
-        self._ensure_normals()
-        return self._normals_ext
+        return self._ensure_normals()[0]
 
     @property
     def normal_ok_ext(self) -> np.ndarray:
         """``(M+1,)`` usable-normal flags with ``False`` in the padding row."""
-        self._ensure_normals()
-        return self._normal_ok_ext
+        return self._ensure_normals()[1]
 
     @property
     def plane_covariances_ext(self) -> np.ndarray:
@@ -132,10 +131,8 @@ class Target:
         normal, planar or not (Segal et al. 2009, as small_gicp); isotropic ``I`` in the padding
         row and where no normal exists (too few neighbours within ``normal_radius``)."""
         if self._plane_cov_ext is None:
-            from posekit.registration.residuals import plane_covariances
-
-            self._ensure_normals()
-            raw = self._raw_normals_ext if self._raw_normals_ext is not None else self._normals_ext
+            normals_ext = self._ensure_normals()[0]
+            raw = self._raw_normals_ext if self._raw_normals_ext is not None else normals_ext
             self._plane_cov_ext = plane_covariances(raw)
         return self._plane_cov_ext
 

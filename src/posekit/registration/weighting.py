@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 
+from posekit.errors import ArgumentError
 from posekit.registration.config import WeightingConfig
 
 __all__ = ["pair_weights"]
@@ -44,7 +45,7 @@ def pair_weights(
     if config.kind == "distance":
         return np.clip(1.0 - dist / max_distance, 0.0, 1.0)
     if source_normals is None or target_normals is None:
-        raise ValueError("normal_compatibility weighting needs source and target normals")
+        raise ArgumentError("normal_compatibility weighting needs source and target normals")
     c = np.abs(np.einsum("ij,ij->i", source_normals, target_normals))
     c[c < math.cos(config.normal_max_angle)] = 0.0
     return c

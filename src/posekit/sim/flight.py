@@ -17,10 +17,9 @@ from numpy.typing import NDArray
 
 from posekit.errors import ConfigError
 from posekit.geometry.so3 import so3_log
+from posekit.types.constants import GRAVITY
 
-GRAVITY = 9.80665
-
-__all__ = ["GRAVITY", "FlightPath", "FlightStates", "Waypoint", "mission_by_name", "plan_flight"]
+__all__ = ["FlightPath", "FlightStates", "Waypoint", "mission_by_name", "plan_flight"]
 
 
 @dataclass(frozen=True)
@@ -35,7 +34,7 @@ class Waypoint:
     hover: float = 0.0
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class FlightStates:
     """Ground-truth states sampled at times ``t`` ``(N,)``.
 
@@ -134,36 +133,37 @@ def plan_flight(waypoints: list[Waypoint], *, speed: float = 0.8, vertical_speed
     if len(waypoints) < 2:
         raise ConfigError("a flight needs at least two waypoints")
     pts = np.array([[w.x, w.y, w.z] for w in waypoints])
-    yaws = []
+    yaw_list: list[float] = []
     for i, w in enumerate(waypoints):
         if w.yaw is not None:
-            yaws.append(w.yaw)
+            yaw_list.append(w.yaw)
             continue
         j = i + 1
         while j < len(pts) and np.hypot(*(pts[j, :2] - pts[i, :2])) < 0.3:
             j += 1
         if j < len(pts):
             d = pts[j, :2] - pts[i, :2]
-            yaws.append(float(np.arctan2(d[1], d[0])))
+            yaw_list.append(float(np.arctan2(d[1], d[0])))
         else:
-            yaws.append(yaws[-1] if yaws else 0.0)
-    yaws = np.unwrap(np.array(yaws))
-    knot_t, knot_p = [0.0], [np.r_[pts[0], yaws[0]]]
+            yaw_list.append(yaw_list[-1] if yaw_list else 0.0)
+    yaws = np.unwrap(np.array(yaw_list))
+    times: list[float] = [0.0]
+    poses = [np.r_[pts[0], yaws[0]]]
     if waypoints[0].hover > 0:
-        knot_t.append(waypoints[0].hover)
-        knot_p.append(np.r_[pts[0], yaws[0]])
+        times.append(waypoints[0].hover)
+        poses.append(np.r_[pts[0], yaws[0]])
     for i in range(1, len(pts)):
         horiz = np.hypot(*(pts[i, :2] - pts[i - 1, :2]))
         vert = abs(pts[i, 2] - pts[i - 1, 2])
         turn = abs(yaws[i] - yaws[i - 1])
         dt = max(horiz / speed, vert / vertical_speed, turn / yaw_rate, 1.0)
-        knot_t.append(knot_t[-1] + dt)
-        knot_p.append(np.r_[pts[i], yaws[i]])
+        times.append(times[-1] + dt)
+        poses.append(np.r_[pts[i], yaws[i]])
         if waypoints[i].hover > 0:
-            knot_t.append(knot_t[-1] + waypoints[i].hover)
-            knot_p.append(np.r_[pts[i], yaws[i]])
-    knot_t = np.array(knot_t)
-    knot_p = np.array(knot_p)
+            times.append(times[-1] + waypoints[i].hover)
+            poses.append(np.r_[pts[i], yaws[i]])
+    knot_t = np.array(times)
+    knot_p = np.array(poses)
     # Zero velocity at every knot: each leg is then an exact straight line (no corner cutting
     # through walls), flown with a smooth minimum-jerk-like speed profile.
     vel = np.zeros_like(knot_p)

@@ -21,12 +21,14 @@ from numpy.typing import NDArray
 
 from posekit.geometry.quaternion import quaternion_xyzw_from_matrix
 from posekit.geometry.se3 import se3_from_rotation_translation
-from posekit.sim.flight import GRAVITY, FlightPath
+from posekit.sim.flight import FlightPath
 from posekit.sim.raycast import cast_rays
 from posekit.sim.world import World
+from posekit.types.constants import GRAVITY
+from posekit.types.laser_geometry import LaserGeometry
 from posekit.types.trajectory import Trajectory
-from posekit.uav.log import UavLog, pressure_from_altitude
-from posekit.uav.mirrors import LaserGeometry
+from posekit.types.uav_log import UavLog, pressure_from_altitude
+from posekit.util.progress import Progress, report
 
 __all__ = ["Faults", "SensorConfig", "simulate_sensors"]
 
@@ -68,10 +70,9 @@ def _random_walk(rng: np.random.Generator, n: int, dt: float, sigma0: float, wal
 
 
 def simulate_sensors(world: World, flight: FlightPath, laser: LaserGeometry | None = None,
-                     config: SensorConfig | None = None, *, seed: int = 0, progress=None) -> UavLog:
+                     config: SensorConfig | None = None, *, seed: int = 0,
+                     progress: Progress | None = None) -> UavLog:
     """Fly ``flight`` through ``world`` and record the sensors (deterministic for a seed)."""
-    from posekit.util.progress import report
-
     laser = laser or LaserGeometry()
     cfg = config or SensorConfig()
     faults = cfg.faults

@@ -16,6 +16,7 @@ to be tuned to one flight.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -189,7 +190,7 @@ def _warehouse() -> World:
         b.box(24.0, 2.0, 27.0, 2.8, zf, 2.2)  # a rack (obstacle)
         b.shaft_walls(shaft, zf, zc, open_side="s")
     b.slab(bounds, 0.0)
-    for lower, upper in zip(levels[:-1], levels[1:]):
+    for lower, upper in itertools.pairwise(levels):
         b.slab(bounds, lower.z_ceiling, hole=shaft)
         b.slab(bounds, upper.z_floor, hole=shaft)
     b.slab(bounds, levels[-1].z_ceiling)

@@ -16,14 +16,21 @@ from __future__ import annotations
 from os import PathLike
 
 import numpy as np
+from scipy.spatial import cKDTree
 
+from posekit.errors import DataError
 from posekit.geometry.se2 import (
     se2_from_xytheta,
     se2_inverse,
     transform_points_2d,
     xytheta_between,
     xytheta_compose,
+    xytheta_from_se2,
+    xytheta_inverse,
 )
+from posekit.registration import build_target, icp_2d
+from posekit.slam.config import refinement_icp_config
+from posekit.util.figures import save_figure
 
 __all__ = ["closure_measurement", "closure_placements", "pair_verdict", "placement_verdict", "plot_closure_checks"]
 
@@ -31,21 +38,18 @@ __all__ = ["closure_measurement", "closure_placements", "pair_verdict", "placeme
 def closure_measurement(result, candidate: int, new: int) -> np.ndarray | None:
     """``(3,)`` measured relative pose of verified closure ``(candidate, new)`` (its last
     attempt), or ``None`` when there is no such closure."""
-    from posekit.geometry.se2 import xytheta_from_se2
-
     att = [a for a in result.attempts if a.verified and a.candidate == candidate and a.new == new]
     return xytheta_from_se2(att[-1].T_candidate_new) if att else None
 
 
-def closure_placements(result, ref, scans, scan_a: int, scan_b: int, *, span: int = 6,
-                       step: int = 2) -> dict[str, tuple[np.ndarray, np.ndarray, float]]:
+def closure_placements(result, ref, scans, scan_a: int, scan_b: int, *, span: int = 6, step: int = 2,
+                       overlap_radius: float = 0.03) -> dict[str, tuple[np.ndarray, np.ndarray, float]]:
     """Raw-scan points around ``scan_a`` and ``scan_b`` in ``scan_a``'s frame, per placement.
 
     Returns ``{"reference": (A, B, overlap), "slam": (A, B, overlap)}`` with ``A``, ``B``
-    ``(N, 2)`` points (m) and ``overlap`` the fraction of ``B`` within 3 cm of ``A``.
+    ``(N, 2)`` points (m) and ``overlap`` the fraction of ``B`` within ``overlap_radius`` (m,
+    3 cm by default) of ``A``.
     """
-    from scipy.spatial import cKDTree
-
     odo, slam = result.odometry_xytheta, result.poses_xytheta
     n = len(slam)
     ka = int(np.argmin(np.abs(ref.raw_index - scan_a)))
@@ -70,7 +74,7 @@ def closure_placements(result, ref, scans, scan_a: int, scan_b: int, *, span: in
         if len(A) == 0 or len(B) == 0:  # windows of empty scans: nothing overlaps
             out[name] = (A, B, 0.0)
             continue
-        d, _ = cKDTree(A).query(B, distance_upper_bound=0.03)
+        d, _ = cKDTree(A).query(B, distance_upper_bound=overlap_radius)
         out[name] = (A, B, float(np.mean(np.isfinite(d))))
     return out
 
@@ -85,8 +89,6 @@ def placement_verdict(result, ref, scans, candidate: int, new: int, *, tol_xy: f
     final scan poses, the raw scans around the two places (:func:`closure_placements`) overlap at
     least ``min_overlap`` and ``min_ratio`` times as much as placed by the reference.
     """
-    from posekit.geometry.se2 import xytheta_from_se2
-
     meas = closure_measurement(result, candidate, new)
     if meas is None or result.graph is None:
         return {}
@@ -116,11 +118,6 @@ def pair_verdict(result, scans, candidate: int, new: int, truth: np.ndarray, *, 
     pinned pose (the closure and the reference may each be off by less than the tolerance, yet
     disagree by more).
     """
-    from posekit.errors import DataError
-    from posekit.geometry.se2 import xytheta_from_se2, xytheta_inverse
-    from posekit.registration import build_target, icp_2d
-    from posekit.slam.loop_closure import refinement_icp_config
-
     meas = closure_measurement(result, candidate, new)
     if meas is None:
         return {}
@@ -170,8 +167,6 @@ def plot_closure_checks(result, ref, scans, verdicts: list[dict], path: str | Pa
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from posekit.util.figures import save_figure
 
     kf_scan = [k.scan_index for k in result.keyframes]
     rows = verdicts[:max_closures]

@@ -33,7 +33,7 @@ from posekit.geometry.se2 import se2_from_xytheta, se2_inverse, xytheta_from_se2
 __all__ = ["PendingClosure", "closure_disagreement", "innovation_chi2", "predicted_pose"]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class PendingClosure:
     """A verified closure with a large correction, waiting for a second closure that agrees.
 

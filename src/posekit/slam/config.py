@@ -2,14 +2,44 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from posekit.errors import ConfigError
 from posekit.graph.robust import ROBUST_METHODS
 from posekit.mapping.occupancy_grid import OccupancyGridConfig
 from posekit.odometry.config import OdometryConfig
+from posekit.registration.config import (
+    ConvergenceConfig,
+    CovarianceConfig,
+    IcpConfig,
+    RejectionConfig,
+    SearchConfig,
+)
 
-__all__ = ["BackendConfig", "CorrelativeConfig", "KeyframeConfig", "LoopClosureConfig", "SlamConfig"]
+__all__ = ["BackendConfig", "CorrelativeConfig", "KeyframeConfig", "LoopClosureConfig", "SlamConfig",
+           "local_check_icp_config", "refinement_icp_config"]
+
+
+def refinement_icp_config() -> IcpConfig:
+    """Point-to-line ICP for the refinement: 0.3 m reach, trimmed outliers, Censi covariance on.
+
+    The default of :attr:`LoopClosureConfig.icp` and :attr:`KeyframeConfig.refine_icp`, and the
+    registration of the SLAM evaluation (:mod:`posekit.slam.evaluate`).
+    """
+    return IcpConfig(
+        metric="point_to_line",
+        search=SearchConfig(backend="auto", max_distance=0.3),
+        rejection=RejectionConfig(kind="median", median_factor=3.0, min_distance=0.05),
+        convergence=ConvergenceConfig(max_iterations=30, translation_tol=1e-4, rotation_tol=1e-4,
+                                      min_fitness=0.3, max_oscillation=0.005, inlier_distance=0.1),
+        covariance=CovarianceConfig(enabled=True),
+    )
+
+
+def local_check_icp_config() -> IcpConfig:
+    """:func:`refinement_icp_config` without the Censi covariance (cheaper): the local check's ICP."""
+    icp = refinement_icp_config()
+    return replace(icp, covariance=replace(icp.covariance, enabled=False))
 
 
 @dataclass(frozen=True)
@@ -39,11 +69,17 @@ class KeyframeConfig:
         by default: on the whole logs it changed the relation error by -0.003 m (fr079), +0.0001 m
         (intel) and +0.009 m (CSAIL, though -0.0007 m on ICP-verified relations) for 6 s of CPU
         on intel; in corridors it also moves edges along the corridor.
+    refine_icp
+        The ICP of ``refine_edges`` (default :func:`refinement_icp_config`: point-to-line, 0.3 m
+        reach, Censi covariance on, which flags corridors).
     interpolate_scans
         Pose of a scan between two keyframes: the keyframe's optimised pose composed with the
         odometry motion since it *and* a share (by distance travelled) of the correction the
         back-end applied to the edge to the next keyframe (False: the keyframe pose and the
         odometry motion only).
+    interpolation_rotation_weight
+        Metres of path one radian of turning counts for when the share of that correction is
+        measured (``translation + weight * |rotation|`` per scan).
     """
 
     translation: float = 0.5
@@ -60,7 +96,9 @@ class KeyframeConfig:
     refine_min_fitness: float = 0.6
     refine_max_shift_xy: float = 0.5
     refine_max_shift_theta: float = 0.35
+    refine_icp: IcpConfig = field(default_factory=refinement_icp_config)
     interpolate_scans: bool = True
+    interpolation_rotation_weight: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -82,6 +120,11 @@ class CorrelativeConfig:
         ``acos(1 - res² / (2 r²))`` with ``r`` the farthest remaining point.
     min_angular_step
         Smallest angular step (rad).
+    min_points
+        Fewer scan points within ``max_range`` than this raise :class:`~posekit.errors.DataError`.
+    submap_margin
+        Submap points farther than ``max_range + window + submap_margin`` (m, per axis) from the
+        window's centre are left out of the likelihood grid (they can never score).
     engine
         ``"auto"``: the compiled branch and bound (:mod:`posekit.slam.correlative_kernels`) when
         numba imports, else the numpy loop; ``"numba"`` / ``"numpy"`` force one (the same search).
@@ -93,7 +136,13 @@ class CorrelativeConfig:
     max_points: int = 200
     max_range: float = 15.0
     min_angular_step: float = 0.004
+    min_points: int = 3
+    submap_margin: float = 1.0
     engine: str = "auto"
+
+    def __post_init__(self) -> None:
+        if self.min_points < 1:
+            raise ConfigError(f"correlative.min_points must be >= 1, got {self.min_points}")
 
 
 @dataclass(frozen=True)
@@ -114,6 +163,9 @@ class LoopClosureConfig:
         graph's most certain path, growing with the loop's length
         (:func:`posekit.slam.loop_candidates.path_uncertainty`); the rotation window is
         ``sigma_gate`` times the relative rotation uncertainty.
+    lever_arm
+        Distance (m) at which an edge's rotation noise is turned into translation variance when
+        the most certain path is chosen (:func:`~posekit.slam.loop_candidates.path_uncertainty`).
     search_radius
         Base distance (m) within which older nodes are candidates.
     max_window_xy, min_window_xy
@@ -135,6 +187,8 @@ class LoopClosureConfig:
     max_ambiguity, ambiguity_radius
         Reject when a translation ``ambiguity_radius`` to twice that (m) away from the best pose
         scores more than ``max_ambiguity`` times the best score (the scan slides along a corridor).
+    icp
+        The ICP refinement of a correlative match (default :func:`refinement_icp_config`).
     min_icp_fitness
         Smallest accepted ICP inlier fraction of the refinement.
     max_icp_shift_xy, max_icp_shift_theta
@@ -157,6 +211,9 @@ class LoopClosureConfig:
         ``local_max_xy`` (m) / ``local_max_theta`` (rad) away, the closure is rejected (it was
         fitted to a submap that is itself bent, a compromise between inconsistent scans).  Too
         little overlap to converge leaves the closure as it is.
+    local_check_icp
+        The ICP of the local check (default :func:`local_check_icp_config`: the refinement's
+        without the covariance).
     direct_chi2
         A verified closure whose χ² at the current estimate (with its own information) is at most
         this enters the robust back-end at once; a larger one (the end of a long loop, where a
@@ -178,6 +235,7 @@ class LoopClosureConfig:
     min_node_gap: int = 20
     min_path_length: float = 8.0
     sigma_gate: float = 3.0
+    lever_arm: float = 3.0
     search_radius: float = 2.0
     max_window_xy: float = 8.0
     min_window_xy: float = 1.0
@@ -190,6 +248,7 @@ class LoopClosureConfig:
     min_score: float = 0.65
     max_ambiguity: float = 0.9
     ambiguity_radius: float = 0.3
+    icp: IcpConfig = field(default_factory=refinement_icp_config)
     min_icp_fitness: float = 0.5
     max_icp_shift_xy: float = 0.15
     max_icp_shift_theta: float = 0.05
@@ -207,6 +266,7 @@ class LoopClosureConfig:
     local_min_fitness: float = 0.5
     local_max_xy: float = 0.08
     local_max_theta: float = 0.025
+    local_check_icp: IcpConfig = field(default_factory=local_check_icp_config)
     direct_chi2: float = 76.0
     confirm_nodes: int = 15
     confirm_max_xy: float = 0.15
@@ -228,6 +288,9 @@ class BackendConfig:
         Re-optimise incrementally after this many new loop closures (and at the end).
     iterations
         Gauss-Newton iterations per incremental re-optimisation.
+    rel_tol
+        An incremental re-optimisation stops when a step lowers the cost by less than this
+        fraction (:attr:`posekit.graph.solver.SolverOptions.rel_tol`).
     final_iterations
         Iterations of the final optimisation.
     """
@@ -235,6 +298,7 @@ class BackendConfig:
     robust: str = "max-mixture"
     optimize_every: int = 1
     iterations: int = 5
+    rel_tol: float = 1e-4
     final_iterations: int = 30
 
     def __post_init__(self) -> None:

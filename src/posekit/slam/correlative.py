@@ -19,14 +19,21 @@ scan point): one step moves no point by more than a cell.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from types import ModuleType
 
 import numpy as np
 from scipy import ndimage
 
 from posekit.errors import DataError
-from posekit.slam.config import CorrelativeConfig
+from posekit.registration.compiled import kernels
+from posekit.slam.config import CorrelativeConfig, LoopClosureConfig
 
 __all__ = ["CorrelativeMatch", "LikelihoodGrid", "correlative_match"]
+
+
+#: Distance (in sigmas) beyond which the float32 likelihood ``exp(-d² / 2σ²)`` is exactly 0 (below the
+#: smallest float32): a property of the arithmetic that keeps the cropped grids exact, not a setting.
+_ZERO_BEYOND_SIGMAS = 15.0
 
 
 def _distance_to_occupied(occupied: np.ndarray) -> np.ndarray:
@@ -73,7 +80,7 @@ class LikelihoodGrid:
         # The float32 likelihood is exactly 0 beyond 15 sigma of the points, and a max-pooled level
         # h is non-zero only up to 2^h - 1 cells below that band: every level is computed on the
         # crop holding those cells and embedded in zeros -- the same values as on the whole array.
-        band = int(np.ceil(15.0 * sigma / resolution)) + 1
+        band = int(np.ceil(_ZERO_BEYOND_SIGMAS * sigma / resolution)) + 1
         lo = np.maximum(cells.min(axis=0) - band - (1 << depth), 0)
         hi = np.minimum(cells.max(axis=0) + band + 1, np.array([nx, ny]) - 1)
         crop = (slice(int(lo[1]), int(hi[1]) + 1), slice(int(lo[0]), int(hi[0]) + 1))
@@ -131,7 +138,7 @@ class LikelihoodGrid:
         return values.mean(axis=1)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class CorrelativeMatch:
     """Result of :func:`correlative_match`.
 
@@ -167,10 +174,14 @@ def _pose(theta: float, x: float, y: float) -> np.ndarray:
     return np.array([[c, -s, x], [s, c, y], [0.0, 0.0, 1.0]])
 
 
+#: A leaf of the search: ``(score, angle index, dx, dy)`` (cells); angle index -1 when none.
+Leaf = tuple[float, int, int, int]
+
+
 def correlative_match(points_scan: np.ndarray, points_submap: np.ndarray | LikelihoodGrid,
                       T_submap_scan_center: np.ndarray, *, window_xy: float, window_theta: float,
                       min_score: float, config: CorrelativeConfig | None = None,
-                      ambiguity_radius: float = 0.3) -> CorrelativeMatch:
+                      ambiguity_radius: float = LoopClosureConfig.ambiguity_radius) -> CorrelativeMatch:
     """Best pose of a scan in a submap within a window, by branch and bound.
 
     Parameters
@@ -196,31 +207,15 @@ def correlative_match(points_scan: np.ndarray, points_submap: np.ndarray | Likel
         Falsy when no pose in the window scored ``min_score``.
     """
     cfg = config or CorrelativeConfig()
-    pts = np.asarray(points_scan, dtype=np.float64).reshape(-1, 2)
-    pts = pts[np.all(np.isfinite(pts), axis=1)]
-    dist = np.hypot(pts[:, 0], pts[:, 1])
-    pts = pts[dist <= cfg.max_range]
-    if len(pts) < 3:
-        raise DataError(f"correlative matching needs at least 3 scan points within {cfg.max_range} m, got {len(pts)}")
-    if len(pts) > cfg.max_points:
-        pts = pts[np.linspace(0, len(pts) - 1, cfg.max_points).round().astype(np.int64)]
-    if isinstance(points_submap, LikelihoodGrid):
-        grid = points_submap
-    else:
-        sub = np.asarray(points_submap, dtype=np.float64).reshape(-1, 2)
-        reach = cfg.max_range + window_xy + 1.0  # submap points farther from the window centre never score
-        sub = sub[np.all(np.abs(sub - T_submap_scan_center[:2, 2]) <= reach, axis=1)]
-        if len(sub) == 0:  # nothing of the submap is within reach of the window
-            return CorrelativeMatch(np.array(T_submap_scan_center, dtype=np.float64), 0.0, False, 0, 0)
-        grid = LikelihoodGrid(sub, resolution=cfg.resolution, sigma=cfg.sigma, margin=window_xy, depth=cfg.depth)
+    pts = _scan_points(points_scan, cfg)
+    grid = _likelihood_grid(points_submap, T_submap_scan_center, window_xy, cfg)
+    if grid is None:  # nothing of the submap is within reach of the window
+        return CorrelativeMatch(T_submap_scan=np.array(T_submap_scan_center, dtype=np.float64), score=0.0,
+                                found=False, angles_searched=0, nodes_expanded=0)
     res = grid.resolution
     depth = len(grid.levels) - 1
-    d_max = float(np.hypot(pts[:, 0], pts[:, 1]).max())
-    step = max(cfg.min_angular_step, float(np.arccos(max(-1.0, 1.0 - res * res / (2.0 * d_max * d_max)))))
-    n_half = int(np.ceil(window_theta / step))
-    theta0 = float(np.arctan2(T_submap_scan_center[1, 0], T_submap_scan_center[0, 0]))
+    angles = _angles(pts, res, window_theta, T_submap_scan_center, cfg)
     t0 = T_submap_scan_center[:2, 2]
-    angles = theta0 + step * np.arange(-n_half, n_half + 1)
     w = int(np.ceil(window_xy / res))
     if w + (1 << depth) + 1 > grid.reach:
         raise DataError(f"the likelihood grid was built for a window of at most "
@@ -233,29 +228,79 @@ def correlative_match(points_scan: np.ndarray, points_submap: np.ndarray | Likel
         cells.append(grid.flat_cells(pts @ np.array([[c, s], [-s, c]]) + t0))
     kern = _kernels(cfg.engine)
     if kern is not None:
-        counts = np.array([len(c) for c in cells], dtype=np.int64)
-        packed = np.zeros((len(cells), max(1, int(counts.max(initial=0)))), dtype=np.int64)
-        for k, c in enumerate(cells):
-            packed[k, :len(c)] = c
-        score, k, x, y, expanded = kern.branch_and_bound(grid.level_array, packed, counts, n_pts, w, depth,
-                                                         grid.shape[1], float(min_score))
-        best = (score, int(k), int(x), int(y))
-        return _finish(grid, cells, best, angles, t0, res, depth, ambiguity_radius, n_pts,
-                       T_submap_scan_center, int(expanded))
+        best, expanded = _search_compiled(kern, grid, cells, n_pts, w, depth, min_score)
+    else:
+        best, expanded = _search_numpy(grid, cells, n_pts, w, depth, min_score)
+    return _finish(grid, cells, best, angles, t0, res, depth, ambiguity_radius, n_pts, T_submap_scan_center,
+                   expanded)
+
+
+def _scan_points(points_scan: np.ndarray, cfg: CorrelativeConfig) -> np.ndarray:
+    """The finite scan points within ``max_range``, evenly subsampled to at most ``max_points``."""
+    pts = np.asarray(points_scan, dtype=np.float64).reshape(-1, 2)
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    dist = np.hypot(pts[:, 0], pts[:, 1])
+    pts = pts[dist <= cfg.max_range]
+    if len(pts) < cfg.min_points:
+        raise DataError(f"correlative matching needs at least {cfg.min_points} scan points within "
+                        f"{cfg.max_range} m, got {len(pts)}")
+    if len(pts) > cfg.max_points:
+        pts = pts[np.linspace(0, len(pts) - 1, cfg.max_points).round().astype(np.int64)]
+    return pts
+
+
+def _likelihood_grid(points_submap: np.ndarray | LikelihoodGrid, T_center: np.ndarray, window_xy: float,
+                     cfg: CorrelativeConfig) -> LikelihoodGrid | None:
+    """The grid to search (``points_submap`` itself when prepared); None when no submap point is in reach."""
+    if isinstance(points_submap, LikelihoodGrid):
+        return points_submap
+    sub = np.asarray(points_submap, dtype=np.float64).reshape(-1, 2)
+    reach = cfg.max_range + window_xy + cfg.submap_margin  # submap points farther from the window centre never score
+    sub = sub[np.all(np.abs(sub - T_center[:2, 2]) <= reach, axis=1)]
+    if len(sub) == 0:
+        return None
+    return LikelihoodGrid(sub, resolution=cfg.resolution, sigma=cfg.sigma, margin=window_xy, depth=cfg.depth)
+
+
+def _angles(pts: np.ndarray, res: float, window_theta: float, T_center: np.ndarray,
+            cfg: CorrelativeConfig) -> np.ndarray:
+    """The discrete angles of the window: one step moves no point by more than a cell (``res``)."""
+    d_max = float(np.hypot(pts[:, 0], pts[:, 1]).max())
+    step = max(cfg.min_angular_step, float(np.arccos(max(-1.0, 1.0 - res * res / (2.0 * d_max * d_max)))))
+    n_half = int(np.ceil(window_theta / step))
+    theta0 = float(np.arctan2(T_center[1, 0], T_center[0, 0]))
+    return theta0 + step * np.arange(-n_half, n_half + 1)
+
+
+def _search_compiled(kern: ModuleType, grid: LikelihoodGrid, cells: list[np.ndarray], n_pts: int, w: int,
+                     depth: int, min_score: float) -> tuple[Leaf, int]:
+    """The best leaf and the nodes scored, by the compiled branch and bound."""
+    counts = np.array([len(c) for c in cells], dtype=np.int64)
+    packed = np.zeros((len(cells), max(1, int(counts.max(initial=0)))), dtype=np.int64)
+    for k, c in enumerate(cells):
+        packed[k, :len(c)] = c
+    score, k, x, y, expanded = kern.branch_and_bound(grid.level_array, packed, counts, n_pts, w, depth,
+                                                     grid.shape[1], float(min_score))
+    return (score, int(k), int(x), int(y)), int(expanded)
+
+
+def _search_numpy(grid: LikelihoodGrid, cells: list[np.ndarray], n_pts: int, w: int, depth: int,
+                  min_score: float) -> tuple[Leaf, int]:
+    """The best leaf and the nodes scored, by the numpy branch and bound (the same search)."""
     coarse = 1 << depth
     offsets = np.arange(-w, w + 1, coarse)
-    ox, oy = np.meshgrid(offsets, offsets, indexing="xy")
-    ox, oy = ox.ravel(), oy.ravel()
+    gx, gy = np.meshgrid(offsets, offsets, indexing="xy")
+    ox, oy = gx.ravel(), gy.ravel()
     coarse_off = grid.offsets(ox, oy)
     stack: list[tuple[float, int, int, int, int]] = []
     expanded = 0
-    for k in range(len(angles)):
+    for k in range(len(cells)):
         sc = grid.score_flat(depth, cells[k], coarse_off, n_pts)
         expanded += len(sc)
         for idx in np.flatnonzero(sc >= min_score):
             stack.append((float(sc[idx]), k, int(ox[idx]), int(oy[idx]), depth))
     stack.sort(key=lambda c: c[0])
-    best = (min_score, -1, 0, 0)
+    best: Leaf = (min_score, -1, 0, 0)
     while stack:
         score, k, x, y, h = stack.pop()
         if score < best[0] or (best[1] >= 0 and score <= best[0]):
@@ -273,29 +318,29 @@ def correlative_match(points_scan: np.ndarray, points_submap: np.ndarray | Likel
         for idx in np.argsort(sc):
             if sc[idx] >= best[0]:
                 stack.append((float(sc[idx]), k, int(cx[idx]), int(cy[idx]), h - 1))
-    return _finish(grid, cells, best, angles, t0, res, depth, ambiguity_radius, n_pts, T_submap_scan_center, expanded)
+    return best, expanded
 
 
-def _kernels(engine: str):
+def _kernels(engine: str) -> ModuleType | None:
     """The compiled search module for ``CorrelativeConfig.engine``, or None for the numpy loop."""
     if engine not in ("auto", "numba", "numpy"):
         raise DataError(f"correlative engine must be auto, numba or numpy, got {engine!r}")
     if engine == "numpy":
         return None
-    from posekit.registration.compiled import kernels
-
     if kernels(required=engine == "numba") is None:  # numba missing or broken: the numpy loop
         return None
+    # imported here: the module compiles with numba, an optional dependency (extra ``fast``)
     from posekit.slam import correlative_kernels
 
     return correlative_kernels
 
 
-def _finish(grid: LikelihoodGrid, cells: list, best: tuple, angles: np.ndarray, t0: np.ndarray, res: float,
+def _finish(grid: LikelihoodGrid, cells: list, best: Leaf, angles: np.ndarray, t0: np.ndarray, res: float,
             depth: int, ambiguity_radius: float, n_pts: int, T_center: np.ndarray, expanded: int) -> CorrelativeMatch:
     """The match of the best leaf ``(score, angle index, dx, dy)`` and its ambiguity."""
     if best[1] < 0:
-        return CorrelativeMatch(T_center.copy(), 0.0, False, len(angles), expanded)
+        return CorrelativeMatch(T_submap_scan=T_center.copy(), score=0.0, found=False, angles_searched=len(angles),
+                                nodes_expanded=expanded)
     _, k, x, y = best
     T = _pose(float(angles[k]), t0[0] + x * res, t0[1] + y * res)
     r_in = max(1, round(ambiguity_radius / res))
@@ -305,4 +350,5 @@ def _finish(grid: LikelihoodGrid, cells: list, best: tuple, angles: np.ndarray, 
     far = np.hypot(rx, ry) >= r_in
     rx, ry = rx[far] + x, ry[far] + y
     second = grid.score_flat(0, cells[k], grid.offsets(rx, ry), n_pts).max()
-    return CorrelativeMatch(T, float(best[0]), True, len(angles), expanded, float(second / best[0]))
+    return CorrelativeMatch(T_submap_scan=T, score=float(best[0]), found=True, angles_searched=len(angles),
+                            nodes_expanded=expanded, ambiguity=float(second / best[0]))

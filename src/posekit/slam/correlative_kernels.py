@@ -24,6 +24,73 @@ def _score(level, cells, count, off, n_pts):
 
 
 @njit(cache=True)
+def _lattice_size(w, coarse):
+    """Number of coarse offsets ``-w, -w + coarse, ... <= w`` per axis."""
+    n_axis = 0
+    v = -w
+    while v <= w:
+        n_axis += 1
+        v += coarse
+    return n_axis
+
+
+@njit(cache=True)
+def _seed(levels, cells, counts, n_pts, w, depth, nx, min_score, s_score, s_k, s_x, s_y, s_h):
+    """Push every coarse-lattice node of every angle scoring at least ``min_score``, sorted by
+    ascending score (stable, so the best is popped first); returns ``(top, expanded)``."""
+    coarse = 1 << depth
+    n_axis = _lattice_size(w, coarse)
+    top = 0
+    expanded = 0
+    for k in range(cells.shape[0]):
+        for iy in range(n_axis):
+            oy = -w + iy * coarse
+            for ix in range(n_axis):
+                ox = -w + ix * coarse
+                sc = _score(levels[depth], cells[k], counts[k], oy * nx + ox, n_pts)
+                expanded += 1
+                if sc >= min_score:
+                    s_score[top] = sc
+                    s_k[top] = k
+                    s_x[top] = ox
+                    s_y[top] = oy
+                    s_h[top] = depth
+                    top += 1
+    order = np.argsort(s_score[:top], kind="mergesort")  # ascending, stable: best popped first
+    s_score[:top] = s_score[:top][order]
+    s_k[:top] = s_k[:top][order]
+    s_x[:top] = s_x[:top][order]
+    s_y[:top] = s_y[:top][order]
+    s_h[:top] = s_h[:top][order]
+    return top, expanded
+
+
+@njit(cache=True)
+def _children(levels, cells, counts, n_pts, w, nx, k, x, y, h, csc, cxs, cys):
+    """Score the (up to four) children of node ``(k, x, y, h)`` inside the window into ``csc``,
+    ``cxs``, ``cys``; returns their number and their order by ascending score (insertion sort:
+    stable, as numpy's for so few)."""
+    half = 1 << (h - 1)
+    m = 0
+    for dy in range(2):
+        for dx in range(2):
+            cx = x + dx * half
+            cy = y + dy * half
+            if cx <= w and cy <= w:
+                cxs[m] = cx
+                cys[m] = cy
+                csc[m] = _score(levels[h - 1], cells[k], counts[k], cy * nx + cx, n_pts)
+                m += 1
+    idx = np.arange(m)
+    for i in range(1, m):
+        j = i
+        while j > 0 and csc[idx[j - 1]] > csc[idx[j]]:
+            idx[j - 1], idx[j] = idx[j], idx[j - 1]
+            j -= 1
+    return m, idx
+
+
+@njit(cache=True)
 def branch_and_bound(levels, cells, counts, n_pts, w, depth, nx, min_score):
     """Exact maximum of the correlative score over the discretised window.
 
@@ -53,41 +120,14 @@ def branch_and_bound(levels, cells, counts, n_pts, w, depth, nx, min_score):
         Best score (``min_score`` and ``angle = -1`` when nothing reached it), its angle index and
         cell shift, and the number of scored nodes.
     """
-    coarse = 1 << depth
-    n_axis = 0
-    v = -w
-    while v <= w:
-        n_axis += 1
-        v += coarse
-    n_angles = cells.shape[0]
-    cap = n_angles * n_axis * n_axis + 4 * (depth + 2)
+    n_axis = _lattice_size(w, 1 << depth)
+    cap = cells.shape[0] * n_axis * n_axis + 4 * (depth + 2)
     s_score = np.empty(cap)
     s_k = np.empty(cap, np.int64)
     s_x = np.empty(cap, np.int64)
     s_y = np.empty(cap, np.int64)
     s_h = np.empty(cap, np.int64)
-    top = 0
-    expanded = 0
-    for k in range(n_angles):
-        for iy in range(n_axis):
-            oy = -w + iy * coarse
-            for ix in range(n_axis):
-                ox = -w + ix * coarse
-                sc = _score(levels[depth], cells[k], counts[k], oy * nx + ox, n_pts)
-                expanded += 1
-                if sc >= min_score:
-                    s_score[top] = sc
-                    s_k[top] = k
-                    s_x[top] = ox
-                    s_y[top] = oy
-                    s_h[top] = depth
-                    top += 1
-    order = np.argsort(s_score[:top], kind="mergesort")  # ascending, stable: best popped first
-    s_score[:top] = s_score[:top][order]
-    s_k[:top] = s_k[:top][order]
-    s_x[:top] = s_x[:top][order]
-    s_y[:top] = s_y[:top][order]
-    s_h[:top] = s_h[:top][order]
+    top, expanded = _seed(levels, cells, counts, n_pts, w, depth, nx, min_score, s_score, s_k, s_x, s_y, s_h)
     best, bk, bx, by = min_score, -1, 0, 0
     csc = np.empty(4)
     cxs = np.empty(4, np.int64)
@@ -100,26 +140,9 @@ def branch_and_bound(levels, cells, counts, n_pts, w, depth, nx, min_score):
         if h == 0:
             best, bk, bx, by = score, k, x, y
             continue
-        half = 1 << (h - 1)
-        m = 0
-        for dy in range(2):
-            for dx in range(2):
-                cx = x + dx * half
-                cy = y + dy * half
-                if cx <= w and cy <= w:
-                    cxs[m] = cx
-                    cys[m] = cy
-                    csc[m] = _score(levels[h - 1], cells[k], counts[k], cy * nx + cx, n_pts)
-                    m += 1
+        m, idx = _children(levels, cells, counts, n_pts, w, nx, k, x, y, h, csc, cxs, cys)
         expanded += m
-        # children in ascending score (insertion sort: stable, as numpy's for so few), pushed so
-        # that the best is popped first
-        idx = np.arange(m)
-        for i in range(1, m):
-            j = i
-            while j > 0 and csc[idx[j - 1]] > csc[idx[j]]:
-                idx[j - 1], idx[j] = idx[j], idx[j - 1]
-                j -= 1
+        # pushed in ascending score, so that the best child is popped first
         for i in range(m):
             c = idx[i]
             if csc[c] >= best:

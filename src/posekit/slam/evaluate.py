@@ -24,18 +24,22 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from posekit.errors import DataError
 from posekit.eval.relation_score import plot_worst_relations, score_relations
 from posekit.geometry.se2 import (
     se2_from_xytheta,
     se2_inverse,
+    transform_points_2d,
     xytheta_between,
     xytheta_compose,
     xytheta_from_se2,
 )
 from posekit.io.relations import read_relations
+from posekit.registration import build_target, icp_2d
 from posekit.slam.closure_evidence import closure_measurement, pair_verdict, placement_verdict
+from posekit.slam.config import refinement_icp_config
 from posekit.types.laserlog import PoseRelations
 
 __all__ = ["ReferencePoses", "VerifiedRelations", "closure_truth", "icp_verified_relations", "match_keyframes",
@@ -66,7 +70,7 @@ def match_keyframes(raw_scans, key_scans) -> np.ndarray:
     return out
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class ReferencePoses:
     """Corrected poses at raw scan indices, and the relations drawn from them.
 
@@ -106,10 +110,10 @@ def reference_from_corrected(raw_scans, raw_times: np.ndarray, corrected_log, *,
                 break
             if t_raw[b] > t_raw[a]:
                 rels.append((t_raw[a], t_raw[b], se2_from_xytheta(xytheta_between(truth[a], truth[b]))))
-    return ReferencePoses(idx, truth, t_raw, rels, window)
+    return ReferencePoses(raw_index=idx, poses_xytheta=truth, times=t_raw, relations=rels, window=window)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class VerifiedRelations:
     """Relations re-measured by scan matching (:func:`icp_verified_relations`).
 
@@ -145,11 +149,12 @@ class VerifiedRelations:
 def icp_verified_relations(ref: ReferencePoses, scans, *, max_relations: int = 4000, max_shift_xy: float = 0.15,
                            max_shift_theta: float = 0.05, max_rmse: float = 0.02, min_fitness: float = 0.7,
                            basin_xy: float = 0.1, basin_theta: float = 0.03, basin_tol_xy: float = 0.01,
-                           basin_tol_theta: float = 0.003, rng: np.random.Generator | None = None) -> VerifiedRelations:
+                           basin_tol_theta: float = 0.003, rng: np.random.Generator | None = None,
+                           target_cache: int = 64) -> VerifiedRelations:
     """Relations of ``ref`` re-measured by ICP of the raw scans (see the module text).
 
     A relation ``(a, b)`` is kept when point-to-line ICP of scan ``b`` against scan ``a``
-    (:func:`~posekit.slam.loop_closure.refinement_icp_config`), started from GMapping's relative
+    (:func:`~posekit.slam.config.refinement_icp_config`), started from GMapping's relative
     pose, converges with an inlier fraction of at least ``min_fitness``, an RMSE of at most
     ``max_rmse`` (m), a non-degenerate Hessian, and lands within ``max_shift_xy`` (m) /
     ``max_shift_theta`` (rad) of the start (larger moves mean a different local minimum, not a
@@ -169,10 +174,9 @@ def icp_verified_relations(ref: ReferencePoses, scans, *, max_relations: int = 4
         At most this many relations are tried (a seeded random sample, in time order).
     rng
         Sampling generator (default ``np.random.default_rng(0)``).
+    target_cache
+        ICP targets of more than this many scans are not kept (the cache is cleared; memory only).
     """
-    from posekit.registration import build_target, icp_2d
-    from posekit.slam.loop_closure import refinement_icp_config
-
     rng = rng or np.random.default_rng(0)
     cfg = refinement_icp_config()
     pairs = []
@@ -194,7 +198,7 @@ def icp_verified_relations(ref: ReferencePoses, scans, *, max_relations: int = 4
         ia, ib = int(ref.raw_index[a]), int(ref.raw_index[b])
         try:
             if ia not in targets:
-                if len(targets) > 64:
+                if len(targets) > target_cache:
                     targets.clear()
                 targets[ia] = build_target(scans[ia].points(), config=cfg)
             icp = icp_2d(scans[ib].points(), targets[ia], T_ref, cfg)
@@ -212,14 +216,13 @@ def icp_verified_relations(ref: ReferencePoses, scans, *, max_relations: int = 4
         rels.append((float(t[a]), float(t[b]), icp.T_target_source))
         sxy.append(float(np.hypot(d[0], d[1])))
         sth.append(float(abs(d[2])))
-    return VerifiedRelations(rels, len(pairs), np.array(sxy), np.array(sth), ambiguous)
+    return VerifiedRelations(relations=rels, tried=len(pairs), reference_shift_xy=np.array(sxy),
+                             reference_shift_theta=np.array(sth), ambiguous=ambiguous)
 
 
 def _same_basin(points: np.ndarray, target, T_ref: np.ndarray, T_found: np.ndarray, cfg, offset: tuple[float, float],
                 tol: tuple[float, float]) -> bool:
     """ICP from ``T_ref`` moved by ``+offset`` and by ``-offset`` both end within ``tol`` of ``T_found``."""
-    from posekit.registration import icp_2d
-
     dxy, dth = offset
     for sign in (1.0, -1.0):
         start = T_ref @ se2_from_xytheta([sign * dxy, sign * dxy, sign * dth])
@@ -331,11 +334,10 @@ def _error_percentiles(verdicts: list[dict]) -> dict | None:
 
 
 
-def _adjudicate(result, ref: ReferencePoses, scans, ka: int, kb: int, tol_xy: float, tol_theta: float) -> dict:
-    """Independent ICP of the raw scans of reference keyframes ``ka``, ``kb`` from the reference pose."""
-    from posekit.registration import build_target, icp_2d
-    from posekit.slam.loop_closure import refinement_icp_config
-
+def _adjudicate(result, ref: ReferencePoses, scans, ka: int, kb: int, tol_xy: float, tol_theta: float, *,
+                max_rmse: float = 0.03) -> dict:
+    """Independent ICP of the raw scans of reference keyframes ``ka``, ``kb`` from the reference pose
+    (disputed when it converges below ``max_rmse`` (m) near the SLAM estimate and away from the reference)."""
     cfg = refinement_icp_config()
     sa, sb = int(ref.raw_index[ka]), int(ref.raw_index[kb])
     gt = xytheta_between(ref.poses_xytheta[ka], ref.poses_xytheta[kb])
@@ -353,7 +355,7 @@ def _adjudicate(result, ref: ReferencePoses, scans, ka: int, kb: int, tol_xy: fl
         return bool(np.hypot(d[0], d[1]) <= tol_xy and abs(d[2]) <= tol_theta)
 
     near_slam = close(x, slam) and abs(xytheta_between(x, slam)[2]) < 0.5 * tol_theta
-    disputed = bool(icp.converged and icp.rmse < 0.03 and near_slam and not close(x, gt))
+    disputed = bool(icp.converged and icp.rmse < max_rmse and near_slam and not close(x, gt))
     out.update({"icp_from_reference": x.tolist(), "icp_rmse": icp.rmse, "reference_relative": gt.tolist(),
                 "slam_relative": slam.tolist()})
     out["reference_disputed"] = disputed
@@ -361,12 +363,11 @@ def _adjudicate(result, ref: ReferencePoses, scans, ka: int, kb: int, tol_xy: fl
 
 
 def _adjudicate_keyframes(result, i: int, j: int, truth: np.ndarray, tol_xy: float, tol_theta: float, *,
-                          submap_nodes: int = 6, source_nodes: int = 2) -> dict:
-    """Second test of a closure ``(i, j)`` that disagrees with the reference relative pose ``truth``."""
-    from posekit.geometry.se2 import transform_points_2d
-    from posekit.registration import build_target, icp_2d
-    from posekit.slam.loop_closure import refinement_icp_config
-
+                          submap_nodes: int = 6, source_nodes: int = 2, max_rmse: float = 0.03,
+                          min_overlap: float = 0.3, min_ratio: float = 1.5) -> dict:
+    """Second test of a closure ``(i, j)`` that disagrees with the reference relative pose ``truth``: disputed
+    when ICP converges below ``max_rmse`` (m) near the closure and the scans overlap there at least
+    ``min_overlap`` and ``min_ratio`` times as much as at the reference."""
     meas = closure_measurement(result, i, j)
     if meas is None or result.graph is None:
         return {}
@@ -390,16 +391,12 @@ def _adjudicate_keyframes(result, i: int, j: int, truth: np.ndarray, tol_xy: flo
     away = np.hypot(d_ref[0], d_ref[1]) > tol_xy or abs(d_ref[2]) > tol_theta
     return {"keyframe_icp": x.tolist(), "keyframe_icp_rmse": icp.rmse, "overlap_at_closure": at_meas,
             "overlap_at_reference": at_ref,
-            "reference_disputed": bool(icp.converged and icp.rmse < 0.03 and stays and away and at_meas >= 0.3
-                                       and at_meas >= 1.5 * at_ref)}
+            "reference_disputed": bool(icp.converged and icp.rmse < max_rmse and stays and away
+                                       and at_meas >= min_overlap and at_meas >= min_ratio * at_ref)}
 
 
 def _overlap(points_a: np.ndarray, points_b: np.ndarray, T_ab_xytheta: np.ndarray, radius: float = 0.05) -> float:
     """Fraction of ``points_b`` ``(N, 2)`` within ``radius`` (m) of ``points_a`` once moved by ``T_ab``."""
-    from scipy.spatial import cKDTree
-
-    from posekit.geometry.se2 import transform_points_2d
-
     if len(points_a) == 0 or len(points_b) == 0:
         return 0.0
     d, _ = cKDTree(points_a).query(transform_points_2d(se2_from_xytheta(T_ab_xytheta), points_b),

@@ -83,13 +83,14 @@ def odometry_edge_information(delta_xytheta: np.ndarray, config: KeyframeConfig)
 
 
 def scan_poses(odometry_xytheta: np.ndarray, scan_keyframe: np.ndarray, keyframes: list[Keyframe],
-               key_poses_xytheta: np.ndarray, *, interpolate: bool = True) -> np.ndarray:
+               key_poses_xytheta: np.ndarray, *, interpolate: bool = True,
+               rotation_weight: float = KeyframeConfig.interpolation_rotation_weight) -> np.ndarray:
     """``(N, 3)`` pose of every scan from the optimised keyframe poses.
 
     A scan ``s`` after keyframe ``k`` gets ``P_k ⊕ (O_k⁻¹ O_s) ⊕ exp(α log R_k)`` with ``P`` the
     optimised and ``O`` the odometry poses, ``R_k = (O_k⁻¹ O_{k+1})⁻¹ (P_k⁻¹ P_{k+1})`` the
     correction of the edge to the next keyframe and ``α`` the fraction of that edge's odometry
-    path (translation + 0.5 m × rotation) already travelled; ``α = 0`` after the last keyframe,
+    path (translation + ``rotation_weight`` m per rad of rotation, 0.5 by default) already travelled; ``α = 0`` after the last keyframe,
     or everywhere when ``interpolate`` is False.
 
     Parameters
@@ -102,6 +103,11 @@ def scan_poses(odometry_xytheta: np.ndarray, scan_keyframe: np.ndarray, keyframe
         The keyframes (their ``scan_index`` and ``odometry_pose``).
     key_poses_xytheta
         ``(K, 3)`` optimised keyframe poses.
+    interpolate
+        Share the edge corrections out (False: ``α = 0`` everywhere).
+    rotation_weight
+        Metres of path per radian of rotation in ``α``
+        (:attr:`~posekit.slam.config.KeyframeConfig.interpolation_rotation_weight`).
     """
     odo = np.asarray(odometry_xytheta, dtype=np.float64)
     anchor = np.maximum(np.asarray(scan_keyframe, dtype=np.int64), 0)
@@ -113,7 +119,7 @@ def scan_poses(odometry_xytheta: np.ndarray, scan_keyframe: np.ndarray, keyframe
     step = np.zeros(len(odo))
     if len(odo) > 1:
         inc = xytheta_between(odo[:-1], odo[1:])
-        step[1:] = np.hypot(inc[:, 0], inc[:, 1]) + 0.5 * np.abs(inc[:, 2])
+        step[1:] = np.hypot(inc[:, 0], inc[:, 1]) + rotation_weight * np.abs(inc[:, 2])
     path = np.cumsum(step)
     kf_scan = np.array([k.scan_index for k in keyframes])
     k = anchor

@@ -4,7 +4,7 @@ The relative uncertainty of two nodes is approximated along the most certain pat
 (a Dijkstra projection, Olson 2009 / Bosse et al. 2004; Karto and slam_toolbox accumulate
 covariance along the shortest path the same way): the path is the one with the smallest sum of
 ``σ_xy² + (σ_θ·lever)²`` over its edges (translation variance plus the rotation variance seen at
-a fixed lever arm), so the window shrinks after loop closures tie the graph together.  Along that
+a fixed lever arm, ``LoopClosureConfig.lever_arm``), so the window shrinks after loop closures tie the graph together.  Along that
 path :func:`path_uncertainty` then adds up the translation variances ``V_xy``, the rotation
 variances ``V_θ`` and the length ``L``: heading errors spread along a path of length ``L`` move
 its far end by ``V_θ L² / 12`` (m², the mean squared lever of a loop, ``(L/2)² / 3``), so the
@@ -26,9 +26,6 @@ from posekit.slam.config import LoopClosureConfig
 
 __all__ = ["Candidate", "PathUncertainty", "edge_variances", "find_candidates", "path_uncertainty",
            "path_variances"]
-
-LEVER_ARM_M = 3.0  # distance at which an edge's rotation noise is turned into translation variance
-
 
 @dataclass(frozen=True)
 class Candidate:
@@ -91,7 +88,8 @@ def _pair_matrix(num_nodes: int, edges: np.ndarray, weight: np.ndarray, values: 
 
 
 def path_uncertainty(num_nodes: int, edges: np.ndarray, var_xy: np.ndarray, var_theta: np.ndarray,
-                     lengths: np.ndarray, source: int) -> PathUncertainty:
+                     lengths: np.ndarray, source: int, *,
+                     lever_arm: float = LoopClosureConfig.lever_arm) -> PathUncertainty:
     """Uncertainty of every node relative to ``source`` along its most certain path.
 
     Parameters
@@ -102,13 +100,16 @@ def path_uncertainty(num_nodes: int, edges: np.ndarray, var_xy: np.ndarray, var_
         ``(M,)`` translation (m², mean of the two axes) and rotation (rad²) variance of each edge.
     lengths
         ``(M,)`` length of each edge (m).
+    lever_arm
+        Distance (m) at which an edge's rotation variance is turned into translation variance for
+        the choice of the path (:attr:`~posekit.slam.config.LoopClosureConfig.lever_arm`).
     """
     inf = np.full(num_nodes, np.inf)
     if len(edges) == 0:
         inf[source] = 0.0
-        return PathUncertainty(inf.copy(), inf)
+        return PathUncertainty(sigma_xy=inf.copy(), sigma_theta=inf)
     edges = np.asarray(edges, dtype=np.int64)
-    w = np.asarray(var_xy, dtype=np.float64) + np.asarray(var_theta, dtype=np.float64) * LEVER_ARM_M**2
+    w = np.asarray(var_xy, dtype=np.float64) + np.asarray(var_theta, dtype=np.float64) * lever_arm**2
     mw, mxy, mth, mlen = _pair_matrix(num_nodes, edges, w, [w, var_xy, var_theta, lengths])
     _, pred = dijkstra(mw, directed=False, indices=source, return_predecessors=True)
     child = np.flatnonzero(pred >= 0)
@@ -122,7 +123,7 @@ def path_uncertainty(num_nodes: int, edges: np.ndarray, var_xy: np.ndarray, var_
         sums.append(dijkstra(tree, directed=False, indices=source))
     v_xy, v_th, length = sums
     sigma_xy = np.sqrt(v_xy + v_th * length**2 / 12.0)
-    return PathUncertainty(sigma_xy, np.sqrt(v_th))
+    return PathUncertainty(sigma_xy=sigma_xy, sigma_theta=np.sqrt(v_th))
 
 
 def edge_variances(information: np.ndarray) -> tuple[float, float]:
@@ -163,7 +164,7 @@ def find_candidates(new: int, poses_xytheta: np.ndarray, path_length: np.ndarray
         j = int(old[k])
         if any(abs(j - t) <= config.submap_nodes for t in taken):
             continue
-        out.append(Candidate(j, float(d[k]), float(sigma[k])))
+        out.append(Candidate(node=j, distance=float(d[k]), sigma=float(sigma[k])))
         taken.append(j)
         if len(out) >= config.max_candidates:
             break

@@ -15,26 +15,21 @@ Accepted closures still go through the robust back-end (max-mixtures), which can
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
 
 from posekit.errors import DataError
 from posekit.geometry.se2 import se2_inverse, xytheta_from_se2
-from posekit.registration import IcpConfig, build_target, icp_2d
-from posekit.registration.config import (
-    ConvergenceConfig,
-    CovarianceConfig,
-    RejectionConfig,
-    SearchConfig,
-)
+from posekit.registration import build_target, icp_2d
 from posekit.slam.config import CorrelativeConfig, LoopClosureConfig
 from posekit.slam.correlative import correlative_match
 
-__all__ = ["ClosureResult", "refinement_icp_config", "verify_closure"]
+__all__ = ["ClosureResult", "verify_closure"]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class ClosureResult:
     """Outcome of :func:`verify_closure`.
 
@@ -68,21 +63,6 @@ class ClosureResult:
     sigma_theta: float = float("nan")
 
 
-def refinement_icp_config() -> IcpConfig:
-    """Point-to-line ICP for the refinement: 0.3 m reach, trimmed outliers, Censi covariance on."""
-    return IcpConfig(
-        metric="point_to_line",
-        search=SearchConfig(backend="auto", max_distance=0.3),
-        rejection=RejectionConfig(kind="median", median_factor=3.0, min_distance=0.05),
-        convergence=ConvergenceConfig(max_iterations=30, translation_tol=1e-4, rotation_tol=1e-4,
-                                      min_fitness=0.3, max_oscillation=0.005, inlier_distance=0.1),
-        covariance=CovarianceConfig(enabled=True),
-    )
-
-
-_ICP = refinement_icp_config()
-
-
 def verify_closure(points_new: np.ndarray, points_submap: np.ndarray, T_candidate_new_guess: np.ndarray, *,
                    window_xy: float, window_theta: float, loop: LoopClosureConfig,
                    correlative: CorrelativeConfig) -> ClosureResult:
@@ -98,13 +78,16 @@ def verify_closure(points_new: np.ndarray, points_submap: np.ndarray, T_candidat
         ``(3, 3)`` current estimate of the new node in the candidate's frame.
     window_xy, window_theta
         Search window half-sizes (m, rad).
+    loop
+        Gates of the verification and the refinement's ICP (:attr:`LoopClosureConfig.icp`).
+    correlative
+        Settings of the correlative search.
     """
-    import time
-
     t0 = time.perf_counter()
 
-    def done(accepted: bool, reason: str, T: np.ndarray, **kw) -> ClosureResult:
-        return ClosureResult(accepted, reason, T, seconds=time.perf_counter() - t0, **kw)
+    def done(accepted: bool, reason: str, T: np.ndarray, **kw: float) -> ClosureResult:
+        return ClosureResult(accepted=accepted, reason=reason, T_candidate_new=T, seconds=time.perf_counter() - t0,
+                             **kw)
 
     try:
         match = correlative_match(points_new, points_submap, T_candidate_new_guess, window_xy=window_xy,
@@ -118,8 +101,8 @@ def verify_closure(points_new: np.ndarray, points_submap: np.ndarray, T_candidat
         return done(False, f"ambiguous: a pose {loop.ambiguity_radius} m away scores {match.ambiguity:.2f} of the best",
                     match.T_submap_scan, score=match.score)
     try:
-        target = build_target(points_submap, config=_ICP)
-        icp = icp_2d(points_new, target, match.T_submap_scan, _ICP)
+        target = build_target(points_submap, config=loop.icp)
+        icp = icp_2d(points_new, target, match.T_submap_scan, loop.icp)
     except DataError as exc:
         return done(False, f"icp: {exc}", match.T_submap_scan, score=match.score)
     kw = {"score": match.score, "fitness": icp.fitness, "rmse": icp.rmse}

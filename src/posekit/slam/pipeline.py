@@ -46,28 +46,28 @@ from posekit.geometry.se2 import (
     xytheta_inverse,
 )
 from posekit.graph.incremental import IncrementalOptimizer
-from posekit.graph.robust import RobustOptions, RobustResult, robust_optimize
-from posekit.graph.solver import SolverOptions
+from posekit.graph.robust import RobustOptions, RobustResult, robust_method, robust_optimize
+from posekit.graph.solver import SolverOptions, optimize
 from posekit.odometry.local_map import LocalMapOdometry
 from posekit.odometry.pipeline import OdometryInputs
+from posekit.registration import build_target, icp_2d
 from posekit.slam.closure_gate import PendingClosure, closure_disagreement, innovation_chi2, predicted_pose
 from posekit.slam.config import SlamConfig
+from posekit.slam.counters import SlamCounts
 from posekit.slam.keyframes import Keyframe, KeyframeSelector, odometry_edge_information, scan_poses
 from posekit.slam.loop_candidates import edge_variances, find_candidates, path_uncertainty
-from posekit.slam.loop_closure import refinement_icp_config, verify_closure
+from posekit.slam.loop_closure import ClosureResult, verify_closure
 from posekit.types.posegraph import PoseGraph
 from posekit.types.scan import LaserScan
+from posekit.types.trajectory import Trajectory
 from posekit.util.progress import Progress, report
 
 __all__ = ["ClosureAttempt", "SlamPipeline", "SlamResult", "run_slam"]
 
 log = logging.getLogger(__name__)
 
-_EDGE_ICP = refinement_icp_config()  # point-to-line, 0.3 m reach, Censi covariance (flags corridors)
-_CHECK_ICP = replace(_EDGE_ICP, covariance=replace(_EDGE_ICP.covariance, enabled=False))  # no covariance: cheaper
 
-
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class ClosureAttempt:
     """One verified candidate: nodes ``(candidate, new)``, verdicts, scores and the measured pose."""
 
@@ -84,7 +84,7 @@ class ClosureAttempt:
     sigma_theta: float = float("nan")  # ICP rotation std (rad)
 
 
-@dataclass
+@dataclass(kw_only=True)
 class SlamResult:
     """What a SLAM run produced.
 
@@ -106,13 +106,19 @@ class SlamResult:
     attempts
         Every verified candidate with its outcome.
     counts
-        Odometry status counts, scans without returns, time gaps.
+        Every counter of the run (:class:`~posekit.slam.counters.SlamCounts`: scans, keyframes,
+        candidates, closures, odometry status ...); ``counts.to_dict()`` is what ``metrics.json``
+        holds.
     messages
         Warnings about the input (time gaps, empty scans...).
     timings
         Seconds per stage.
     interrupted
         True when :meth:`SlamPipeline.result` was called before the last scan.
+    scan_keyframe
+        ``(N,)`` index of the last keyframe at or before each scan.
+    laser_in_base_xytheta
+        ``(3,)`` ``T_base_laser`` of the log (see :attr:`trajectory`'s ``frame="base"``).
     """
 
     times: np.ndarray
@@ -122,22 +128,20 @@ class SlamResult:
     graph: PoseGraph | None
     accepted: np.ndarray
     attempts: list[ClosureAttempt]
-    counts: dict
+    counts: SlamCounts
     messages: list[str]
     timings: dict
     interrupted: bool = False
     scan_keyframe: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     laser_in_base_xytheta: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
-    def trajectory(self, frame: str = "laser"):
+    def trajectory(self, frame: str = "laser") -> Trajectory:
         """The poses as an SE(2) :class:`~posekit.types.trajectory.Trajectory` (sorted by time).
 
         ``frame="laser"``: ``T_world_laser`` as estimated; ``"base"``: the robot's ``T_world_base``
         (REP-105 ``base_link``), the laser poses composed with the inverse of
         :attr:`laser_in_base_xytheta` -- what robot ground truth (Kümmerle relations) describes.
         """
-        from posekit.types.trajectory import Trajectory
-
         if frame not in ("laser", "base"):
             raise DataError(f"trajectory frame must be 'laser' or 'base', got {frame!r}")
         order = np.argsort(self.times, kind="stable")
@@ -163,9 +167,9 @@ class SlamPipeline:
         self.has_odometry = has_odometry
         self.odometry = LocalMapOdometry(cfg.odometry)
         self.selector = KeyframeSelector(cfg.keyframes)
-        robust = RobustOptions(method=cfg.backend.robust)
-        self.backend = IncrementalOptimizer(2, SolverOptions(max_iterations=cfg.backend.iterations, rel_tol=1e-4),
-                                            robust if cfg.backend.robust != "none" else None)
+        robust = RobustOptions(method=robust_method(cfg.backend.robust))
+        solver = SolverOptions(max_iterations=cfg.backend.iterations, rel_tol=cfg.backend.rel_tol)
+        self.backend = IncrementalOptimizer(2, solver, robust if cfg.backend.robust != "none" else None)
         self.keyframes: list[Keyframe] = []
         self.estimates: list[np.ndarray] = []  # (3,) current estimate per node
         self.edges: list[tuple[int, int]] = []
@@ -175,10 +179,8 @@ class SlamPipeline:
         self.odo_poses: list[np.ndarray] = []
         self.scan_keyframe: list[int] = []
         self.messages: list[str] = []
-        self.counts = {"scans": 0, "no_returns": 0, "time_gaps": 0, "keyframes": 0,
-                       "candidates": 0, "verified": 0, "optimizations": 0}
+        self.counts = SlamCounts()
         self.timings = {"odometry": 0.0, "loop_closure": 0.0, "optimization": 0.0}
-        self._status: dict[str, int] = {}
         self._last_motion = np.zeros(3)
         self._last_time: float | None = None
         self._path = 0.0
@@ -207,14 +209,16 @@ class SlamPipeline:
         cfg = self.config
         points = scan.points()
         if len(points) == 0:
-            self.counts["no_returns"] += 1
-            if self.counts["no_returns"] <= 3:
+            self.counts.no_returns += 1
+            if self.counts.no_returns <= 3:
                 self.messages.append(f"scan {index} (t={time_s:.3f} s) has no valid return "
                                      f"(all {scan.beam_count} readings at max range or invalid): odometry used")
-        gap = self._last_time is not None and np.isfinite(time_s) and abs(time_s - self._last_time) > cfg.keyframes.max_time_gap
-        if gap:
-            self.counts["time_gaps"] += 1
-            self.messages.append(f"time gap of {time_s - self._last_time:.1f} s before scan {index} "
+        last_time = self._last_time
+        gap = (last_time is not None and np.isfinite(time_s)
+               and abs(time_s - last_time) > cfg.keyframes.max_time_gap)
+        if gap and last_time is not None:
+            self.counts.time_gaps += 1
+            self.messages.append(f"time gap of {time_s - last_time:.1f} s before scan {index} "
                                  f"(t={time_s:.3f} s): " + ("odometry bridges it" if increment is not None
                                                               else "no odometry: assuming no motion"))
         if increment is None:
@@ -224,24 +228,39 @@ class SlamPipeline:
         prev = self.odometry.pose
         step = self.odometry.step(index, time_s, points, np.asarray(increment, dtype=np.float64))
         self.timings["odometry"] += time.perf_counter() - t0
-        self._status[step.status] = self._status.get(step.status, 0) + 1
-        pose = self.odometry.pose.copy()
+        status = self.counts.odometry_status
+        status[step.status] = status.get(step.status, 0) + 1
+        pose = self._odometry_pose()
         if prev is not None:
             self._last_motion = xytheta_between(prev, pose)
             self._path += float(np.hypot(*self._last_motion[:2]))
         self.times.append(float(time_s))
         self.odo_poses.append(pose)
-        self.counts["scans"] += 1
+        self.counts.scans += 1
         if self.selector.is_keyframe(pose, len(points)):
             self._add_keyframe(len(self.odo_poses) - 1, float(time_s), pose, points)
         self.scan_keyframe.append(len(self.keyframes) - 1)
 
+    def _odometry_pose(self) -> np.ndarray:
+        """A copy of the odometry's current ``(3,)`` pose (every odometry step sets one).
+
+        Raises
+        ------
+        DataError
+            The odometry has processed no scan yet.
+        """
+        pose = self.odometry.pose
+        if pose is None:
+            raise DataError("the SLAM odometry has no pose yet: process a scan first")
+        return pose.copy()
+
     def _add_keyframe(self, scan_index: int, time_s: float, pose: np.ndarray, points: np.ndarray) -> None:
         cfg = self.config
         node = len(self.keyframes)
-        kf = Keyframe(node, scan_index, time_s, pose, points, self._path)
+        kf = Keyframe(node=node, scan_index=scan_index, time=time_s, odometry_pose=pose, points=points,
+                      path_length=self._path)
         self.keyframes.append(kf)
-        self.counts["keyframes"] += 1
+        self.counts.keyframes += 1
         if node == 0:
             self.backend.add_node(0, se2_from_xytheta(pose))
             self.estimates.append(pose.copy())
@@ -267,24 +286,22 @@ class SlamPipeline:
 
     def _refine_edge(self, node: int, delta: np.ndarray) -> np.ndarray:
         """The odometry edge ``(3,)`` into ``node``, re-measured against the previous keyframes' scans."""
-        from posekit.registration import build_target, icp_2d
-
         cfg = self.config.keyframes
         prev = node - 1
         target_pts = self._points_in(prev, range(max(0, prev - cfg.refine_nodes + 1), prev + 1))
         try:
-            icp = icp_2d(self.keyframes[node].points, build_target(target_pts, config=_EDGE_ICP),
-                         se2_from_xytheta(delta), _EDGE_ICP)
+            icp = icp_2d(self.keyframes[node].points, build_target(target_pts, config=cfg.refine_icp),
+                         se2_from_xytheta(delta), cfg.refine_icp)
         except DataError:
-            self.counts["edges_kept"] = self.counts.get("edges_kept", 0) + 1
+            self.counts.edges_kept += 1
             return delta
         refined = xytheta_from_se2(icp.T_target_source)
         shift = xytheta_between(delta, refined)
         if (not icp or icp.degenerate or icp.fitness < cfg.refine_min_fitness
                 or np.hypot(shift[0], shift[1]) > cfg.refine_max_shift_xy or abs(shift[2]) > cfg.refine_max_shift_theta):
-            self.counts["edges_kept"] = self.counts.get("edges_kept", 0) + 1
+            self.counts.edges_kept += 1
             return delta
-        self.counts["edges_refined"] = self.counts.get("edges_refined", 0) + 1
+        self.counts.edges_refined += 1
         return refined
 
     # ------------------------------------------------------------------ loop closure
@@ -308,10 +325,10 @@ class SlamPipeline:
             return
         ev = np.array(self.edge_var, dtype=np.float64).reshape(-1, 3)
         unc = path_uncertainty(len(est), np.array(self.edges, dtype=np.int64).reshape(-1, 2), ev[:, 0], ev[:, 1],
-                               ev[:, 2], new)
+                               ev[:, 2], new, lever_arm=cfg.lever_arm)
         path = np.array([k.path_length for k in self.keyframes])
         cands = find_candidates(new, est, path, unc.sigma_xy**2, cfg)
-        self.counts["candidates"] += len(cands)
+        self.counts.candidates += len(cands)
         if not cands:
             return
         src = self._points_in(new, range(max(0, new - cfg.source_nodes), new + 1))
@@ -324,7 +341,8 @@ class SlamPipeline:
             if res.accepted and self._admit(j, new, res.T_candidate_new, k, est):
                 return
 
-    def _verify(self, j: int, new: int, src: np.ndarray, T_guess: np.ndarray, win: float, win_th: float):
+    def _verify(self, j: int, new: int, src: np.ndarray, T_guess: np.ndarray, win: float,
+                win_th: float) -> tuple[ClosureResult, int]:
         """Correlative match + ICP of ``src`` against node ``j``'s submap, then the optional checks;
         records the attempt and returns ``(result, attempt index)``."""
         cfg = self.config.loop
@@ -336,9 +354,10 @@ class SlamPipeline:
             res = self._reverse_check(j, new, res)
         if res.accepted and cfg.local_check:
             res = self._local_check(j, new, src, res)
-        self.attempts.append(ClosureAttempt(j, new, res.accepted, res.reason, res.score, res.fitness,
-                                            res.T_candidate_new, res.seconds, sigma_xy=res.sigma_xy,
-                                            sigma_theta=res.sigma_theta))
+        self.attempts.append(ClosureAttempt(candidate=j, new=new, verified=res.accepted, reason=res.reason,
+                                            score=res.score, fitness=res.fitness,
+                                            T_candidate_new=res.T_candidate_new, seconds=res.seconds,
+                                            sigma_xy=res.sigma_xy, sigma_theta=res.sigma_theta))
         return res, len(self.attempts) - 1
 
     def _closure_information(self) -> np.ndarray:
@@ -354,18 +373,20 @@ class SlamPipeline:
         if chi2 <= cfg.direct_chi2:
             self._add_closure(j, new, T, info)
             return True
-        candidate = PendingClosure(j, new, T, info, attempt, chi2)
+        candidate = PendingClosure(candidate=j, new=new, T_candidate_new=T, information=info, attempt=attempt,
+                                   chi2=chi2)
         for other in self._waiting:
             if new - other.new > cfg.source_nodes and self._agrees(other, j, new, T, est)[0]:
                 self._confirm(other, candidate)
                 return True
-        self.counts["closures_waiting"] = self.counts.get("closures_waiting", 0) + 1
+        self.counts.closures_waiting += 1
         self.attempts[attempt] = replace(self.attempts[attempt], reason=f"large correction (chi2 {chi2:.0f}): "
                                          "waiting for a second closure")
         self._waiting.append(candidate)
         return False
 
-    def _agrees(self, pending: PendingClosure, j: int, new: int, T: np.ndarray, est: np.ndarray):
+    def _agrees(self, pending: PendingClosure, j: int, new: int, T: np.ndarray,
+                est: np.ndarray) -> tuple[bool, float, float]:
         """``(agrees, dxy, dtheta)``: the cycle of ``pending`` and the closure ``j -> new`` (``T``)."""
         cfg = self.config.loop
         dxy, dth = closure_disagreement(pending, j, new, T, est)
@@ -385,7 +406,7 @@ class SlamPipeline:
             moved = est.copy()
             moved[new] = P
             cands = find_candidates(new, moved, path, np.zeros(len(est)), cfg)
-            self.counts["candidates"] += len(cands)
+            self.counts.candidates += len(cands)
             for cand in cands:
                 j = cand.node
                 T_guess = se2_inverse(se2_from_xytheta(est[j])) @ se2_from_xytheta(P)
@@ -396,7 +417,8 @@ class SlamPipeline:
                 if agrees:
                     info = self._closure_information()
                     chi2 = innovation_chi2(est[j], est[new], res.T_candidate_new, info)
-                    self._confirm(pending, PendingClosure(j, new, res.T_candidate_new, info, a, chi2))
+                    self._confirm(pending, PendingClosure(candidate=j, new=new, T_candidate_new=res.T_candidate_new,
+                                                          information=info, attempt=a, chi2=chi2))
                     return True
                 self.attempts[a] = replace(self.attempts[a], verified=False,
                                            reason=f"disagrees with the waiting closure {pending.candidate}->"
@@ -410,15 +432,15 @@ class SlamPipeline:
         for p in (a, b):
             self.attempts[p.attempt] = replace(self.attempts[p.attempt], verified=True, reason="")
             self._add_closure(p.candidate, p.new, p.T_candidate_new, p.information)
-        self.counts["closures_confirmed"] = self.counts.get("closures_confirmed", 0) + 2
+        self.counts.closures_confirmed += 2
         t0 = time.perf_counter()
         res = self.backend.optimize(unweighted=[first, first + 1], max_iterations=self.config.backend.final_iterations)
         self.estimates = list(xytheta_from_se2(res.graph.poses))
-        self.counts["optimizations"] += 1
+        self.counts.optimizations += 1
         self.timings["optimization"] += time.perf_counter() - t0
 
     def _add_closure(self, j: int, new: int, T: np.ndarray, info: np.ndarray) -> None:
-        self.counts["verified"] += 1
+        self.counts.verified += 1
         self.backend.add_edge(j, new, T, info, is_loop=True)
         self.edges.append((j, new))
         self.edge_var.append((*edge_variances(info), float(np.hypot(T[0, 2], T[1, 2]))))
@@ -429,7 +451,7 @@ class SlamPipeline:
         keep = []
         for p in self._waiting:
             if new - p.new > self.config.loop.confirm_nodes:
-                self.counts["closures_unconfirmed"] = self.counts.get("closures_unconfirmed", 0) + 1
+                self.counts.closures_unconfirmed += 1
                 self.attempts[p.attempt] = replace(self.attempts[p.attempt], verified=False,
                                                    reason=f"large correction (chi2 {p.chi2:.0f}) that no later "
                                                           "closure confirmed")
@@ -437,21 +459,20 @@ class SlamPipeline:
                 keep.append(p)
         self._waiting = keep
 
-    def _local_check(self, j: int, new: int, src: np.ndarray, res):
+    def _local_check(self, j: int, new: int, src: np.ndarray, res: ClosureResult) -> ClosureResult:
         """Re-fit the closure against the candidate's own neighbourhood; reject it when that disagrees."""
-        from posekit.registration import build_target, icp_2d
-
         cfg = self.config.loop
         k = cfg.local_check_nodes
         t0 = time.perf_counter()
         target = self._points_in(j, range(max(0, j - k), min(new - 1, j + k) + 1))
         try:
-            icp = icp_2d(src, build_target(target, config=_CHECK_ICP), res.T_candidate_new, _CHECK_ICP)
+            icp = icp_2d(src, build_target(target, config=cfg.local_check_icp), res.T_candidate_new,
+                         cfg.local_check_icp)
         except DataError:
             icp = None
         seconds = res.seconds + time.perf_counter() - t0
         if icp is None or not icp or icp.fitness < cfg.local_min_fitness:  # too little overlap to tell
-            self.counts["local_check_uninformative"] = self.counts.get("local_check_uninformative", 0) + 1
+            self.counts.local_check_uninformative += 1
             return replace(res, seconds=seconds)
         d = xytheta_from_se2(se2_inverse(res.T_candidate_new) @ icp.T_target_source)
         if np.hypot(d[0], d[1]) > cfg.local_max_xy or abs(d[2]) > cfg.local_max_theta:
@@ -459,7 +480,7 @@ class SlamPipeline:
                            reason=f"local check moved {np.hypot(d[0], d[1]):.3f} m, {abs(d[2]):.3f} rad")
         return replace(res, seconds=seconds)
 
-    def _reverse_check(self, j: int, new: int, res):
+    def _reverse_check(self, j: int, new: int, res: ClosureResult) -> ClosureResult:
         """Match the candidate's scans into the new node's recent submap; both directions must agree."""
         cfg = self.config.loop
         src = self._points_in(j, range(max(0, j - cfg.source_nodes), j + 1))
@@ -480,7 +501,7 @@ class SlamPipeline:
         t0 = time.perf_counter()
         res = self.backend.optimize()
         self.estimates = list(xytheta_from_se2(res.graph.poses))
-        self.counts["optimizations"] += 1
+        self.counts.optimizations += 1
         self._pending = 0
         self.timings["optimization"] += time.perf_counter() - t0
 
@@ -522,17 +543,14 @@ class SlamPipeline:
             if graph.num_loops and cfg.backend.robust != "none":
                 # from the online estimate: the closures confirmed online are already in their basin
                 rr: RobustResult = robust_optimize(graph, RobustOptions(
-                    method=cfg.backend.robust, init="given",
+                    method=robust_method(cfg.backend.robust), init="given",
                     solver=SolverOptions(max_iterations=cfg.backend.final_iterations)))
                 graph, accepted = rr.result.graph, rr.accepted
             else:
-                from posekit.graph.solver import optimize
-
                 res = optimize(graph, SolverOptions(max_iterations=cfg.backend.final_iterations))
                 graph, accepted = res.graph, np.ones(graph.num_edges, dtype=bool)
             kept = {(int(i), int(j)) for (i, j), a, loop in zip(graph.edges, accepted, graph.is_loop) if a and loop}
-            attempts = [ClosureAttempt(**{**a.__dict__, "in_graph": (a.candidate, a.new) in kept}) if a.verified else a
-                        for a in attempts]
+            attempts = [replace(a, in_graph=(a.candidate, a.new) in kept) if a.verified else a for a in attempts]
             key_poses = xytheta_from_se2(graph.poses)
         else:
             key_poses = np.array(self.estimates[:n_kf]).reshape(-1, 3)
@@ -541,12 +559,14 @@ class SlamPipeline:
         kf_of = np.minimum(np.array(self.scan_keyframe[:n], dtype=np.int64), n_kf - 1)
         poses = odo.copy()
         if n_kf:
-            poses = scan_poses(odo, kf_of, keyframes, key_poses, interpolate=cfg.keyframes.interpolate_scans)
-        counts = {**self.counts, "odometry_status": dict(self._status),
-                  "closures_in_graph": int(sum(a.in_graph for a in attempts))}
-        return SlamResult(np.array(self.times[:n]), poses, odo, keyframes, graph, accepted, attempts,
-                          counts, list(self.messages), dict(self.timings), interrupted, kf_of,
-                          np.array(self.laser_in_base_xytheta, dtype=np.float64))
+            poses = scan_poses(odo, kf_of, keyframes, key_poses, interpolate=cfg.keyframes.interpolate_scans,
+                               rotation_weight=cfg.keyframes.interpolation_rotation_weight)
+        counts = replace(self.counts.copy(), closures_in_graph=int(sum(a.in_graph for a in attempts)))
+        return SlamResult(times=np.array(self.times[:n]), poses_xytheta=poses, odometry_xytheta=odo,
+                          keyframes=keyframes, graph=graph, accepted=accepted, attempts=attempts, counts=counts,
+                          messages=list(self.messages), timings=dict(self.timings), interrupted=interrupted,
+                          scan_keyframe=kf_of, laser_in_base_xytheta=np.array(self.laser_in_base_xytheta,
+                                                                              dtype=np.float64))
 
 
 def run_slam(inputs: OdometryInputs, config: SlamConfig | None = None, *, progress: Progress | None = None,

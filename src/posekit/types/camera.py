@@ -17,6 +17,7 @@ tolerance; OpenCV's default runs a fixed 5 iterations).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -180,7 +181,7 @@ class CameraIntrinsics:
                                      R=None, P=None, criteria=criteria).reshape(-1, 2)
         else:
             xy = np.column_stack([(uv[:, 0] - self.cx) / self.fx, (uv[:, 1] - self.cy) / self.fy])
-        rays = np.column_stack([xy, np.ones(len(xy))])
+        rays = cast(NDArray[np.float64], np.column_stack([xy, np.ones(len(xy))]))
         if depth is not None:
             d = np.asarray(depth, dtype=np.float64).reshape(-1)
             if d.size != len(rays):

@@ -19,6 +19,9 @@ from typing import Any
 
 import numpy as np
 
+from posekit.errors import ArgumentError, ArgumentTypeError
+from posekit.geometry.quaternion import matrix_from_quaternion_wxyz, quaternion_wxyz_from_matrix
+
 __all__ = ["UNIT_SCALE_TO_M", "PointCloud", "TriangleMesh", "Viewpoint"]
 
 UNIT_SCALE_TO_M = {"m": 1.0, "cm": 0.01, "mm": 0.001}
@@ -27,16 +30,16 @@ UNIT_SCALE_TO_M = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 def _as_points(name: str, value: Any, n: int | None) -> np.ndarray:
     arr = np.array(value, dtype=np.float64, copy=True)
     if arr.ndim != 2 or arr.shape[1] != 3:
-        raise ValueError(f"{name} must have shape (N, 3), got {arr.shape}")
+        raise ArgumentError(f"{name} must have shape (N, 3), got {arr.shape}")
     if n is not None and arr.shape[0] != n:
-        raise ValueError(f"{name} has {arr.shape[0]} rows, expected {n}")
+        raise ArgumentError(f"{name} has {arr.shape[0]} rows, expected {n}")
     return arr
 
 
 def _per_point(name: str, value: Any, n: int, dtype: Any | None = None) -> np.ndarray:
     arr = np.array(value, dtype=dtype, copy=True)
     if arr.ndim == 0 or arr.shape[0] != n:
-        raise ValueError(f"{name} must have one entry per point ({n}), got shape {arr.shape}")
+        raise ArgumentError(f"{name} must have one entry per point ({n}), got shape {arr.shape}")
     return arr
 
 
@@ -60,7 +63,7 @@ class Viewpoint:
         origin = np.array(self.origin, dtype=np.float64).reshape(-1)
         quat = np.array(self.quat_wxyz, dtype=np.float64).reshape(-1)
         if origin.shape != (3,) or quat.shape != (4,):
-            raise ValueError(f"viewpoint needs a (3,) origin and a (4,) quat_wxyz, got {origin.shape}, {quat.shape}")
+            raise ArgumentError(f"viewpoint needs a (3,) origin and a (4,) quat_wxyz, got {origin.shape}, {quat.shape}")
         object.__setattr__(self, "origin", origin)
         object.__setattr__(self, "quat_wxyz", quat)
 
@@ -119,16 +122,16 @@ class PointCloud:
         if self.colors is not None:
             colors = np.array(self.colors, copy=True)
             if colors.ndim != 2 or colors.shape[0] != n or colors.shape[1] not in (3, 4):
-                raise ValueError(f"colors must have shape (N, 3) or (N, 4) with N={n}, got {colors.shape}")
+                raise ArgumentError(f"colors must have shape (N, 3) or (N, 4) with N={n}, got {colors.shape}")
             if colors.dtype != np.uint8:
                 if not np.issubdtype(colors.dtype, np.floating):
-                    raise ValueError(f"colors must be uint8 (0-255) or float (0-1), got {colors.dtype}")
+                    raise ArgumentError(f"colors must be uint8 (0-255) or float (0-1), got {colors.dtype}")
                 colors = colors.astype(np.float64)
             object.__setattr__(self, "colors", colors)
         if self.labels is not None:
             labels = _per_point("labels", self.labels, n)
             if not np.issubdtype(labels.dtype, np.integer):
-                raise ValueError(f"labels must be integers, got {labels.dtype}")
+                raise ArgumentError(f"labels must be integers, got {labels.dtype}")
             object.__setattr__(self, "labels", labels.astype(np.int64).reshape(n))
         if self.intensities is not None:
             object.__setattr__(self, "intensities",
@@ -136,17 +139,17 @@ class PointCloud:
         extra = {}
         for name, value in dict(self.fields).items():
             if name in ("x", "y", "z"):
-                raise ValueError(f"extra field name {name!r} clashes with xyz")
+                raise ArgumentError(f"extra field name {name!r} clashes with xyz")
             extra[str(name)] = _per_point(f"field {name!r}", value, n)
         object.__setattr__(self, "fields", extra)
         width = n if self.width is None else int(self.width)
         height = int(self.height)
         if width * height != n:
-            raise ValueError(f"organized size {width} x {height} = {width * height} does not match {n} points")
+            raise ArgumentError(f"organized size {width} x {height} = {width * height} does not match {n} points")
         object.__setattr__(self, "width", width)
         object.__setattr__(self, "height", height)
         if not isinstance(self.viewpoint, Viewpoint):
-            raise TypeError("viewpoint must be a Viewpoint")
+            raise ArgumentTypeError("viewpoint must be a Viewpoint")
 
     # ------------------------------------------------------------------ properties
     def __len__(self) -> int:
@@ -173,13 +176,14 @@ class PointCloud:
         """(min, max) corners (3,) over the finite points; raises ValueError when there are none."""
         finite = self.xyz[self.finite_mask()]
         if finite.shape[0] == 0:
-            raise ValueError("the cloud has no finite points")
+            raise ArgumentError("the cloud has no finite points")
         return finite.min(axis=0), finite.max(axis=0)
 
     def grid(self, values: np.ndarray | None = None) -> np.ndarray:
         """``values`` (default ``xyz``) reshaped to the organized grid ``(height, width, ...)``."""
         values = self.xyz if values is None else values
-        return values.reshape((self.height, self.width) + values.shape[1:])
+        width = self.xyz.shape[0] if self.width is None else self.width  # __post_init__ has filled it in
+        return values.reshape((self.height, width) + values.shape[1:])
 
     def attribute_names(self) -> list[str]:
         """Names of the attributes present besides xyz (``normals``, ``colors``, ... then extras)."""
@@ -191,7 +195,7 @@ class PointCloud:
         """A new unorganized cloud of the points selected by a bool mask or an index array."""
         index = np.asarray(index)
         if index.dtype == bool and index.shape != (len(self),):
-            raise ValueError(f"mask must have shape ({len(self)},), got {index.shape}")
+            raise ArgumentError(f"mask must have shape ({len(self)},), got {index.shape}")
         pick = (lambda a: None if a is None else a[index])
         xyz = self.xyz[index]
         return PointCloud(xyz=xyz, normals=pick(self.normals), colors=pick(self.colors),
@@ -209,11 +213,10 @@ class PointCloud:
         Normals are rotated, the viewpoint is moved with the points, the organized grid and
         every other attribute are kept.  The input is not modified.
         """
-        from posekit.geometry.quaternion import matrix_from_quaternion_wxyz, quaternion_wxyz_from_matrix
 
         T = np.asarray(T_new_cloud, dtype=np.float64)
         if T.shape != (4, 4):
-            raise ValueError(f"T_new_cloud must be a (4, 4) matrix, got {T.shape}")
+            raise ArgumentError(f"T_new_cloud must be a (4, 4) matrix, got {T.shape}")
         R, t = T[:3, :3], T[:3, 3]
         xyz = self.xyz @ R.T + t
         normals = None if self.normals is None else self.normals @ R.T
@@ -301,14 +304,14 @@ class TriangleMesh:
         faces = np.array(self.faces, dtype=np.int64, copy=True).reshape(-1, 3) if np.size(self.faces) else \
             np.zeros((0, 3), dtype=np.int64)
         if faces.size and (faces.min() < 0 or faces.max() >= v):
-            raise ValueError(f"face indices must lie in [0, {v}), got [{faces.min()}, {faces.max()}]")
+            raise ArgumentError(f"face indices must lie in [0, {v}), got [{faces.min()}, {faces.max()}]")
         object.__setattr__(self, "faces", faces)
         if self.vertex_normals is not None:
             object.__setattr__(self, "vertex_normals", _as_points("vertex_normals", self.vertex_normals, v))
         if self.vertex_colors is not None:
             colors = np.array(self.vertex_colors, copy=True)
             if colors.ndim != 2 or colors.shape[0] != v or colors.shape[1] not in (3, 4):
-                raise ValueError(f"vertex_colors must have shape (V, 3) or (V, 4) with V={v}, got {colors.shape}")
+                raise ArgumentError(f"vertex_colors must have shape (V, 3) or (V, 4) with V={v}, got {colors.shape}")
             if colors.dtype != np.uint8:
                 colors = colors.astype(np.float64)
             object.__setattr__(self, "vertex_colors", colors)
@@ -317,10 +320,10 @@ class TriangleMesh:
         if self.lines is not None:
             lines = np.array(self.lines, dtype=np.int64, copy=True).reshape(-1, 2)
             if lines.size and (lines.min() < 0 or lines.max() >= v):
-                raise ValueError(f"line indices must lie in [0, {v})")
+                raise ArgumentError(f"line indices must lie in [0, {v})")
             object.__setattr__(self, "lines", lines)
         if self.units not in UNIT_SCALE_TO_M:
-            raise ValueError(f"units must be one of {sorted(UNIT_SCALE_TO_M)}, got {self.units!r}")
+            raise ArgumentError(f"units must be one of {sorted(UNIT_SCALE_TO_M)}, got {self.units!r}")
 
     @property
     def num_vertices(self) -> int:
@@ -333,13 +336,13 @@ class TriangleMesh:
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """(min, max) corners (3,) of the vertices, in ``units``."""
         if self.num_vertices == 0:
-            raise ValueError("the mesh has no vertices")
+            raise ArgumentError("the mesh has no vertices")
         return self.vertices.min(axis=0), self.vertices.max(axis=0)
 
     def to_units(self, units: str) -> TriangleMesh:
         """The same mesh with vertices expressed in ``units`` (``"m"``, ``"cm"``, ``"mm"``)."""
         if units not in UNIT_SCALE_TO_M:
-            raise ValueError(f"units must be one of {sorted(UNIT_SCALE_TO_M)}, got {units!r}")
+            raise ArgumentError(f"units must be one of {sorted(UNIT_SCALE_TO_M)}, got {units!r}")
         factor = UNIT_SCALE_TO_M[self.units] / UNIT_SCALE_TO_M[units]
         if math.isclose(factor, 1.0):
             return replace(self, units=units)
@@ -353,7 +356,7 @@ class TriangleMesh:
         """Vertices mapped by ``T_new_mesh`` (4, 4) (translation in the mesh's ``units``); normals rotated."""
         T = np.asarray(T_new_mesh, dtype=np.float64)
         if T.shape != (4, 4):
-            raise ValueError(f"T_new_mesh must be a (4, 4) matrix, got {T.shape}")
+            raise ArgumentError(f"T_new_mesh must be a (4, 4) matrix, got {T.shape}")
         R, t = T[:3, :3], T[:3, 3]
         normals = None if self.vertex_normals is None else self.vertex_normals @ R.T
         return replace(self, vertices=self.vertices @ R.T + t, vertex_normals=normals)
@@ -378,7 +381,8 @@ class TriangleMesh:
         if self.units != other.units or not np.array_equal(self.faces, other.faces):
             return False
         if (self.lines is None) != (other.lines is None) or (
-                self.lines is not None and not np.array_equal(self.lines, other.lines)):
+                self.lines is not None and other.lines is not None
+                and not np.array_equal(self.lines, other.lines)):
             return False
         if set(self.vertex_fields) != set(other.vertex_fields):
             return False

@@ -32,6 +32,7 @@ import numpy as np
 
 from posekit.errors import DataError
 from posekit.types.scan import LaserScan, _is_frozen
+from posekit.types.trajectory import Trajectory
 
 __all__ = [
     "LaserLog",
@@ -55,8 +56,8 @@ _NO_EXTRA: Mapping[str, float] = MappingProxyType({})
 def _pose(values: object | None, name: str) -> np.ndarray | None:
     if values is None:
         return None
-    if _is_frozen(values) and values.shape == (3,):  # type: ignore[union-attr]
-        return values  # type: ignore[return-value]
+    if _is_frozen(values) and values.shape == (3,):
+        return values
     pose = np.array(values, dtype=np.float64, copy=True).reshape(-1)
     if pose.shape != (3,):
         raise DataError(f"{name} must be [x, y, theta], got shape {pose.shape}")
@@ -327,7 +328,6 @@ class LaserLog:
         DataError
             The requested poses are missing, or some are not finite.
         """
-        from posekit.types.trajectory import Trajectory
 
         if source not in ("auto", "odom", "scan_odom", "laser"):
             raise DataError(f"source must be 'auto', 'odom', 'scan_odom' or 'laser', got {source!r}")

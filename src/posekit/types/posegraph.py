@@ -69,6 +69,11 @@ class PoseGraph:
     fixed_nodes
         Node indices held constant by the solver (g2o ``FIX``).  When there is neither a
         prior nor a fixed node, the solver fixes the first node (the gauge).
+    poses_missing
+        True when the source held no node poses (a g2o file without ``VERTEX`` lines, iSAM
+        text): ``poses`` are identity placeholders until
+        :func:`posekit.graph.init_chain.fill_missing_poses` chains the edges.  Graphs made
+        by :meth:`with_poses` have poses (False).
     """
 
     dim: int
@@ -82,6 +87,7 @@ class PoseGraph:
     prior_poses: np.ndarray | None = None
     prior_information: np.ndarray | None = None
     fixed_nodes: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    poses_missing: bool = False
 
     def __post_init__(self) -> None:
         if self.dim not in (2, 3):
@@ -143,8 +149,8 @@ class PoseGraph:
         return order[pos]
 
     def with_poses(self, poses: np.ndarray) -> PoseGraph:
-        """A copy with other node poses (edges shared, not copied)."""
-        return replace(self, poses=np.array(poses, dtype=np.float64, copy=True))
+        """A copy with other node poses (edges shared, not copied); its poses are not missing."""
+        return replace(self, poses=np.array(poses, dtype=np.float64, copy=True), poses_missing=False)
 
     def subset_edges(self, keep: np.ndarray) -> PoseGraph:
         """A graph with only the edges where ``keep`` is True."""

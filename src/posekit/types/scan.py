@@ -33,15 +33,17 @@ with :func:`rep117_from_raw` and writers translate back, so algorithms only ever
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TypeGuard
 
 import numpy as np
+import numpy.typing as npt
 
 from posekit.errors import DataError
 
 __all__ = ["LaserScan", "raw_from_rep117", "rep117_from_raw"]
 
 
-def _is_frozen(values: object) -> bool:
+def _is_frozen(values: object) -> TypeGuard[npt.NDArray[np.float64]]:
     """A read-only float64 array whose memory owner is read-only too (safe to share)."""
     if not isinstance(values, np.ndarray) or values.dtype != np.float64 or values.flags.writeable:
         return False
@@ -50,8 +52,8 @@ def _is_frozen(values: object) -> bool:
 
 
 def _frozen_array(values: object, name: str, ndim: int = 1) -> np.ndarray:
-    if _is_frozen(values) and values.ndim == ndim:  # type: ignore[union-attr]
-        return values  # type: ignore[return-value]
+    if _is_frozen(values) and values.ndim == ndim:
+        return values
     array = np.array(values, dtype=np.float64, copy=True)
     if array.ndim != ndim:
         raise DataError(f"{name} must have {ndim} dimension(s), got shape {array.shape}")

@@ -13,7 +13,9 @@ significant digits of KITTI files), and bottom rows other than ``[0, ..., 0, 1]`
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any, TypeAlias
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -29,7 +31,12 @@ from posekit.geometry.quaternion import (
 from posekit.geometry.se2 import se2_from_xytheta, xytheta_from_se2
 from posekit.geometry.so2 import wrap_angle
 
-__all__ = ["ROTATION_TOLERANCE", "Trajectory", "associate"]
+__all__ = ["ROTATION_TOLERANCE", "Trajectory", "TrajectoryIndex", "associate"]
+
+#: What :meth:`Trajectory.__getitem__` accepts: a position, a slice, positions or a boolean mask.
+TrajectoryIndex: TypeAlias = (
+    int | np.integer[Any] | slice | Sequence[int] | NDArray[np.integer[Any]] | NDArray[np.bool_]
+)
 
 #: Largest accepted ``max |R^T R - I|`` and ``|det R - 1|`` for a pose's rotation block.
 ROTATION_TOLERANCE = 1e-4
@@ -149,7 +156,7 @@ class Trajectory:
     def __len__(self) -> int:
         return len(self.timestamps)
 
-    def __getitem__(self, index: int | slice | ArrayLike) -> Trajectory:
+    def __getitem__(self, index: TrajectoryIndex) -> Trajectory:
         """A sub-trajectory (an int gives a one-pose trajectory)."""
         if isinstance(index, (int, np.integer)):
             index = slice(int(index), int(index) + 1 if int(index) != -1 else None)

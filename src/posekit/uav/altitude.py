@@ -32,7 +32,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from posekit.uav.mirrors import LaserGeometry
+from posekit.errors import DataError
+from posekit.types.laser_geometry import LaserGeometry, VirtualLaser
 
 __all__ = ["AltitudeConfig", "AltitudeEstimate", "AltitudeEstimator", "LevelKalman"]
 
@@ -51,9 +52,15 @@ class AltitudeConfig:
     baro_delay: float = 0.5  # s without laser altitude before the barometer takes over (IMU prediction until then)
     storey_min_height: float = 1.5  # m
     storey_confirm_s: float = 0.5
+    min_mirror_range: float = 0.05  # m: shorter mirror-beam returns are the mirror itself, not a surface
+    step_gate_sigmas: float = 5.0  # innovations beyond this many σ (and step_gate) are steps of the level
+    median_variance_factor: float = 2.0  # variance of the median height over range_sigma² / beams
+    max_independent_beams: int = 10  # beams of one mirror counted as independent in that variance
+    init_sigma: float = 0.01  # m: altitude uncertainty at the first scan (resting on the floor)
+    reset_velocity_var: float = 0.05  # (m/s)²: vertical velocity variance when a level filter is reset
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class AltitudeEstimate:
     """Result for one scan."""
 
@@ -80,9 +87,22 @@ class LevelKalman:
         self.level: float | None = None
         self._pending: list[float] = []
 
+    @property
+    def known_level(self) -> float:
+        """The level, once measured or set (the floor filter has one from the first scan on).
+
+        Raises
+        ------
+        DataError
+            If the filter has no level yet.
+        """
+        if self.level is None:
+            raise DataError("the level filter has no level yet: it has not measured a surface")
+        return self.level
+
     def reset(self, z: float, vz: float, var: float) -> None:
         self.x = np.array([z, vz])
-        self.P = np.diag([var, 0.05])
+        self.P = np.diag([var, self.cfg.reset_velocity_var])
 
     def predict(self, a_z: float, dt: float) -> None:
         F = np.array([[1.0, dt], [0.0, 1.0]])
@@ -99,7 +119,7 @@ class LevelKalman:
         z_meas = self.level + self.sign * h
         nu = z_meas - self.x[0]
         S = self.P[0, 0] + h_var
-        if abs(nu) > max(self.cfg.step_gate, 5.0 * np.sqrt(S)):
+        if abs(nu) > max(self.cfg.step_gate, self.cfg.step_gate_sigmas * np.sqrt(S)):
             # a step of the level: confirm over several consistent scans
             if self._pending and abs(implied_level - np.median(self._pending)) > self.cfg.step_gate:
                 self._pending = []
@@ -144,11 +164,11 @@ class AltitudeEstimator:
     def z(self) -> float:
         return float(self.kf_floor.x[0])
 
-    def _heights(self, ranges: NDArray, virtual, R_tilt: NDArray, sign: float) -> NDArray:
+    def _heights(self, ranges: NDArray, virtual: VirtualLaser | None, R_tilt: NDArray, sign: float) -> NDArray:
         if virtual is None:
             return np.empty(0)
         r = ranges[virtual.indices]
-        ok = np.isfinite(r) & (r > 0.05)
+        ok = np.isfinite(r) & (r > self.cfg.min_mirror_range)
         pts = virtual.endpoints(r[ok], ok) + np.asarray(self.geometry.t_body_laser)
         vertical = (pts @ R_tilt.T)[:, 2]
         return -sign * vertical  # distance below (floor) or above (ceiling), positive
@@ -168,7 +188,7 @@ class AltitudeEstimator:
 
     def initialise(self, z: float) -> None:
         for kf in (self.kf_floor, self.kf_ceiling):
-            kf.reset(z, 0.0, 0.01**2)
+            kf.reset(z, 0.0, self.cfg.init_sigma**2)
         self._initialised = True
 
     def update(self, t: float, ranges: NDArray, R_tilt: NDArray, a_z: float, baro_altitude: float | None) -> AltitudeEstimate:
@@ -180,17 +200,15 @@ class AltitudeEstimator:
         h_up, _, up_gated = self._gate(self._heights(ranges, self.up, R_tilt, -1.0), self._var_up, cfg)
         if not self._initialised:
             if down_gated:
-                raise_msg = "the downward beams give no floor distance at the first scan"
-                from posekit.errors import DataError
-
-                raise DataError(raise_msg + "; the estimator starts on the ground with the floor in view")
+                raise DataError("the downward beams give no floor distance at the first scan; "
+                                "the estimator starts on the ground with the floor in view")
             self.initialise(h_down)
             self.kf_floor.level = 0.0
             self.storeys.append(0.0)
         for kf in (self.kf_floor, self.kf_ceiling):
             kf.predict(a_z, dt)
         n_down = max(len(self.down.indices) if self.down else 1, 1)
-        h_var = cfg.range_sigma**2 * 2.0 / min(n_down, 10)
+        h_var = cfg.range_sigma**2 * cfg.median_variance_factor / min(n_down, cfg.max_independent_beams)
         used_floor = used_ceiling = False
         new_storey = None
         if not down_gated:
@@ -198,7 +216,7 @@ class AltitudeEstimator:
             if step is not None:
                 new_storey = self._storey_step(step, t)
             elif self._storey_candidate is not None:
-                new_storey = self._storey_step(self.kf_floor.level, t)
+                new_storey = self._storey_step(self.kf_floor.known_level, t)
         if not up_gated:
             used_ceiling, _ = self.kf_ceiling.update(h_up, h_var)
         # fuse the two filters (inverse variance) or fall back to the barometer
@@ -232,7 +250,7 @@ class AltitudeEstimator:
                     kf.x[0] = z
                     kf.P[0, 0] = max(kf.P[0, 0], var)
         return AltitudeEstimate(z=float(z), var=float(var), source=source, h_down=h_down, h_up=h_up,
-                                floor_level=float(self.kf_floor.level), ceiling_level=float(
+                                floor_level=float(self.kf_floor.known_level), ceiling_level=float(
                                     self.kf_ceiling.level if self.kf_ceiling.level is not None else np.nan),
                                 down_gated=down_gated, up_gated=up_gated, new_storey=new_storey)
 

@@ -12,22 +12,35 @@ per-floor maps are re-rendered from the optimised keyframe poses.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
 from posekit.geometry.se2 import se2_from_xytheta, xytheta_between, xytheta_from_se2
+from posekit.graph.robust import RobustMethod, RobustOptions, robust_optimize
 from posekit.registration import IcpConfig, build_target, icp_2d
 from posekit.registration.config import ConvergenceConfig, PreprocessConfig, SearchConfig
 from posekit.types.posegraph import PoseGraph
 from posekit.uav.slam import LevelMap, MultiLevelScanMap
 
-__all__ = ["LevelGraphOutcome", "LoopClosureConfig", "optimise_level_graphs"]
+__all__ = ["LevelGraphOutcome", "LoopClosureConfig", "RobustMethod", "optimise_level_graphs"]
+
+#: The ``method`` values :class:`posekit.graph.robust.RobustOptions` accepts.
+
+
+def _icp_config() -> IcpConfig:
+    """ICP of one keyframe against an older one (the default of :attr:`LoopClosureConfig.icp`)."""
+    return IcpConfig(preprocess=PreprocessConfig(voxel_size=0.05, min_points=30),
+                     search=SearchConfig(backend="kdtree", max_distance=0.4),
+                     convergence=ConvergenceConfig(max_iterations=30, translation_tol=1e-5, rotation_tol=1e-5))
 
 
 @dataclass(frozen=True)
 class LoopClosureConfig:
+    """Which keyframe pairs are tried as loop closures, which are kept, and the edge noise."""
+
     enabled: bool = True
     search_radius: float = 1.0  # m between keyframe positions
     min_gap: int = 40  # keyframes between the two ends of a loop
@@ -39,10 +52,15 @@ class LoopClosureConfig:
     odom_sigma_yaw: float = np.radians(0.3)
     loop_sigma_xy: float = 0.02
     loop_sigma_yaw: float = np.radians(0.5)
+    min_keyframes: int = 3  # levels with fewer keyframes get no pose graph
+    robust_method: RobustMethod = "max-mixture"  # how wrong closures are rejected (see posekit.graph.robust)
+    icp: IcpConfig = field(default_factory=_icp_config)  # keyframe-to-keyframe registration
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class LevelGraphOutcome:
+    """What the pose graph of one map level did (a row of ``metrics.json``'s ``pose_graphs``)."""
+
     level: int
     keyframes: int
     closures_found: int
@@ -53,15 +71,9 @@ class LevelGraphOutcome:
     time_s: float
 
 
-def _icp_config() -> IcpConfig:
-    return IcpConfig(preprocess=PreprocessConfig(voxel_size=0.05, min_points=30),
-                     search=SearchConfig(backend="kdtree", max_distance=0.4),
-                     convergence=ConvergenceConfig(max_iterations=30, translation_tol=1e-5, rotation_tol=1e-5))
-
-
 def _closures(level: LevelMap, cfg: LoopClosureConfig) -> list[tuple[int, int, NDArray[np.float64]]]:
     poses = np.array([p for p, _ in level.keyframes])
-    icp_cfg = _icp_config()
+    icp_cfg = cfg.icp
     found = []
     targets: dict[int, object] = {}
     for j in range(cfg.min_gap, len(poses), cfg.every):
@@ -100,28 +112,42 @@ def _graph(level: LevelMap, closures, cfg: LoopClosureConfig) -> PoseGraph:
                      is_loop=is_loop)
 
 
-def optimise_level_graphs(scan_map: MultiLevelScanMap, cfg: LoopClosureConfig | None = None) -> list[LevelGraphOutcome]:
-    """Find loop closures, optimise each level's graph and move its keyframes (in place)."""
-    import time
+def _optimise_level(level: LevelMap, cfg: LoopClosureConfig) -> LevelGraphOutcome:
+    """Close the loops of one level, optimise its graph and move its keyframes (in place)."""
+    t0 = time.perf_counter()
+    if not cfg.enabled or len(level.keyframes) < cfg.min_keyframes:
+        return LevelGraphOutcome(level=level.index, keyframes=len(level.keyframes), closures_found=0,
+                                 closures_accepted=0, chi2_before=0.0, chi2_after=0.0, max_keyframe_shift=0.0,
+                                 time_s=0.0)
+    closures = _closures(level, cfg)
+    graph = _graph(level, closures, cfg)
+    robust = robust_optimize(graph, RobustOptions(method=cfg.robust_method))
+    new = xytheta_from_se2(robust.result.graph.poses)
+    old = np.array([p for p, _ in level.keyframes])
+    shift = float(np.hypot(*(new[:, :2] - old[:, :2]).T).max())
+    level.keyframes = [(new[k], pts) for k, (_, pts) in enumerate(level.keyframes)]
+    accepted = int(robust.accepted[graph.is_loop].sum())
+    return LevelGraphOutcome(level=level.index, keyframes=len(old), closures_found=len(closures),
+                             closures_accepted=accepted, chi2_before=float(robust.result.chi2_initial),
+                             chi2_after=float(robust.result.chi2_final), max_keyframe_shift=shift,
+                             time_s=time.perf_counter() - t0)
 
-    from posekit.graph.robust import RobustOptions, robust_optimize
 
+def optimise_level_graphs(scan_map: MultiLevelScanMap,
+                          cfg: LoopClosureConfig | None = None) -> list[LevelGraphOutcome]:
+    """Find loop closures, optimise each level's graph and move its keyframes (in place).
+
+    Parameters
+    ----------
+    scan_map
+        The estimator's per-storey maps; their keyframe poses are replaced by the optimised ones.
+    cfg
+        Loop-closure settings (defaults: :class:`LoopClosureConfig`).
+
+    Returns
+    -------
+    list[LevelGraphOutcome]
+        One outcome per map level, in level order.
+    """
     cfg = cfg or LoopClosureConfig()
-    outcomes = []
-    for level in scan_map.levels:
-        t0 = time.perf_counter()
-        if not cfg.enabled or len(level.keyframes) < 3:
-            outcomes.append(LevelGraphOutcome(level.index, len(level.keyframes), 0, 0, 0.0, 0.0, 0.0, 0.0))
-            continue
-        closures = _closures(level, cfg)
-        graph = _graph(level, closures, cfg)
-        robust = robust_optimize(graph, RobustOptions(method="max-mixture"))
-        new = xytheta_from_se2(robust.result.graph.poses)
-        old = np.array([p for p, _ in level.keyframes])
-        shift = float(np.hypot(*(new[:, :2] - old[:, :2]).T).max())
-        level.keyframes = [(new[k], pts) for k, (_, pts) in enumerate(level.keyframes)]
-        accepted = int(robust.accepted[graph.is_loop].sum())
-        outcomes.append(LevelGraphOutcome(level.index, len(old), len(closures), accepted,
-                                          float(robust.result.chi2_initial), float(robust.result.chi2_final),
-                                          shift, time.perf_counter() - t0))
-    return outcomes
+    return [_optimise_level(level, cfg) for level in scan_map.levels]

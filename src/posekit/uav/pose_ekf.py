@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from posekit.geometry.so3 import so3_hat
-from posekit.sim.flight import GRAVITY
+from posekit.types.constants import GRAVITY
 
 __all__ = ["PoseEkf", "PoseEkfConfig"]
 
@@ -58,10 +58,12 @@ class PoseEkfConfig:
     gyro_bias_walk: float = 5e-4  # rad/s/sqrt(s): 5x the simulated walk, so a bias step is learnt in seconds
     imu_rate: float = 200.0
     init_pos_sigma: float = 0.01
+    init_vel_sigma: float = 0.01  # m/s: the UAV rests on the ground at the start
     init_att_sigma: float = 0.02  # rad
     init_accel_bias_sigma: float = 0.05
     init_gyro_bias_sigma: float = 0.005
     gate_chi2: float = 25.0  # laser pose updates with a larger Mahalanobis distance are rejected
+    reset_vel_sigma: float = 0.5  # m/s: horizontal velocity uncertainty after a reset to the scan match
 
 
 class PoseEkf:
@@ -75,7 +77,7 @@ class PoseEkf:
         self.R = np.asarray(R, dtype=np.float64).copy()
         self.b_a = np.zeros(3)
         self.b_g = np.zeros(3) if b_g is None else np.asarray(b_g, dtype=np.float64).copy()
-        self.P = np.diag(np.r_[np.full(3, c.init_pos_sigma**2), np.full(3, 0.01**2),
+        self.P = np.diag(np.r_[np.full(3, c.init_pos_sigma**2), np.full(3, c.init_vel_sigma**2),
                                np.full(3, c.init_att_sigma**2), np.full(3, c.init_accel_bias_sigma**2),
                                np.full(3, c.init_gyro_bias_sigma**2)])
         self._acc_sum = np.zeros(3)
@@ -163,7 +165,7 @@ class PoseEkf:
         self.R = np.array([[np.cos(dyaw), -np.sin(dyaw), 0.0], [np.sin(dyaw), np.cos(dyaw), 0.0], [0, 0, 1.0]]) @ self.R
         self.v[:2] = 0.0
         self.P[0:2, 0:2] = np.asarray(cov)[:2, :2]
-        self.P[3:5, 3:5] = np.eye(2) * 0.5**2
+        self.P[3:5, 3:5] = np.eye(2) * self.cfg.reset_vel_sigma**2
         self.P[8, 8] = max(self.P[8, 8], float(np.asarray(cov)[2, 2]))
 
     def update_pose_2d(self, x: float, y: float, yaw: float, cov: NDArray, *, gate: bool = True) -> bool:

@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from posekit.geometry.euler import euler_zyx_from_matrix, matrix_from_euler_zyx
-from posekit.uav.mirrors import LaserGeometry
+from posekit.types.laser_geometry import LaserGeometry
 
 __all__ = ["ProjectionConfig", "project_25d", "tilt_matrix"]
 

@@ -52,9 +52,12 @@ class ScanMapConfig:
     min_inliers: int = 40  # ... or this many matched points
     search: str = "kdtree"
     icp: IcpConfig = field(default_factory=_default_icp)
+    inlier_min_fitness: float = 0.1  # the least fitness with which min_inliers matched points still count
+    level_tolerance: float = 0.5  # m: floor heights closer than this belong to the same map level
+    min_keyframe_points: int = 10  # scans with fewer points do not become keyframes
 
 
-@dataclass
+@dataclass(kw_only=True)
 class LevelMap:
     """The map of one storey."""
 
@@ -65,8 +68,24 @@ class LevelMap:
     target: object | None = None
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class MatchResult:
+    """Outcome of matching one scan against the active level map.
+
+    Attributes
+    ----------
+    xytheta
+        ``(3,)`` matched pose ``(x, y, ψ)`` of the level frame in the map (the guess when not matched).
+    covariance
+        ``(3, 3)`` covariance of the match, or ``None`` when ICP gave none.
+    accepted
+        Whether the match is good enough to use.
+    fitness
+        Fraction of scan points matched.
+    reason
+        ``"ok"`` or why the match was rejected.
+    """
+
     xytheta: NDArray[np.float64]
     covariance: NDArray[np.float64] | None
     accepted: bool
@@ -86,7 +105,7 @@ class MultiLevelScanMap:
     def level_for(self, z_floor: float) -> LevelMap:
         """Switch to the level whose floor is ``z_floor`` (creating it when new)."""
         for level in self.levels:
-            if abs(level.z_floor - z_floor) < 0.5:
+            if abs(level.z_floor - z_floor) < self.cfg.level_tolerance:
                 if self.current != level.index:
                     self._last_key = None
                 self.current = level.index
@@ -105,20 +124,22 @@ class MultiLevelScanMap:
         """Register a 2.5D scan (level frame) against the active map, starting at ``guess``."""
         level = self.active
         if level.target is None or len(points_level) < self.cfg.icp.preprocess.min_points:
-            return MatchResult(guess_xytheta, None, False, 0.0, "no map yet" if level.target is None
-                               else "too few scan points")
+            return MatchResult(xytheta=guess_xytheta, covariance=None, accepted=False, fitness=0.0,
+                               reason="no map yet" if level.target is None else "too few scan points")
         try:
             res = icp_2d(points_level, level.target, se2_from_xytheta(guess_xytheta), self.cfg.icp)
         except DataError as exc:  # e.g. too few points left after voxel downsampling
-            return MatchResult(guess_xytheta, None, False, 0.0, str(exc))
+            return MatchResult(xytheta=guess_xytheta, covariance=None, accepted=False, fitness=0.0, reason=str(exc))
         xyt = xytheta_from_se2(res.T_target_source)
         # entering unmapped space the inlier *fraction* drops while the mapped part still pins the
         # pose: enough inlier pairs in absolute numbers also make a usable match
         inliers = res.fitness * len(points_level) / max(self.cfg.icp.preprocess.angular_step, 1)
         ok = bool(res) and (res.fitness >= self.cfg.min_fitness or
-                            (res.fitness >= 0.1 and min(inliers, res.n_pairs) >= self.cfg.min_inliers))
+                            (res.fitness >= self.cfg.inlier_min_fitness
+                             and min(inliers, res.n_pairs) >= self.cfg.min_inliers))
         reason = res.reason if not ok and not bool(res) else ("low fitness" if not ok else "ok")
-        return MatchResult(xyt, res.covariance, ok, float(res.fitness), reason)
+        return MatchResult(xytheta=xyt, covariance=res.covariance, accepted=ok, fitness=float(res.fitness),
+                           reason=reason)
 
     def maybe_insert(self, points_level: NDArray[np.float64], xytheta: NDArray[np.float64], *,
                      force: bool = False) -> bool:
@@ -128,7 +149,7 @@ class MultiLevelScanMap:
             a = abs((xytheta[2] - self._last_key[2] + np.pi) % (2 * np.pi) - np.pi)
             if d < self.cfg.keyframe_distance and a < self.cfg.keyframe_angle:
                 return False
-        if len(points_level) < 10:
+        if len(points_level) < self.cfg.min_keyframe_points:
             return False
         level = self.active
         world = transform_points_2d(se2_from_xytheta(xytheta), points_level)

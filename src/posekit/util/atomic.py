@@ -15,6 +15,8 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
 
+from posekit.errors import ArgumentError
+
 __all__ = ["atomic_write", "atomic_write_bytes", "atomic_write_text"]
 
 _UMASK: int | None = None
@@ -45,7 +47,7 @@ def atomic_write(path: str | os.PathLike[str], mode: str = "w", **open_kwargs: A
         ``"w"`` (text) or ``"wb"`` (binary).
     """
     if mode not in ("w", "wb"):
-        raise ValueError(f"atomic_write supports modes 'w' and 'wb', not {mode!r}")
+        raise ArgumentError(f"atomic_write supports modes 'w' and 'wb', not {mode!r}")
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".part", dir=target.parent)

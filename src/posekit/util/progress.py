@@ -9,7 +9,12 @@ scans, iterations).  The library never draws anything itself; the CLI passes a
 from __future__ import annotations
 
 import sys
-from typing import Protocol
+from types import TracebackType
+from typing import TYPE_CHECKING, Protocol, Self
+
+if TYPE_CHECKING:
+    from rich.progress import Progress as _RichBarType
+    from rich.progress import TaskID
 
 __all__ = ["NullProgress", "Progress", "RichProgress", "report"]
 
@@ -46,10 +51,10 @@ class RichProgress:
         self.description = description
         self.unit = unit
         self.enabled = sys.stderr.isatty() if enabled is None else enabled
-        self._progress = None
-        self._task = None
+        self._progress: _RichBarType | None = None
+        self._task: TaskID | None = None
 
-    def __enter__(self) -> RichProgress:
+    def __enter__(self) -> Self:
         if self.enabled:
             from rich.console import Console
             from rich.progress import (
@@ -64,15 +69,17 @@ class RichProgress:
             columns = [TextColumn("{task.description}"), BarColumn()]
             columns.append(MofNCompleteColumn() if self.unit != "B" else TextColumn("{task.percentage:>5.1f}%"))
             columns += [TimeElapsedColumn(), TimeRemainingColumn()]
-            self._progress = _RichBar(*columns, console=Console(stderr=True), transient=False)
-            self._progress.__enter__()
-            self._task = self._progress.add_task(self.description, total=None)
+            bar = _RichBar(*columns, console=Console(stderr=True), transient=False)
+            self._progress = bar
+            bar.__enter__()
+            self._task = bar.add_task(self.description, total=None)
         return self
 
     def update(self, done: float, total: float | None = None) -> None:
-        if self._progress is not None:
+        if self._progress is not None and self._task is not None:
             self._progress.update(self._task, completed=done, total=total)
 
-    def __exit__(self, *exc: object) -> None:
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
         if self._progress is not None:
-            self._progress.__exit__(*exc)
+            self._progress.__exit__(exc_type, exc, tb)

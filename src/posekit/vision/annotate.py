@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from posekit.errors import DataError
+
 __all__ = ["draw_obstacles", "draw_signs", "encode_png"]
 
 
@@ -64,5 +66,5 @@ def encode_png(image: np.ndarray) -> bytes:
 
     ok, buf = cv2.imencode(".png", image)
     if not ok:  # pragma: no cover - OpenCV always encodes uint8 images
-        raise ValueError("PNG encoding failed")
+        raise DataError("PNG encoding failed")
     return buf.tobytes()

@@ -3,12 +3,20 @@
 from __future__ import annotations
 
 from math import comb
+from typing import cast
 
 import numpy as np
 
 from posekit.errors import DataError
 
 __all__ = ["avoidance_control_points", "bezier_curve", "bezier_derivative"]
+
+
+def _parameters(tau: np.ndarray | int) -> np.ndarray:
+    """``(T,)`` curve parameters: ``tau`` itself, or that many evenly spaced in [0, 1] for a count."""
+    if np.isscalar(tau):  # numpy's isscalar narrows to its scalar types, which leave out int
+        return np.linspace(0.0, 1.0, cast(int, tau))
+    return np.asarray(tau, dtype=np.float64)
 
 
 def bezier_curve(control_points: np.ndarray, tau: np.ndarray | int = 50) -> np.ndarray:
@@ -26,7 +34,7 @@ def bezier_curve(control_points: np.ndarray, tau: np.ndarray | int = 50) -> np.n
     P = np.asarray(control_points, dtype=np.float64)
     if P.ndim != 2 or len(P) < 2:
         raise DataError(f"a Bézier curve needs (n+1, D) control points with n >= 1, got shape {P.shape}")
-    t = np.linspace(0.0, 1.0, tau) if np.isscalar(tau) else np.asarray(tau, dtype=np.float64)
+    t = _parameters(tau)
     n = len(P) - 1
     basis = np.stack([comb(n, i) * t**i * (1 - t) ** (n - i) for i in range(n + 1)], axis=1)
     return basis @ P
@@ -35,7 +43,7 @@ def bezier_curve(control_points: np.ndarray, tau: np.ndarray | int = 50) -> np.n
 def bezier_derivative(control_points: np.ndarray, tau: np.ndarray | int = 50) -> np.ndarray:
     """(T, D) derivative dq/dτ: the degree n−1 curve on the points ``n (p_{i+1} − p_i)``."""
     P = np.asarray(control_points, dtype=np.float64)
-    t = np.linspace(0.0, 1.0, tau) if np.isscalar(tau) else np.asarray(tau, dtype=np.float64)
+    t = _parameters(tau)
     D = (len(P) - 1) * np.diff(P, axis=0)
     if len(D) == 1:
         return np.repeat(D, len(t), axis=0)

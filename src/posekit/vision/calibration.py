@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from posekit.errors import DataError
+from posekit.util.progress import report
 
 __all__ = [
     "CalibrationResult",
@@ -173,7 +174,6 @@ def calibrate_chessboard(
     """
     import cv2
 
-    from posekit.util.progress import report
 
     if len(images) == 0:
         raise DataError("calibration needs images, got none")

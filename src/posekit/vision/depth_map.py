@@ -20,6 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from posekit.errors import DataError
 from posekit.vision.ego_dynamic import effective_distance
@@ -71,7 +72,7 @@ def depth_image(pixels: np.ndarray, depth: np.ndarray, image_size: tuple[int, in
     return cv2.resize(small, (W, H), interpolation=cv2.INTER_NEAREST)
 
 
-def flight_lengths(points_camera: np.ndarray, d_eff: np.ndarray, stand_off: float) -> np.ndarray:
+def flight_lengths(points_camera: np.ndarray, d_eff: npt.ArrayLike, stand_off: float) -> np.ndarray:
     """(N,) length flown towards each point: ``min(d_eff, |P| − stand_off)``, at least 0."""
     P = np.asarray(points_camera, dtype=np.float64)
     return np.maximum(np.minimum(np.asarray(d_eff, dtype=np.float64), np.linalg.norm(P, axis=1) - stand_off), 0.0)

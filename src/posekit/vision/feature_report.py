@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from posekit.errors import DependencyError
+from posekit.util.progress import report
 from posekit.vision.features import detect_features
 from posekit.vision.matching import MatchConfig, match_features
 
@@ -48,7 +49,6 @@ def compare_detectors(
     rows : one :class:`DetectorRow` per image and available detector.
     unavailable : ``{detector: reason}`` for detectors this OpenCV lacks.
     """
-    from posekit.util.progress import report
 
     rows: list[DetectorRow] = []
     unavailable: dict[str, str] = {}

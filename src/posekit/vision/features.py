@@ -116,9 +116,9 @@ def make_detector(name: str, *, max_features: int = 0):
 
     key = name.lower()
     if key == "sift":
-        return cv2.SIFT_create(nfeatures=max_features)
+        return cv2.SIFT_create(nfeatures=max_features)  # type: ignore[attr-defined]
     if key == "orb":
-        return cv2.ORB_create(nfeatures=max_features or 2000)
+        return cv2.ORB_create(nfeatures=max_features or 2000)  # type: ignore[attr-defined]
     if key in ("brisk", "akaze", "surf"):
         factory = _contrib_factory(key)
         if factory is None:

@@ -91,10 +91,13 @@ def _norm(binary: bool):
     return cv2.NORM_HAMMING if binary else cv2.NORM_L2
 
 
-def _knn(desc1: np.ndarray, desc2: np.ndarray, binary: bool, matcher: str, k: int):
+def _knn(desc1: np.ndarray, desc2: np.ndarray, binary: bool, matcher: str,
+         k: int) -> tuple[np.ndarray, np.ndarray]:
     """(n1, k) indices and distances (inf where fewer than k neighbours)."""
     import cv2
 
+    m: cv2.DescriptorMatcher
+    index: dict[str, bool | int | float | str]
     if matcher == "bf":
         m = cv2.BFMatcher(_norm(binary), crossCheck=False)
     elif matcher == "flann":
@@ -218,7 +221,7 @@ def match_features(
         return empty("all matches rejected by the descriptor filters (" + ", ".join(f"{k}={v}" for k, v in counts.items()) + ")")
     p1 = features1.pixels[i1]
     p2 = features2.pixels[i2]
-    F_used = None
+    F_used: np.ndarray | None = None
     if cfg.epipolar:
         if F is not None:
             F_used = np.asarray(F, dtype=np.float64)

@@ -16,6 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+import numpy.typing as npt
 
 from posekit.errors import DataError
 from posekit.geometry.se3 import se3_inverse
@@ -38,7 +39,7 @@ __all__ = [
 R_BODY_CAMERA = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
 
 
-def T_world_camera_from_position_yaw(position: np.ndarray, yaw: float = 0.0) -> np.ndarray:
+def T_world_camera_from_position_yaw(position: npt.ArrayLike, yaw: float = 0.0) -> np.ndarray:
     """(4, 4) pose of a level camera at ``position`` (m) looking along ``yaw`` (rad, about z)."""
     c, s = np.cos(yaw), np.sin(yaw)
     T = np.eye(4)

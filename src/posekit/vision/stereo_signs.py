@@ -27,11 +27,14 @@ minimum-volume ellipsoid containing every input) when one disagrees.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from posekit.errors import DataError
+from posekit.fusion import covariance_intersection, covariance_union
+from posekit.fusion.intersection import Method as CiMethod
 from posekit.vision.features import Features, detect_features
 
 __all__ = [
@@ -188,7 +191,7 @@ def stereo_feature_pairs(features_left: Features, features_right: Features,
 def detect_signs(
     left: np.ndarray,
     right: np.ndarray,
-    templates: dict[str, np.ndarray | Features],
+    templates: Mapping[str, np.ndarray | Features],
     f: float,
     baseline: float,
     c0: float,
@@ -298,7 +301,7 @@ def camera_to_world(position_camera: np.ndarray, covariance_camera: np.ndarray, 
 
 
 def fuse_sign_estimates(means: np.ndarray, covs: np.ndarray, *, gate_probability: float = 0.99,
-                        ci_method: str = "det") -> tuple[np.ndarray, np.ndarray, str]:
+                        ci_method: CiMethod = "det") -> tuple[np.ndarray, np.ndarray, str]:
     """Fuse K estimates of one sign: CI when consistent, CU when not.
 
     Consistency: every pair passes ``(a−b)ᵀ (P_a + P_b)⁻¹ (a−b) ≤ χ²_n(gate_probability)``.
@@ -309,7 +312,6 @@ def fuse_sign_estimates(means: np.ndarray, covs: np.ndarray, *, gate_probability
     """
     from scipy.stats import chi2
 
-    from posekit.fusion import covariance_intersection, covariance_union
 
     means = np.asarray(means, dtype=np.float64)
     covs = np.asarray(covs, dtype=np.float64)
