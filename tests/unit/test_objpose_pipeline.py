@@ -165,7 +165,8 @@ def test_upside_down_sample_is_turned_over(scenes, monkeypatch):
     wrong = truth @ np.diag([1.0, -1.0, -1.0, 1.0])
 
     def upside_down(model, pts, t_initial, config, free_space=None, rng=None):
-        return ScalingSeriesResult(wrong.copy(), 1.0, 1, 1, wrong[None, :3, :3], wrong[None, :3, 3])
+        return ScalingSeriesResult(T_camera_model=wrong.copy(), inlier_fraction=1.0, rounds=1, evaluations=1,
+                                   particles_R=wrong[None, :3, :3], particles_t=wrong[None, :3, 3])
 
     monkeypatch.setattr(pipeline, "scaling_series", upside_down)
     up = _up(scene)

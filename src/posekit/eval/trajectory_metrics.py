@@ -229,7 +229,7 @@ def _inverse(T: NDArray[np.float64]) -> NDArray[np.float64]:
     return se2_inverse(T) if T.shape[-1] == 3 else se3_inverse(T)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class AteResult:
     """Absolute trajectory error.
 
@@ -272,8 +272,8 @@ def absolute_trajectory_error(reference: Trajectory, estimate: Trajectory, *, al
     aligned, alignment = align_trajectory(estimate, reference, method=align, n_align=n_align)
     trans = np.linalg.norm(reference.positions - aligned.positions, axis=1)
     rot = _rotation_angles(np.swapaxes(reference.rotations, 1, 2) @ aligned.rotations)
-    return AteResult(trans, rot, ErrorStats.from_errors(trans), ErrorStats.from_errors(rot), alignment,
-                     aligned)
+    return AteResult(translation_errors=trans, rotation_errors=rot, translation=ErrorStats.from_errors(trans),
+                     rotation=ErrorStats.from_errors(rot), alignment=alignment, aligned=aligned)
 
 
 def _pairs(reference: Trajectory, delta: float, unit: str, all_pairs: bool) -> NDArray[np.intp]:
@@ -304,7 +304,7 @@ def _pairs(reference: Trajectory, delta: float, unit: str, all_pairs: bool) -> N
     return np.asarray(out, dtype=np.intp).reshape(-1, 2)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class RpeResult:
     """Relative pose error over pose pairs ``(i, j)``.
 
@@ -362,11 +362,12 @@ def relative_pose_error(reference: Trajectory, estimate: Trajectory, *, delta: f
     Q, P = reference.poses, estimate.poses
     i, j = pairs[:, 0], pairs[:, 1]
     trans, rot = _relative_errors(_inverse(Q[i]) @ Q[j], _inverse(P[i]) @ P[j])
-    return RpeResult(pairs, trans, rot, ErrorStats.from_errors(trans), ErrorStats.from_errors(rot),
-                     float(delta), delta_unit)
+    return RpeResult(pairs=pairs, translation_errors=trans, rotation_errors=rot,
+                     translation=ErrorStats.from_errors(trans), rotation=ErrorStats.from_errors(rot),
+                     delta=float(delta), delta_unit=delta_unit)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class RelationResult:
     """Kümmerle relation metric.
 
@@ -480,6 +481,7 @@ def relation_error(trajectory: Trajectory, relations: Sequence[tuple[float, floa
                         f"{max_difference} s")
     est_rel = _inverse(poses[i1[used]]) @ poses[i2[used]]
     trans, rot = _relative_errors(ref[used], est_rel)
-    return RelationResult(trans, rot, ErrorStats.from_errors(trans), ErrorStats.from_errors(rot),
-                          ErrorStats.from_errors(trans ** 2), ErrorStats.from_errors(rot ** 2),
-                          used, skipped)
+    return RelationResult(translation_errors=trans, rotation_errors=rot,
+                          translation=ErrorStats.from_errors(trans), rotation=ErrorStats.from_errors(rot),
+                          translation_squared=ErrorStats.from_errors(trans ** 2),
+                          rotation_squared=ErrorStats.from_errors(rot ** 2), used=used, skipped=skipped)

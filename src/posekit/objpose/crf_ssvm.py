@@ -37,7 +37,7 @@ __all__ = ["SsvmResult", "fit_ssvm"]
 log = logging.getLogger(__name__)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class SsvmResult:
     """Learned weights in raw feature units (``w`` (F,), ``bias``, ``pairwise``) and the trace."""
 
@@ -158,4 +158,5 @@ def fit_ssvm(images: list[np.ndarray], masks: list[np.ndarray], colours: ColourM
     train_loss = float(np.mean([e.loss(e.infer(theta, loss_augmented=False)) for e in examples]))
     log.info("structured SVM: %d iterations, objective %.4g, training loss %.4f", it, objective, train_loss)
     a = theta[:-2] / sd
-    return SsvmResult(a, float(theta[-2] - a @ mu), max(0.0, float(theta[-1])), it, converged, objective, train_loss)
+    return SsvmResult(w=a, bias=float(theta[-2] - a @ mu), pairwise=max(0.0, float(theta[-1])), iterations=it,
+                      converged=converged, objective=objective, training_loss=train_loss)

@@ -83,7 +83,7 @@ class MultiViewConfig:
     pose: PoseConfig = field(default_factory=PoseConfig)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class CandidatePose:
     """A fused candidate and the pose estimated for it.
 
@@ -111,7 +111,7 @@ class CandidatePose:
                 "pose": self.pose.to_dict()}
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class MultiViewResult:
     """The fused map, its candidates (most probable first) and one pose per candidate."""
 
@@ -232,7 +232,8 @@ def _pose_in_view(model: ObjectModel, views: list[View], regions: list[np.ndarra
                         else pose.inlier_fraction)
                 pose = replace(pose, T_camera_model=T_cm, inlier_fraction=frac)
             pose = replace(pose, timings={**pose.timings, "multiview_icp": time.perf_counter() - t0})
-    return CandidatePose(cand, best, pose, T_world_model, agreement, seen, valid, reason)
+    return CandidatePose(candidate=cand, view_index=best, pose=pose, T_world_model=T_world_model, agreement=agreement,
+                         views_seen=seen, valid=valid, reason=reason)
 
 
 def estimate_poses_multiview(model: ObjectModel, views: list[View], config: MultiViewConfig | None = None, *,
@@ -273,4 +274,4 @@ def estimate_poses_multiview(model: ObjectModel, views: list[View], config: Mult
     timings["total"] = time.perf_counter() - t0
     if not cands:
         log.info("no candidate above p = %.2f after %d views", cfg.p_candidate, len(views))
-    return MultiViewResult(cmap, out, timings)
+    return MultiViewResult(candidate_map=cmap, poses=out, timings=timings)

@@ -49,7 +49,7 @@ class ScalingSeriesConfig:
     free_space_weight: float = 1.0   #: score = inlier fraction - weight * violation fraction
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class ScalingSeriesResult:
     """Best particle ``T_camera_model`` (4, 4) with its inlier fraction at ``eps_final``."""
 
@@ -151,4 +151,5 @@ def scaling_series(model: ObjectModel, points_camera: np.ndarray, t_initial: np.
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = R[best], t[best]
     order = np.argsort(-r)[: cfg.particles]
-    return ScalingSeriesResult(T, float(r[best]), rounds, evals, R[order], t[order])
+    return ScalingSeriesResult(T_camera_model=T, inlier_fraction=float(r[best]), rounds=rounds, evaluations=evals,
+                               particles_R=R[order], particles_t=t[order])

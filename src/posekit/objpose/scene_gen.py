@@ -36,7 +36,7 @@ class Ellipsoid:
         return float(max(self.semi_axes))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class SceneObject:
     """An object placed in the scene (an :class:`Ellipsoid` is a distractor): ``T_world_model``
     (4, 4), ``rgb`` colour in [0, 1]."""
@@ -47,7 +47,7 @@ class SceneObject:
     rgb: tuple[float, float, float]
 
 
-@dataclass
+@dataclass(kw_only=True)
 class Scene:
     """``rgb`` (H, W, 3) uint8, ``depth`` (H, W) m (0 = no return), ``labels`` (H, W) int
     (0 ground/clutter, k = ``objects[k-1]``), ``T_world_camera`` (4, 4) and ground truth
@@ -261,7 +261,8 @@ def _place_objects(objects: list[tuple[str, ObjectModel | Ellipsoid, float, floa
         T = np.eye(4)
         T[:3, :3] = matrix_from_euler_zyx(0.0, 0.0, yaw)
         T[:3, 3] = [x, y, _rest_height(model, cfg) + float(ground.height(np.array(x), np.array(y)))]
-        placed.append(SceneObject(name, model, T, cast("tuple[float, float, float]", tuple(rgb))))
+        placed.append(SceneObject(name=name, model=model, T_world_model=T,
+                                  rgb=cast("tuple[float, float, float]", tuple(rgb))))
     return placed
 
 
@@ -381,4 +382,5 @@ def generate_scene(objects: list[tuple[str, ObjectModel | Ellipsoid, float, floa
     width, height = _image_size(cam)
     rgb = (np.clip(rgb, 0, 1) * 255).astype(np.uint8).reshape(height, width, 3)
     depth = _depth_image(best_t, d, T_wc, cfg, rng)
-    return Scene(rgb, depth.reshape(height, width), label.reshape(height, width), cam, T_wc, placed)
+    return Scene(rgb=rgb, depth=depth.reshape(height, width), labels=label.reshape(height, width), camera=cam,
+                 T_world_camera=T_wc, objects=placed)

@@ -18,7 +18,7 @@ from posekit.errors import ConfigError, DataError
 __all__ = ["PlaneResult", "fit_dominant_plane"]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class PlaneResult:
     """A fitted plane ``n·p + d = 0`` (``n`` unit, pointing towards the sensor origin).
 
@@ -75,7 +75,8 @@ def fit_dominant_plane(points: np.ndarray, threshold: float, *, max_iterations: 
     n = len(pts)
     empty = np.zeros(0, dtype=np.int64)
     if n < 3:
-        return PlaneResult(np.array([0.0, 0.0, 1.0]), 0.0, empty, 0, f"only {n} points")
+        return PlaneResult(normal=np.array([0.0, 0.0, 1.0]), d=0.0, inliers=empty, iterations=0,
+                           reason=f"only {n} points")
     best_count, best = -1, None
     needed = max_iterations
     it = 0
@@ -102,15 +103,15 @@ def fit_dominant_plane(points: np.ndarray, threshold: float, *, max_iterations: 
                 needed = math.ceil(math.log(1 - probability) / denom) if denom < 0 else 1
         it += m
     if best is None or best_count < min_inliers:
-        return PlaneResult(np.array([0.0, 0.0, 1.0]), 0.0, empty, it,
-                           f"no plane with >= {min_inliers} inliers (best {max(best_count, 0)})")
+        return PlaneResult(normal=np.array([0.0, 0.0, 1.0]), d=0.0, inliers=empty, iterations=it,
+                           reason=f"no plane with >= {min_inliers} inliers (best {max(best_count, 0)})")
     nrm, d = best
     inl = np.flatnonzero(np.abs(pts @ nrm + d) <= threshold)
     if len(inl) < min_inliers:
-        return PlaneResult(np.array([0.0, 0.0, 1.0]), 0.0, empty, it,
-                           f"no plane with >= {min_inliers} inliers (best {len(inl)})")
+        return PlaneResult(normal=np.array([0.0, 0.0, 1.0]), d=0.0, inliers=empty, iterations=it,
+                           reason=f"no plane with >= {min_inliers} inliers (best {len(inl)})")
     nrm, d = _fit_lsq(pts[inl])
     inl = np.flatnonzero(np.abs(pts @ nrm + d) <= threshold)
     if d < 0:  # normal towards the origin (the sensor): origin has signed distance d
         nrm, d = -nrm, -d
-    return PlaneResult(nrm, float(d), inl, it)
+    return PlaneResult(normal=nrm, d=float(d), inliers=inl, iterations=it)

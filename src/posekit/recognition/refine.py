@@ -41,7 +41,7 @@ def _kabsch_rt(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return R, cb - R @ ca
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class StageResult:
     """After the last stage run: ``T_target_source``, the pairs found in its reach, and the
     fraction of source points within ``check_distance`` of the target (``nan`` unless asked)."""
@@ -74,11 +74,11 @@ def refine_point_to_point(source: np.ndarray, tree: cKDTree, T_init: np.ndarray,
             n_pairs = int(np.count_nonzero(ok))
             if n_pairs < min_pairs:
                 T[:3, :3], T[:3, 3] = R, t
-                return StageResult(T, n_pairs, 0.0, False)
+                return StageResult(T_target_source=T, n_pairs=n_pairs, close_fraction=0.0, ok=False)
             dR, dt = _kabsch_rt(p[ok], target[j[ok]])
             R, t = dR @ R, dR @ t + dt
             # converged: the step moves less than ``tolerance`` (m) and turns less than it (rad)
             if dt @ dt < tolerance * tolerance and (np.trace(dR) - 1) / 2 > cos_tol:
                 break
     T[:3, :3], T[:3, 3] = R, t
-    return StageResult(T, n_pairs, float("nan"), True)
+    return StageResult(T_target_source=T, n_pairs=n_pairs, close_fraction=float("nan"), ok=True)

@@ -40,7 +40,7 @@ DEFAULT_SEARCH_COMPILED = {2: "boxing", 3: "boxing"}
 MAX_BOXES_PER_POINT = 16
 
 
-@dataclass
+@dataclass(kw_only=True)
 class Target:
     """A preprocessed target cloud with its search index (build it with :func:`build_target`).
 
@@ -241,10 +241,11 @@ def build_target(
         index = BruteForceIndex(pts, reach)
     else:
         raise ConfigError(f"unknown search backend {backend!r}; expected boxing, kdtree, brute or auto")
-    target = Target(pts, dim, backend, reach, index,
-                    normal_neighbors if normal_neighbors is not None else cfg.preprocess.normal_neighbors,
-                    normal_radius if normal_radius is not None else cfg.preprocess.normal_radius,
-                    cfg.search.workers, compiled, _tree=tree)
+    target = Target(points=pts, dim=dim, backend=backend, max_distance=reach, index=index,
+                    normal_neighbors=(normal_neighbors if normal_neighbors is not None
+                                      else cfg.preprocess.normal_neighbors),
+                    normal_radius=normal_radius if normal_radius is not None else cfg.preprocess.normal_radius,
+                    workers=cfg.search.workers, compiled=compiled, _tree=tree)
     if normals:
         target._ensure_normals()
     return target

@@ -56,7 +56,7 @@ class MatchConfig:
     ransac_confidence: float = 0.999
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Matches:
     """Matched keypoints between image 1 and image 2.
 
@@ -191,7 +191,8 @@ def match_features(
 
     def empty(reason: str, Fm=None) -> Matches:
         z = np.zeros(0, dtype=np.int64)
-        return Matches(z, z.copy(), np.zeros(0), np.zeros((0, 2)), np.zeros((0, 2)), counts, Fm, False, reason)
+        return Matches(index1=z, index2=z.copy(), distance=np.zeros(0), pixels1=np.zeros((0, 2)),
+                       pixels2=np.zeros((0, 2)), stage_counts=counts, F=Fm, valid=False, reason=reason)
 
     if len(features1) == 0 or len(features2) == 0:
         which = "image 1" if len(features1) == 0 else "image 2"
@@ -241,4 +242,5 @@ def match_features(
         if len(i1) == 0:
             return empty("all matches rejected by the epipolar constraint", F_used)
     log.debug("matching stages: %s", counts)
-    return Matches(i1, i2, d, p1, p2, counts, F_used, True, "")
+    return Matches(index1=i1, index2=i2, distance=d, pixels1=p1, pixels2=p2, stage_counts=counts, F=F_used,
+                   valid=True, reason="")

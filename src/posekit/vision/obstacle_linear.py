@@ -41,7 +41,7 @@ from posekit.errors import DataError
 __all__ = ["LinearObstacleResult", "design_system", "full_system", "solve_design_model"]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class LinearObstacleResult:
     """Per-keypoint solutions of the design's model.
 
@@ -181,4 +181,4 @@ def solve_design_model(
     reason[behind] = "behind camera"
     valid = reason == ""
     dist = np.linalg.norm(X - pos2, axis=1)
-    return LinearObstacleResult(X, dist, cond, valid, reason.astype(str))
+    return LinearObstacleResult(points_world=X, distance=dist, condition=cond, valid=valid, reason=reason.astype(str))

@@ -67,7 +67,7 @@ class SignConstraints:
     sigma_d: float = 0.7
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class SignDetection:
     """One sign found in a stereo pair.
 
@@ -261,8 +261,10 @@ def detect_signs(
         pos = stereo_range(c, r, dm, f, baseline, c0, r0)
         cov = stereo_range_covariance(c, r, dm, f, baseline, c0, r0, cfg.sigma_c, cfg.sigma_r, cfg.sigma_d)[0]
         pts = stereo_range(pl[:, 0], pl[:, 1], d, f, baseline, c0, r0)
-        detections.append(SignDetection(name, pos, cov, pl, pr, pts, len(ml),
-                                        {"centre_pixel": [float(c), float(r)], "disparity": float(dm), "centre": method}))
+        detections.append(SignDetection(
+            name=name, position_camera=pos, covariance_camera=cov, pixels_left=pl, pixels_right=pr,
+            points_camera=pts, n_template_matches=len(ml),
+            extra={"centre_pixel": [float(c), float(r)], "disparity": float(dm), "centre": method}))
     return _exclusive(detections, missed)
 
 

@@ -47,7 +47,7 @@ class TwoViewConfig:
     pixel_sigma: float = 0.5
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class TwoViewResult:
     """Output of :func:`two_view_obstacles`.
 
@@ -121,8 +121,9 @@ def two_view_obstacles(
     matches = match_features(u1, u2, cfg.matching, F=F, rng=rng)
     empty = np.zeros((0, 3))
     if not matches.valid:
-        return TwoViewResult(f1, f2, matches, None, empty, np.zeros(0), np.zeros(0, bool), np.zeros(0, str),
-                             False, matches.reason)
+        return TwoViewResult(features1=f1, features2=f2, matches=matches, triangulation=None, points_world=empty,
+                             distance=np.zeros(0), valid=np.zeros(0, bool), reason=np.zeros(0, str), ok=False,
+                             message=matches.reason)
     tri = triangulate(
         np.stack([matches.pixels1, matches.pixels2]), K, np.stack([T1, T2]), method=cfg.method,
         min_parallax_deg=cfg.min_parallax_deg, pixel_sigma=cfg.pixel_sigma, pose_covariance=pose_covariance,
@@ -134,4 +135,6 @@ def two_view_obstacles(
     ok = bool(np.any(valid))
     message = "" if ok else "no match gave a valid point (" + ", ".join(
         f"{k}: {v}" for k, v in zip(*np.unique(reason.astype(str), return_counts=True))) + ")"
-    return TwoViewResult(f1, f2, matches, tri, tri.points_world, distance, valid, reason.astype(str), ok, message)
+    return TwoViewResult(features1=f1, features2=f2, matches=matches, triangulation=tri,
+                         points_world=tri.points_world, distance=distance, valid=valid, reason=reason.astype(str),
+                         ok=ok, message=message)
