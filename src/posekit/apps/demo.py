@@ -89,7 +89,8 @@ def run_demo(settings: EstimatorConfig | None = None, *, world: WorldName = "off
             outcome = run_mission(mission, settings, sim_bar, bar)
         saved = write_uavlog(outcome.log, Path(save_log)) if save_log is not None else None
         metrics = write_flight_results(results, outcome.result, truth=outcome.log.ground_truth,
-                                       errors=outcome.errors, extra={"world": world, "seed": seed, "faults": fault},
+                                       errors=outcome.errors, extra={"world": world, "seed": seed, "faults": fault,
+                                              "duration_s": duration},
                                        sim_seconds=outcome.sim_seconds, plot=plot)
         finish_run(results, metrics)
     return DemoSummary(results=results.path, mission=mission, scans=len(outcome.log.scan_times),
