@@ -329,12 +329,12 @@ def test_sweep_file_errors_name_what_is_wrong(tmp_path, shared_data):
     cases = [
         (f"command: slam\nargs: [{log}]\nmetric: metrics.json:keyframes\nparameters:\n  loop.min_score: [0.6]\n",
          "'args' (a command line) is gone"),
-        (f"command: slam\ninputs: {{log: {log}, lgo: 1}}\nmetric: metrics.json:keyframes\n"
-         "parameters:\n  loop.min_score: [0.6]\n", "inputs ['lgo']: the slam job has no such input"),
+        ((f"command: slam\ninputs: {{log: {log}, lgo: 1}}\nmetric: metrics.json:keyframes\n"
+          "parameters:\n  loop.min_score: [0.6]\n"), "inputs ['lgo']: the slam job has no such input"),
         ("command: slam\ninputs: {limit: 10}\nmetric: metrics.json:keyframes\nparameters:\n  loop.min_score: [0.6]\n",
          "missing a required argument: 'log'"),
-        ("command: eval-recognition\ninputs: {models: [a.ply], db: d.npz}\nmetric: evaluation.json:x\n"
-         "parameters:\n  seed: [0, 1]\n", "seed is both a setting and an input"),
+        (("command: eval-recognition\ninputs: {models: [a.ply], db: d.npz}\nmetric: evaluation.json:x\n"
+          "parameters:\n  seed: [0, 1]\n"), "seed is both a setting and an input"),
         ("command: info\ninputs: {}\nmetric: m.json:x\nparameters:\n  x: [1]\n", "has no job to sweep"),
     ]
     for text, message in cases:
