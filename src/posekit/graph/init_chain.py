@@ -15,7 +15,6 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import breadth_first_order, minimum_spanning_tree
 
 from posekit.geometry.so3 import project_to_so3
-from posekit.graph.priors import prior_poses
 from posekit.types.posegraph import PoseGraph
 
 __all__ = ["chain_initialize", "fill_missing_poses", "spanning_tree"]
@@ -81,7 +80,7 @@ def chain_initialize(graph: PoseGraph, *, keep_roots: bool = False) -> np.ndarra
     poses = np.tile(np.eye(s), (graph.num_nodes, 1, 1))
     meas = graph.measurements
     inv = np.linalg.inv(meas)
-    priors = prior_poses(graph)
+    priors = graph.prior_poses
     prior_pose = {int(k): priors[a] for a, k in enumerate(graph.prior_nodes)}
     orders, parents, tree_edge = spanning_tree(graph)
     for order, par in zip(orders, parents):

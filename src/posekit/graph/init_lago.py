@@ -20,7 +20,6 @@ from posekit.geometry.se2 import se2_from_xytheta, xytheta_from_se2
 from posekit.geometry.so2 import wrap_angle
 from posekit.graph.assembly import solve_linear_least_squares
 from posekit.graph.init_chain import chain_initialize
-from posekit.graph.priors import prior_poses
 from posekit.types.posegraph import PoseGraph
 
 __all__ = ["gauge_node", "lago_initialize"]
@@ -32,7 +31,7 @@ def gauge_node(graph: PoseGraph) -> tuple[int, np.ndarray]:
         k = int(graph.fixed_nodes[0])
         return k, graph.poses[k]
     if len(graph.prior_nodes):
-        return int(graph.prior_nodes[0]), prior_poses(graph)[0]
+        return int(graph.prior_nodes[0]), graph.prior_poses[0]
     return 0, graph.poses[0]
 
 

@@ -13,7 +13,6 @@ from scipy.sparse.csgraph import connected_components
 from posekit.errors import DataError
 from posekit.geometry.se2 import se2_from_xytheta, xytheta_from_se2
 from posekit.graph.assembly import NormalEquations, weighted_blocks
-from posekit.graph.priors import prior_information, prior_poses
 from posekit.graph.residuals_se2 import EdgesSE2, edge_residuals_se2, prior_residuals_se2, retract_se2
 from posekit.graph.residuals_se3 import (
     RESIDUAL_MODES,
@@ -61,7 +60,7 @@ class GraphProblem:
         self.edges: EdgesSE2 | EdgesSE3
         if self.dim == 2:
             self.edges = EdgesSE2.from_graph(graph.edges, graph.measurements)
-            self.prior_xyt = xytheta_from_se2(prior_poses(graph)).reshape(-1, 3)
+            self.prior_xyt = xytheta_from_se2(graph.prior_poses).reshape(-1, 3)
         else:
             self.edges = EdgesSE3.from_graph(graph.edges, graph.measurements)
         self.normal = NormalEquations(n, self.d, graph.edges[:, 0], graph.edges[:, 1], graph.prior_nodes, fixed)
@@ -112,7 +111,7 @@ class GraphProblem:
             return (np.zeros((0, self.d)), np.zeros((0, self.d, self.d))) if jacobians else np.zeros((0, self.d))
         if self.dim == 2:
             return prior_residuals_se2(state, g.prior_nodes, self.prior_xyt, jacobians)
-        return prior_residuals_se3(state, g.prior_nodes, prior_poses(g), jacobians)
+        return prior_residuals_se3(state, g.prior_nodes, g.prior_poses, jacobians)
 
     def edge_chi2(self, res: np.ndarray) -> np.ndarray:
         """Per-edge ``e^T Omega e`` ``(M,)``."""
@@ -121,7 +120,7 @@ class GraphProblem:
     def prior_chi2(self, pres: np.ndarray) -> float:
         if len(pres) == 0:
             return 0.0
-        return float(np.einsum("mi,mij,mj->", pres, prior_information(self.graph), pres))
+        return float(np.einsum("mi,mij,mj->", pres, self.graph.prior_information, pres))
 
     def linearize(self, state, weights: np.ndarray | None = None, drop_below: float = 0.0):
         """Normal equations at ``state`` with per-edge weights on the information.
@@ -142,7 +141,7 @@ class GraphProblem:
         pres, pA = self.prior_residuals(state, jacobians=True)
         pblocks = pgrads = None
         if len(pres):
-            PW = np.matmul(np.swapaxes(pA, 1, 2), prior_information(self.graph))
+            PW = np.matmul(np.swapaxes(pA, 1, 2), self.graph.prior_information)
             pblocks = np.matmul(PW, pA)
             pgrads = np.einsum("mij,mj->mi", PW, pres)
         normal = self.normal

@@ -384,15 +384,14 @@ def write_g2o(graph: PoseGraph, path: str | PathLike[str], *, write_vertices: bo
     lines: list[str] = []
     ids = graph.ids
     e_ids = ids[graph.edges]
-    prior_T, prior_info = graph.prior_poses, graph.prior_information  # filled in when the graph is built
     if graph.dim == 2:
         if write_vertices:
             vals = np.column_stack([ids, xytheta_from_se2(graph.poses)])
             lines += ["VERTEX_SE2 " + f"{int(r[0])} " + s.split(" ", 1)[1] for r, s in zip(vals, _fmt_rows(vals))]
         body = np.column_stack([xytheta_from_se2(graph.measurements), upper_from_information(graph.information)])
         lines += [f"EDGE_SE2 {a} {b} {s}" for (a, b), s in zip(e_ids, _fmt_rows(body))]
-        if len(graph.prior_nodes) and prior_T is not None and prior_info is not None:
-            body = np.column_stack([xytheta_from_se2(prior_T), upper_from_information(prior_info)])
+        if len(graph.prior_nodes):
+            body = np.column_stack([xytheta_from_se2(graph.prior_poses), upper_from_information(graph.prior_information)])
             lines += [f"EDGE_PRIOR_SE2 {ids[n]} {s}" for n, s in zip(graph.prior_nodes, _fmt_rows(body))]
     else:
         def tq(T: np.ndarray) -> np.ndarray:
@@ -403,8 +402,8 @@ def write_g2o(graph: PoseGraph, path: str | PathLike[str], *, write_vertices: bo
             lines += [f"VERTEX_SE3:QUAT {i} {s}" for i, s in zip(ids, _fmt_rows(vals))]
         body = np.column_stack([tq(graph.measurements), upper_from_information(graph.information)])
         lines += [f"EDGE_SE3:QUAT {a} {b} {s}" for (a, b), s in zip(e_ids, _fmt_rows(body))]
-        if len(graph.prior_nodes) and prior_T is not None and prior_info is not None:
-            body = np.column_stack([tq(prior_T), upper_from_information(prior_info)])
+        if len(graph.prior_nodes):
+            body = np.column_stack([tq(graph.prior_poses), upper_from_information(graph.prior_information)])
             lines += [f"EDGE_SE3_PRIOR {ids[n]} 0 {s}" for n, s in zip(graph.prior_nodes, _fmt_rows(body))]
     if len(graph.fixed_nodes):
         lines.append("FIX " + " ".join(str(ids[n]) for n in graph.fixed_nodes))

@@ -84,8 +84,8 @@ class PoseGraph:
     information: np.ndarray
     is_loop: np.ndarray
     prior_nodes: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
-    prior_poses: np.ndarray | None = None
-    prior_information: np.ndarray | None = None
+    prior_poses: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (P, d+1, d+1) once built
+    prior_information: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (P, t, t) once built
     fixed_nodes: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     poses_missing: bool = False
 
@@ -102,10 +102,6 @@ class PoseGraph:
         self.is_loop = np.asarray(self.is_loop, dtype=bool).reshape(-1)
         self.prior_nodes = np.asarray(self.prior_nodes, dtype=np.int64).reshape(-1)
         self.fixed_nodes = np.asarray(self.fixed_nodes, dtype=np.int64).reshape(-1)
-        if self.prior_poses is None:
-            self.prior_poses = np.zeros((0, s, s))
-        if self.prior_information is None:
-            self.prior_information = np.zeros((0, t, t))
         self.prior_poses = np.asarray(self.prior_poses, dtype=np.float64).reshape(-1, s, s)
         self.prior_information = np.asarray(self.prior_information, dtype=np.float64).reshape(-1, t, t)
         n, m = len(self.ids), len(self.edges)
