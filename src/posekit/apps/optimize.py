@@ -32,10 +32,6 @@ from posekit.types.posegraph import PoseGraph
 
 __all__ = ["OptimizeSettings", "OptimizeSummary", "read_pose_graph", "run_optimize"]
 
-Robust = Literal["none", "huber", "cauchy", "dcs", "switchable", "max_mixture", "gnc"]
-#: config.yml's spelling -> the graph package's
-ROBUST_METHOD: dict[str, RobustMethod] = {"none": "none", "huber": "huber", "cauchy": "cauchy", "dcs": "dcs",
-                                          "switchable": "switchable", "max_mixture": "max-mixture", "gnc": "gnc"}
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -65,7 +61,7 @@ class OptimizeSettings:
     init: Literal["auto", "file", "odometry", "lago", "chordal"] = "auto"
     information: Literal["nearest_pd", "isotropic", "strict"] = "nearest_pd"
     certify: bool = True
-    robust: Robust = "none"
+    robust: RobustMethod = "none"
     robust_scale: float | None = None
     incremental: bool = False
     se3_residual: Literal["geodesic", "g2o", "boxminus"] = "geodesic"
@@ -94,7 +90,7 @@ def read_pose_graph(path: Path, fmt: str | None = None, information: str = "near
         raise FormatError(path, f"{spec.name} files hold no pose graph (they hold {sorted(spec.readers)}); "
                                 "a pose graph is g2o or iSAM text")
     if spec.name == "g2o":
-        return fill_missing_poses(spec.readers["posegraph"](path, information=information.replace("_", "-")))
+        return fill_missing_poses(spec.readers["posegraph"](path, information=information))
     return fill_missing_poses(spec.readers["posegraph"](path))  # iSAM text holds no poses
 
 
@@ -123,7 +119,7 @@ def _start(graph: PoseGraph, settings: OptimizeSettings, source: Path) -> tuple[
 
 def _solve(graph: PoseGraph, settings: OptimizeSettings, solver: SolverOptions, progress) -> RobustResult:
     scale = settings.robust_scale
-    options = RobustOptions(method=ROBUST_METHOD[settings.robust], solver=solver)
+    options = RobustOptions(method=settings.robust, solver=solver)
     if scale is not None:
         options = replace(options, dcs_phi=scale, switch_prior=scale, gnc_c2=scale)
     if settings.incremental and settings.robust != "none":

@@ -145,7 +145,7 @@ def replay_incremental(graph: PoseGraph, *, batch: int = 100, robust: RobustOpti
     :func:`posekit.graph.robust.robust_optimize` (the kernel's weights of the loop closures).
     """
     t0 = time.perf_counter()
-    opts = robust or RobustOptions(method="max-mixture")
+    opts = robust or RobustOptions(method="max_mixture")
     inc = IncrementalOptimizer(graph.dim, options or SolverOptions(max_iterations=5, rel_tol=1e-3), opts)
     order = np.argsort(graph.ids)
     rank = np.empty(graph.num_nodes, np.int64)
@@ -184,7 +184,7 @@ def replay_incremental(graph: PoseGraph, *, batch: int = 100, robust: RobustOpti
     if kernel is not None:
         loops = full.is_loop
         raw = kernel.weight(s[loops])
-        if opts.method == "max-mixture":
+        if opts.method == "max_mixture":
             w[loops] = (raw == 1.0).astype(float)
         elif hasattr(kernel, "switch"):
             w[loops] = kernel.switch(s[loops])

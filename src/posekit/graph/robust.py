@@ -64,12 +64,13 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-RobustMethod: TypeAlias = Literal["none", "huber", "cauchy", "dcs", "switchable", "max-mixture", "gnc"]
-ROBUST_METHODS: tuple[RobustMethod, ...] = ("none", "huber", "cauchy", "dcs", "switchable", "max-mixture", "gnc")
+RobustMethod: TypeAlias = Literal["none", "huber", "cauchy", "dcs", "switchable", "max_mixture", "gnc"]
+ROBUST_METHODS: tuple[RobustMethod, ...] = ("none", "huber", "cauchy", "dcs", "switchable", "max_mixture", "gnc")
 
 
 def robust_method(name: str) -> RobustMethod:
-    """``name`` as a :data:`RobustMethod` (one of :data:`ROBUST_METHODS`).
+    """``name`` as a :data:`RobustMethod` (one of :data:`ROBUST_METHODS`; the older spelling
+    ``max-mixture`` of earlier config files is read as ``max_mixture``).
 
     Raises
     ------
@@ -77,7 +78,7 @@ def robust_method(name: str) -> RobustMethod:
         ``name`` is not a robust method.
     """
     for method in ROBUST_METHODS:
-        if method == name:
+        if method == name.replace("-", "_"):
             return method
     raise ConfigError(f"unknown robust method {name!r}; use one of {', '.join(ROBUST_METHODS)}")
 
@@ -222,6 +223,9 @@ class RobustOptions:
     consistency_window: int = 5
     solver: SolverOptions = field(default_factory=SolverOptions)
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "method", robust_method(self.method))  # checked, one spelling
+
 
 @dataclass
 class RobustResult:
@@ -268,7 +272,7 @@ def _kernel(opts: RobustOptions, dof: int):
         return DCS(opts.dcs_phi)
     if m == "switchable":
         return Switchable(float(dof) if opts.switch_prior is None else opts.switch_prior)
-    if m == "max-mixture":
+    if m == "max_mixture":
         return MaxMixture(opts.mm_null_weight, opts.mm_null_scale, dof)
     raise ConfigError(f"unknown robust method {m!r}; use one of {', '.join(ROBUST_METHODS)}")
 

@@ -108,13 +108,14 @@ def _is_float(text: str) -> bool:
     return True
 
 
-INFORMATION_POLICIES = ("strict", "nearest-pd", "isotropic")
+INFORMATION_POLICIES = ("strict", "nearest_pd", "isotropic")
 
 
 def repair_information(path: Path, info: np.ndarray, lines: np.ndarray, what: str, policy: str) -> np.ndarray:
     """Information matrices ``(M, t, t)`` under ``policy`` (see :func:`read_g2o`).
 
-    ``strict``: unchanged (then :func:`_check_information` refuses a bad block); ``nearest-pd``:
+    ``strict``: unchanged (then :func:`_check_information` refuses a bad block); ``nearest_pd``
+    (also read as the older ``nearest-pd``):
     each block that is not positive definite (or not symmetric) is replaced by the nearest
     positive-definite matrix of its symmetric part -- eigenvalues clipped to ``1e-9`` times the
     largest absolute one -- with one warning giving the count and the first lines; ``isotropic``:
@@ -122,6 +123,7 @@ def repair_information(path: Path, info: np.ndarray, lines: np.ndarray, what: st
     rotation block as SE-Sync reads it; the translation and rotation blocks are inverted
     separately, so a block whose full matrix is indefinite still gives weights).
     """
+    policy = policy.replace("-", "_")
     if policy not in INFORMATION_POLICIES:
         raise DataError(f"information policy must be one of {', '.join(INFORMATION_POLICIES)}, got {policy!r}")
     if len(info) == 0 or policy == "strict":
@@ -163,7 +165,7 @@ def repair_information(path: Path, info: np.ndarray, lines: np.ndarray, what: st
     out[bad] = np.einsum("mij,mj,mkj->mik", vec[bad], clipped, vec[bad])
     first = ", ".join(str(int(v)) for v in lines[np.flatnonzero(bad)[:5]])
     log.warning("%s: %d %s information matrices are not symmetric positive definite (first at lines %s): "
-                "replaced by the nearest positive-definite ones (information='nearest-pd'; 'strict' refuses them, "
+                "replaced by the nearest positive-definite ones (information='nearest_pd'; 'strict' refuses them, "
                 "'isotropic' uses SE-Sync's weights)", path, int(bad.sum()), what, first)
     return out
 
@@ -190,7 +192,7 @@ def _quat_to_matrix(path: Path, q_xyzw: np.ndarray, lines: np.ndarray) -> np.nda
     return matrix_from_quaternion_xyzw(q_xyzw / norm[:, None])
 
 
-def read_g2o(path: str | PathLike[str], *, skip_unknown: bool = False, information: str = "nearest-pd",
+def read_g2o(path: str | PathLike[str], *, skip_unknown: bool = False, information: str = "nearest_pd",
              progress: Progress | None = None) -> PoseGraph:
     """Read a g2o SE(2) or SE(3) pose graph.
 
@@ -202,7 +204,7 @@ def read_g2o(path: str | PathLike[str], *, skip_unknown: bool = False, informati
         Skip unknown tags with a warning instead of raising :class:`FormatError`.
     information
         What to do with edge and prior information matrices that are not symmetric positive
-        definite (some published graphs have thousands): ``"nearest-pd"`` (default) repairs them
+        definite (some published graphs have thousands): ``"nearest_pd"`` (default) repairs them
         with a warning naming the count and the first lines, ``"isotropic"`` replaces every block
         by SE-Sync's isotropic weights, ``"strict"`` refuses the file at the first bad line
         (:func:`repair_information`).
@@ -285,7 +287,7 @@ def read_g2o(path: str | PathLike[str], *, skip_unknown: bool = False, informati
 
 
 def _build(path: Path, dim: int, vertices: dict, edges_arr: np.ndarray, lines_arr: np.ndarray,
-           prior_vals: list, prior_lines: list, fixed: list, information: str = "nearest-pd") -> PoseGraph:
+           prior_vals: list, prior_lines: list, fixed: list, information: str = "nearest_pd") -> PoseGraph:
     t = 3 if dim == 2 else 6
     has_vertices = bool(vertices)
     if has_vertices:

@@ -295,7 +295,7 @@ class BackendConfig:
         Iterations of the final optimisation.
     """
 
-    robust: str = "max-mixture"
+    robust: str = "max_mixture"
     optimize_every: int = 1
     iterations: int = 5
     rel_tol: float = 1e-4

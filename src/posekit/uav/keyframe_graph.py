@@ -53,7 +53,7 @@ class LoopClosureConfig:
     loop_sigma_xy: float = 0.02
     loop_sigma_yaw: float = np.radians(0.5)
     min_keyframes: int = 3  # levels with fewer keyframes get no pose graph
-    robust_method: RobustMethod = "max-mixture"  # how wrong closures are rejected (see posekit.graph.robust)
+    robust_method: RobustMethod = "max_mixture"  # how wrong closures are rejected (see posekit.graph.robust)
     icp: IcpConfig = field(default_factory=_icp_config)  # keyframe-to-keyframe registration
 
 
