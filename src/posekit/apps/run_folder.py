@@ -32,14 +32,10 @@ def no_progress(description: str, unit: str = "") -> contextlib.AbstractContextM
     return contextlib.nullcontext(NullProgress())
 
 
-def open_run(output: str | os.PathLike[str], command: str, settings: Any | None) -> ResultsDir:
-    """``output/command/<time>/`` with the resolved settings in ``config.yml`` (an empty mapping
-    for a command without settings)."""
+def open_run(output: str | os.PathLike[str], command: str, settings: Any) -> ResultsDir:
+    """``output/command/<time>/`` with the resolved settings (a dataclass) in ``config.yml``."""
     results = ResultsDir.create(output, command)
-    if settings is None:
-        results.write_text("config.yml", "{}\n")
-    else:
-        results.write_config(settings)
+    results.write_config(settings)
     return results
 
 
@@ -50,7 +46,7 @@ def finish_run(results: ResultsDir, metrics: Mapping[str, Any], state: str = "co
 
 
 @contextlib.contextmanager
-def recorded_run(output: str | os.PathLike[str], command: str, settings: Any | None) -> Iterator[ResultsDir]:
+def recorded_run(output: str | os.PathLike[str], command: str, settings: Any) -> Iterator[ResultsDir]:
     """:func:`open_run` as a context: an error or Ctrl-C inside marks the folder before it goes on."""
     results = open_run(output, command, settings)
     try:

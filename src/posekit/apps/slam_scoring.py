@@ -22,6 +22,7 @@ import numpy as np
 from posekit.errors import DataError
 from posekit.eval.trajectory_metrics import relation_error
 from posekit.io.carmen import read_carmen
+from posekit.io.registry import get_format
 from posekit.io.relations import read_relations
 from posekit.odometry.pipeline import OdometryInputs
 from posekit.slam.closure_evidence import plot_closure_checks
@@ -42,12 +43,10 @@ EVALUATION_KEY = "evaluation"
 
 
 def is_relations_file(path: str | os.PathLike[str]) -> bool:
-    """True for a Kümmerle ``.relations`` file (by name, ``.relations[.gz|.bz2]``), False for a
-    GMapping-corrected log."""
+    """True for a Kümmerle ``.relations`` file (by the relations format's suffixes,
+    ``.relations[.gz|.bz2]``), False for a GMapping-corrected log."""
     name = Path(path).name.lower()
-    for ext in (".gz", ".bz2"):
-        name = name.removesuffix(ext)
-    return name.endswith(".relations")
+    return name.endswith(get_format("relations").suffixes)
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -39,7 +39,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from posekit.apps.run_folder import ProgressFactory, finish_run, no_progress, recorded_run
 from posekit.batch.executor import BatchStatus, Executor, Task
@@ -49,7 +48,7 @@ from posekit.batch.jobs import job_spec
 from posekit.batch.store import TaskStore, fingerprint
 from posekit.config import load_config, override, read_yaml_mapping
 from posekit.errors import ConfigError, DataError
-from posekit.results import ResultsDir, to_jsonable
+from posekit.results import ResultsDir
 
 __all__ = ["SweepSpec", "SweepSummary", "load_sweep", "metric_value", "rank_trials", "run_sweep", "sweep_trial_task",
            "trial_parameters", "trial_settings"]
@@ -289,7 +288,7 @@ def _trial_tasks(spec: SweepSpec, trials: list[dict[str, Any]], work: Path) -> l
 
 def _write_sweep(res: ResultsDir, spec: SweepSpec, trials: int, ranked: list[dict[str, Any]],
                  failures: list[dict[str, Any]]) -> None:
-    """sweep.yaml (the file as given), sweep.json, sweep.csv, config.yml (the checked spec), metrics.json."""
+    """sweep.yaml (the file as given), sweep.json and sweep.csv."""
     shutil.copyfile(spec.source, res.file("sweep.yaml"))
     names = list(spec.parameters)
     res.write_json("sweep.json", {"command": spec.command, "metric": f"{spec.metric_file}:{spec.metric_key}",
@@ -298,7 +297,6 @@ def _write_sweep(res: ResultsDir, spec: SweepSpec, trials: int, ranked: list[dic
     res.write_text("sweep.csv", ",".join(["rank", "trial", *names, "metric"]) + "\n" + "".join(
         ",".join([str(r + 1), str(t["trial"]), *[str(t["params"][n]) for n in names], repr(t["metric"])]) + "\n"
         for r, t in enumerate(ranked)))
-    res.write_text("config.yml", yaml.safe_dump(to_jsonable(dataclasses.asdict(spec)), sort_keys=False))
 
 
 def run_sweep(spec_path: str | os.PathLike[str], *, output: str | os.PathLike[str] = Path("results"),
@@ -328,7 +326,7 @@ def run_sweep(spec_path: str | os.PathLike[str], *, output: str | os.PathLike[st
     done = [{"trial": i, **report.values[t.key]} for i, t in enumerate(tasks) if t.key in report.values]
     ranked = rank_trials(done, spec.goal)
     failures = report.failure_records()
-    with recorded_run(output, "sweep", None) as res:
+    with recorded_run(output, "sweep", spec) as res:  # config.yml: the checked sweep file
         _write_sweep(res, spec, len(trials), ranked, failures)
         if report.complete:
             shutil.move(str(work / "trials"), str(res.file("trials")))
