@@ -18,8 +18,10 @@ __all__ = [
     "DataError",
     "DependencyError",
     "FormatError",
+    "OutputError",
     "PosekitError",
     "UsageError",
+    "clip_message",
 ]
 
 
@@ -99,6 +101,10 @@ class ArgumentTypeError(ArgumentError, TypeError):
     """An argument of a library function has a type it cannot take.  Also a :class:`TypeError`."""
 
 
+class OutputError(PosekitError):
+    """Where the results go cannot take them: ``-o`` names a file, a read-only folder, a full disk."""
+
+
 class UsageError(PosekitError):
     """A command was called with arguments that do not fit together (the CLI exits with 2)."""
 
@@ -106,3 +112,17 @@ class UsageError(PosekitError):
 def display_path(path: str | PathLike[str] | None) -> str:
     """Path text used in messages (keeps what the user typed, resolves nothing)."""
     return "<stream>" if path is None else str(Path(path))
+
+
+#: The most characters of a message (and so of any input it quotes) that reach a user or a file.
+MESSAGE_LIMIT = 300
+
+
+def clip_message(text: str, limit: int = MESSAGE_LIMIT) -> str:
+    """``text`` cut to about ``limit`` characters: its start and end, and how much was left out
+    (a message quoting a 16 MB line of input stays readable)."""
+    if len(text) <= limit:
+        return text
+    tail = min(80, limit // 4)
+    head = limit - tail
+    return f"{text[:head]} … [{len(text) - head - tail} characters left out] … {text[-tail:]}"

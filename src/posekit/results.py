@@ -1,4 +1,5 @@
-"""Results folders: every run writes ``<root>/<command>/<YYYYmmdd-HHMMSS>/`` and a ``latest`` link.
+"""Results folders: every run writes ``<root>/<command>/<YYYYmmdd-HHMMSS>/`` and a ``latest`` link
+(set when the run ends, unless it failed).
 
 A :class:`ResultsDir` holds the resolved config (``config.yml``), metrics (``metrics.json``),
 trajectories, maps and plots.  Every file is written atomically, so a run stopped with Ctrl-C
@@ -7,9 +8,11 @@ leaves only complete files behind; ``status.json`` says whether the run finished
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import json
 import os
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -17,9 +20,15 @@ from typing import Any
 import numpy as np
 
 from posekit.config import dump_config
+from posekit.errors import ArgumentError, OutputError
 from posekit.util.atomic import atomic_write_text
 
-__all__ = ["ResultsDir", "to_jsonable"]
+__all__ = ["STATES", "ResultsDir", "to_jsonable"]
+
+#: What ``status.json`` says of a run (``incomplete``: finished, but some of a batch's tasks failed).
+STATES = ("running", "complete", "incomplete", "interrupted", "failed")
+
+_MAX_SUFFIX = 10_000
 
 
 def to_jsonable(value: Any) -> Any:
@@ -47,28 +56,50 @@ class ResultsDir:
 
     @classmethod
     def create(cls, root: str | os.PathLike[str], command: str, *, stamp: str | None = None) -> ResultsDir:
-        """Make ``root/command/<stamp>`` and point ``root/command/latest`` at it."""
+        """Make ``root/command/<stamp>`` (``<stamp>-2``, ``-3``, … when taken, also by a process
+        starting at the same moment: the folder is claimed by ``mkdir``, which only one can win).
+
+        ``root/command/latest`` points at the run once it ends ``complete`` or ``interrupted``
+        (:meth:`finish`); a failed run never takes it over.
+
+        Raises
+        ------
+        OutputError
+            ``root`` (or ``root/command``) is a file, or the folder cannot be created there.
+        """
         base = Path(root) / command
-        base.mkdir(parents=True, exist_ok=True)
+        _make_folder(base, root)
         stamp = stamp or _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-        path = base / stamp
-        suffix = 1
-        while path.exists():
-            suffix += 1
-            path = base / f"{stamp}-{suffix}"
-        path.mkdir()
-        latest = base / "latest"
-        tmp_link = base / f".latest.{os.getpid()}"
-        try:
-            if tmp_link.is_symlink() or tmp_link.exists():
-                tmp_link.unlink()
-            tmp_link.symlink_to(path.name, target_is_directory=True)
-            os.replace(tmp_link, latest)
-        except OSError:  # filesystems without symlinks: write the name instead
-            atomic_write_text(base / "latest.txt", path.name + "\n")
+        names = (stamp if suffix == 1 else f"{stamp}-{suffix}" for suffix in range(1, _MAX_SUFFIX + 1))
+        for name in names:  # stamp, stamp-2, ..., stamp-_MAX_SUFFIX
+            path = base / name
+            try:
+                path.mkdir()
+                break
+            except FileExistsError:
+                continue
+            except OSError as exc:
+                raise OutputError(f"{path}: cannot create the run folder ({exc.strerror or exc})") from exc
+        else:
+            raise OutputError(f"{base}: run folders {stamp} and {stamp}-2 to {stamp}-{_MAX_SUFFIX} already exist")
         results = cls(path)
         results.write_json("status.json", {"state": "running", "started": _dt.datetime.now().isoformat()})
         return results
+
+    def _point_latest(self) -> None:
+        """``latest`` → this run (a symlink replaced atomically; ``latest.txt`` where links fail)."""
+        base = self.path.parent
+        latest = base / "latest"
+        tmp_link = base / f".latest.{os.getpid()}.{threading.get_ident()}"
+        try:
+            if tmp_link.is_symlink() or tmp_link.exists():
+                tmp_link.unlink()
+            tmp_link.symlink_to(self.path.name, target_is_directory=True)
+            os.replace(tmp_link, latest)
+        except OSError:  # filesystems without symlinks (or a folder named latest): write the name instead
+            with contextlib.suppress(OSError):
+                tmp_link.unlink()
+            self._write(base / "latest.txt", self.path.name + "\n")
 
     def file(self, name: str) -> Path:
         """Path of a file inside the folder (subfolders are created)."""
@@ -78,8 +109,15 @@ class ResultsDir:
 
     def write_text(self, name: str, text: str) -> Path:
         target = self.file(name)
-        atomic_write_text(target, text)
+        self._write(target, text)
         return target
+
+    @staticmethod
+    def _write(target: Path, text: str) -> None:
+        try:
+            atomic_write_text(target, text)
+        except OSError as exc:  # a read-only folder, a full disk: the user's output, not a bug
+            raise OutputError(f"{target}: cannot write ({exc.strerror or exc})") from exc
 
     def write_json(self, name: str, data: Any) -> Path:
         return self.write_text(name, json.dumps(to_jsonable(data), indent=2, sort_keys=False) + "\n")
@@ -88,5 +126,23 @@ class ResultsDir:
         return self.write_text("config.yml", dump_config(config))
 
     def finish(self, state: str = "complete", **extra: Any) -> None:
-        """Mark the run ``complete`` (or ``interrupted``/``failed``) in ``status.json``."""
+        """Mark the run ``state`` (one of :data:`STATES`) in ``status.json``; a run that did not
+        fail becomes ``latest``."""
+        if state not in STATES:
+            raise ArgumentError(f"run state must be one of {', '.join(STATES)}, got {state!r}")
         self.write_json("status.json", {"state": state, "finished": _dt.datetime.now().isoformat(), **extra})
+        if state != "failed":
+            self._point_latest()
+
+
+def _make_folder(base: Path, root: str | os.PathLike[str]) -> None:
+    """``base`` as a folder (parents created), or an :class:`OutputError` saying why not."""
+    existing = next((p for p in (base, *base.parents) if p.exists()), None)
+    if existing is not None and not existing.is_dir():
+        if existing == Path(root):
+            raise OutputError(f"{root}: the results root must be a folder (-o/--output DIR), but this is a file")
+        raise OutputError(f"{root}: cannot create the results folder there ({existing} is a file)")
+    try:
+        base.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"{base}: cannot create the results folder ({exc.strerror or exc})") from exc

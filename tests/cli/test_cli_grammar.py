@@ -77,7 +77,9 @@ def test_plots_can_be_skipped(name):
 @pytest.mark.parametrize("name", sorted(SUBCOMMANDS))
 def test_ground_truth_is_spelled_truth(name):
     opts = _options(SUBCOMMANDS[name])
-    assert not OLD_TRUTH & set(opts), f"posekit {name}: ground truth is --truth, not {sorted(OLD_TRUTH & set(opts))}"
+    # ``places --reference DIR`` names the reference image folder (an input), not ground truth
+    old = {o for o in OLD_TRUTH & set(opts) if not (o == "--reference" and opts[o].metavar == "DIR")}
+    assert not old, f"posekit {name}: ground truth is --truth, not {sorted(old)}"
     for action in SUBCOMMANDS[name]._actions:
         assert "=" not in (action.metavar or "") or action.dest == "set", \
             f"posekit {name}: {action.metavar}: pairs like X=TRUTH are spelled with --truth"
@@ -122,3 +124,48 @@ def test_the_sweep_help_names_every_job():
     from posekit.cli.cmd_sweep import SWEEPABLE
 
     assert set(SWEEPABLE) == set(JOBS)
+
+
+def _numeric(action: argparse.Action) -> bool:
+    """Options that take numbers (``type=`` a builtin or one of cli.common's range checks)."""
+    from posekit.cli import common
+
+    checks = {common.finite_float, common.positive_float, common.non_negative_float, common.probability,
+              common.positive_int, common.non_negative_int}
+    return action.option_strings != [] and (action.type in (int, float) or action.type in checks)
+
+
+@pytest.mark.parametrize("name", sorted(SUBCOMMANDS))
+def test_numeric_options_refuse_nan_and_counts_refuse_negatives(name):
+    """A plain ``type=float`` takes ``nan`` and ``inf``, a plain ``type=int`` takes -5: every numeric
+    option goes through a range check of cli.common, and each refuses nan (floats) and -5 (counts,
+    sizes and seeds; only finite_float, for offsets and angles, takes a negative)."""
+    from posekit.cli import common
+
+    for action in SUBCOMMANDS[name]._actions:
+        if not _numeric(action):
+            continue
+        flag = action.option_strings[-1]
+        assert action.type not in (int, float), f"posekit {name} {flag}: type={action.type.__name__} takes " \
+            "nan/negatives; use a range check of posekit.cli.common (positive_float, non_negative_int, …)"
+        for bad in ("nan", "inf", "-5", "x"):
+            if bad == "-5" and action.type is common.finite_float:
+                continue
+            with pytest.raises(argparse.ArgumentTypeError):
+                action.type(bad)
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["places", "imgs", "--threshold", "nan"], "--threshold: expected a finite number"),
+    (["odometry", "log.clf", "--limit", "-5"], "--limit: expected a whole number >= 1"),
+    (["calibrate", "imgs", "--square", "nan"], "--square: expected a finite number"),
+    (["optimize", "g.g2o", "--robust", "switchable", "--robust-scale", "-1"], "--robust-scale: expected a number > 0"),
+    (["optimize", "g.g2o", "--robust", "gnc", "--robust-scale", "0"], "--robust-scale: expected a number > 0"),
+    (["eval-slam", "a.clf", "--workers", "0"], "--workers: expected a whole number >= 1"),
+])
+def test_out_of_range_numbers_are_usage_errors(argv, words, capsys):
+    """The values of the hostile-input report: exit 2 before any file is read, the option named."""
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    assert words in capsys.readouterr().err

@@ -191,3 +191,83 @@ def test_known_costs_start_longest_first_and_history_round_trips(tmp_path):
         [Task(t.key, t.fn, t.kwargs) for t in tasks]))
     again.path.write_text("{not json")
     assert TaskHistory(again.path).seconds == {}  # a damaged history only loses the order
+
+
+def test_store_without_a_finished_task_needs_no_resume(tmp_path):
+    """A batch refused at its start (no cluster, a bad input) leaves a store with no finished task:
+    the corrected rerun takes the folder over without --resume; one with a finished task does not."""
+    TaskStore(tmp_path / "s", command="c", fingerprint="f1").write_failures(
+        [{"key": "k", "input": "x", "function": "f", "attempts": 1, "error": "no cluster"}])
+    store = TaskStore(tmp_path / "s", command="c", fingerprint="f2")  # other settings, nothing finished
+    assert not store.has("k")
+    store.save("k", {"a": np.zeros(2)})
+    with pytest.raises(ConfigError, match="--resume"):
+        TaskStore(tmp_path / "s", command="c", fingerprint="f2")
+
+
+def test_store_never_takes_over_an_unrelated_folder(tmp_path):
+    """A non-empty folder without a finished task is taken over only when it is a batch folder of
+    the same command; its files are left untouched otherwise."""
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "notes.txt").write_text("mine")
+    with pytest.raises(ConfigError, match="no batch.json"):
+        TaskStore(other, command="c", fingerprint="f1")
+    (other / "batch.json").write_text('{"command": "sweep", "fingerprint": "z"}')
+    with pytest.raises(ConfigError, match="not of `c`"):
+        TaskStore(other, command="c", fingerprint="f1")
+    assert (other / "batch.json").read_text() == '{"command": "sweep", "fingerprint": "z"}'
+    (other / "batch.json").write_text("[1]")
+    with pytest.raises(ConfigError, match="batch.json:1"):
+        TaskStore(other, command="c", fingerprint="f1")
+    TaskStore(tmp_path / "empty", command="c", fingerprint="f1")  # a new folder
+    (tmp_path / "bare").mkdir()
+    assert TaskStore(tmp_path / "bare", command="c", fingerprint="f1").root == tmp_path / "bare"
+
+
+_PARENT = """
+import sys
+sys.path.insert(0, {tests!r})
+from posekit.batch import LocalExecutor, Task
+with LocalExecutor(1) as ex:
+    list(ex.run([Task("h", "batch_task_fns:hold_once", {{"marker_dir": {marker!r}, "seed": 0, "seconds": 120.0}})]))
+"""
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    with open(f"/proc/{pid}/stat") as fh:  # a zombie has ended its work
+        return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc to tell a zombie from a worker")
+def test_workers_ignore_ctrl_c_and_end_when_their_parent_is_killed(tmp_path):
+    """Ctrl-C reaches the whole process group: a worker ignores it (the parent stops the pool, no
+    worker traceback); SIGKILL of the parent (which can run no clean-up) still ends its workers."""
+    import subprocess
+    import sys
+
+    marker = tmp_path / "m"
+    code = _PARENT.format(tests=str(Path(__file__).resolve().parents[1]), marker=str(marker))
+    parent = subprocess.Popen([sys.executable, "-c", code], stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while not (marker / "pid").exists():
+            assert parent.poll() is None and time.monotonic() < deadline, parent.stderr.read() if parent.stderr else ""
+            time.sleep(0.05)
+        worker = int((marker / "pid").read_text())
+        os.kill(worker, signal.SIGINT)
+        time.sleep(1.0)
+        assert _alive(worker), "a worker must ignore Ctrl-C (its parent ends it)"
+        parent.kill()
+        parent.wait(10)
+        deadline = time.monotonic() + 10
+        while _alive(worker) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not _alive(worker), "the worker outlived its SIGKILLed parent"
+    finally:
+        if parent.poll() is None:
+            parent.kill()

@@ -218,6 +218,28 @@ def test_lzf_round_trip_on_repetitive_bytes(chunks):
         assert len(packed) < len(data)  # repetition is actually compressed
 
 
+@settings(max_examples=80, deadline=None)
+@given(st.lists(st.tuples(st.binary(min_size=1, max_size=40), st.integers(1, 30)), max_size=20))
+def test_compiled_lzf_compressor_round_trips_and_matches_its_python_source(chunks):
+    data = b"".join(chunk * reps for chunk, reps in chunks)
+    packed = lzf_module.lzf_compress(data)  # the numba kernel (python-lzf absent)
+    assert lzf_decompress_python(packed, len(data)) == data
+    if data:  # the kernel run as plain Python writes the same stream
+        src = np.frombuffer(data, dtype=np.uint8)
+        out = np.empty(len(src) + len(src) // 32 + 16, dtype=np.uint8)
+        used = lzf_module.hash_compress_kernel(src, out, np.full(1 << 16, -1, dtype=np.int64))
+        assert out[:used].tobytes() == packed or lzf_module.accelerated_backend() is not None
+
+
+def test_compressors_agree_on_ratio_and_segments_join_into_one_stream():
+    rng = np.random.default_rng(4)
+    data = (np.round(rng.normal(size=150_000), 2).astype(np.float32).tobytes() + bytes(60_000)) * 2
+    reference = lzf_compress_python(data)  # 1.3 MB: two segments (1 MiB and the rest) joined
+    fast = lzf_module.lzf_compress(data)
+    assert lzf_decompress(reference, len(data)) == data and lzf_decompress(fast, len(data)) == data
+    assert abs(len(fast) - len(reference)) < 0.05 * len(reference)
+
+
 def test_lzf_compresses_long_runs_and_references_far_back():
     rng = np.random.default_rng(1)
     block = rng.integers(0, 256, 5000, dtype=np.uint8).tobytes()

@@ -33,6 +33,8 @@ class CalibrateSettings:
     square_m : side of one square in metres (the unit of the board poses).
     fix_aspect_ratio : keep ``fx = fy`` (OpenCV ``CALIB_FIX_ASPECT_RATIO``).
     zero_tangential, fix_k3 : a reduced distortion model (``p1 = p2 = 0``; ``k3 = 0``).
+    min_view_change_px : views whose board corners lie within this RMS distance (px) of an
+        earlier view's are copies and left out (five copies of one image do not calibrate).
     """
 
     board: tuple[int, int] = (9, 6)
@@ -40,6 +42,7 @@ class CalibrateSettings:
     fix_aspect_ratio: bool = False
     zero_tangential: bool = False
     fix_k3: bool = False
+    min_view_change_px: float = 2.0
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -129,7 +132,7 @@ def run_calibrate(images: Sequence[str | os.PathLike[str]], *, settings: Calibra
             res = calibrate_chessboard(gray, settings.board, settings.square_m,
                                        fix_aspect_ratio=settings.fix_aspect_ratio,
                                        zero_tangential=settings.zero_tangential, fix_k3=settings.fix_k3,
-                                       progress=bar)
+                                       min_view_change_px=settings.min_view_change_px, progress=bar)
         cal = _Calibration(result=res, names=tuple(paths[i].name for i in res.used),
                            rejected=tuple((paths[i].name, why) for i, why in res.rejected.items()))
         camera_file = results.file("camera.yml")

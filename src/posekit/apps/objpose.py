@@ -68,6 +68,7 @@ class _Inputs:
     class_model: Path | None = None
     mask: Path | None = None
     crf_weights: Path | None = None
+    allow_outside: bool = False
 
     def check(self) -> None:
         """Raise :class:`ConfigError` for a combination of files the job cannot use."""
@@ -189,7 +190,7 @@ def _run_views(inputs: _Inputs, settings: ObjposeSettings, model: ObjectModel, *
         t0 = time.perf_counter()
         weights = UnaryWeights.load(inputs.crf_weights) if inputs.crf_weights is not None else None
         segmenter = _Segmenter(colours=colours, weights=weights, crf=settings.crf)
-        entries = read_views(inputs.views_file())
+        entries = read_views(inputs.views_file(), allow_outside=inputs.allow_outside)
         views = _views(entries, inputs, settings, segmenter)
         t_seg = time.perf_counter() - t0
         with bars("candidates") as bar:
@@ -218,7 +219,7 @@ def run_objpose(*, camera: str | os.PathLike[str], model: str, rgb: str | os.Pat
                 class_model: str | os.PathLike[str] | None = None, mask: str | os.PathLike[str] | None = None,
                 crf_weights: str | os.PathLike[str] | None = None, settings: ObjposeSettings | None = None,
                 output: str | os.PathLike[str] = Path("results"), bars: ProgressFactory = no_progress,
-                plot: bool = True) -> ObjposeSummary:
+                plot: bool = True, allow_outside: bool = False) -> ObjposeSummary:
     """The object pose of one view, or the candidates and poses of several; write ``output/objpose/<time>/``.
 
     ``summary.valid`` False is a finished run whose pose (or every candidate's) was rejected.
@@ -242,6 +243,8 @@ def run_objpose(*, camera: str | os.PathLike[str], model: str, rgb: str | os.Pat
     settings, output, bars, plot
         Segmentation and pose settings (defaults: :class:`ObjposeSettings`); the results root;
         the progress factory; draw ``overlay.png`` / ``candidates.png``.
+    allow_outside
+        Accept image paths in the views file that leave its folder (``../``; refused by default).
 
     Raises
     ------
@@ -254,7 +257,8 @@ def run_objpose(*, camera: str | os.PathLike[str], model: str, rgb: str | os.Pat
     """
     settings = settings or ObjposeSettings()
     inputs = _Inputs(camera=Path(camera), model=model, rgb=_path(rgb), depth=_path(depth), views=_path(views),
-                     class_model=_path(class_model), mask=_path(mask), crf_weights=_path(crf_weights))
+                     class_model=_path(class_model), mask=_path(mask), crf_weights=_path(crf_weights),
+                     allow_outside=allow_outside)
     inputs.check()
     object_model = model_from_spec(inputs.model)
     if inputs.views is not None:

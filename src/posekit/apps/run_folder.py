@@ -13,7 +13,7 @@ import os
 from collections.abc import Iterator, Mapping
 from typing import Any, Protocol
 
-from posekit.errors import PosekitError
+from posekit.errors import PosekitError, clip_message
 from posekit.results import ResultsDir
 from posekit.util.progress import NullProgress, Progress
 
@@ -47,16 +47,23 @@ def finish_run(results: ResultsDir, metrics: Mapping[str, Any], state: str = "co
 
 @contextlib.contextmanager
 def recorded_run(output: str | os.PathLike[str], command: str, settings: Any) -> Iterator[ResultsDir]:
-    """:func:`open_run` as a context: an error or Ctrl-C inside marks the folder before it goes on."""
+    """:func:`open_run` as a context: an error or Ctrl-C inside marks the folder before it goes on
+    (``failed`` runs do not become ``latest``; a folder that cannot be marked -- a full disk --
+    leaves the first error to go on)."""
     results = open_run(output, command, settings)
     try:
         yield results
     except KeyboardInterrupt:
-        results.finish("interrupted")
+        _mark(results, "interrupted")
         raise
     except PosekitError as exc:
-        results.finish("failed", error=str(exc))
+        _mark(results, "failed", error=clip_message(str(exc)))
         raise
     except BaseException as exc:  # a bug or the system (a full disk): still no folder left "running"
-        results.finish("failed", error=f"{type(exc).__name__}: {exc}")
+        _mark(results, "failed", error=clip_message(f"{type(exc).__name__}: {exc}"))
         raise
+
+
+def _mark(results: ResultsDir, state: str, **extra: Any) -> None:
+    with contextlib.suppress(OSError, PosekitError):
+        results.finish(state, **extra)

@@ -174,14 +174,16 @@ def run_eval_recognition(settings: RecognitionConfig | None = None, *, models: S
     shared = {"db": str(Path(db).absolute()), "models": paths, "units": units, "config": config}
     tasks = _tasks(tilt_list, repeats, recorded, shared, seed)
     store = TaskStore(work, command=COMMAND, fingerprint=fp, resume=resume)
-    report, where = run_job_tasks(tasks, stage="scenes", store=store, history=TaskHistory(root / "task-seconds.json"),
-                                  executor=executor, workers=workers, retries=retries, bars=bars,
-                                  on_update=on_update)
-    if not report.complete:
-        raise EvalRecognitionFailed(report.failure_records(), tasks=len(tasks), work=work)
-    names = list(meshes)
-    ev = merge_scene_scores(names, [report.values[t.key] for t in tasks])
+    # the folder from the start: Ctrl-C marks it interrupted, failed tasks mark it failed (and it
+    # does not become ``latest``); the finished tasks stay in ``work`` for --resume either way
     with recorded_run(output, COMMAND, settings) as res:
+        report, where = run_job_tasks(tasks, stage="scenes", store=store,
+                                      history=TaskHistory(root / "task-seconds.json"), executor=executor,
+                                      workers=workers, retries=retries, bars=bars, on_update=on_update)
+        if not report.complete:
+            raise EvalRecognitionFailed(report.failure_records(), tasks=len(tasks), work=work)
+        names = list(meshes)
+        ev = merge_scene_scores(names, [report.values[t.key] for t in tasks])
         res.write_json("evaluation.json", _evaluation_json(ev, tilts=tilt_list, recorded=recorded, repeats=repeats,
                                                            seed=seed, scenes=len(tasks)))
         n = max(ev.n_scenes_objects, 1)

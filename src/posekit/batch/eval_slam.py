@@ -9,7 +9,8 @@ results are written (``resume=True`` reuses them after a failure); the durations
 
 The run folder ``output/eval-slam/<time>/`` holds ``summary.json`` (per-log rows and their means),
 ``summary.csv``, one robot (base_link) trajectory per log (``<name>.tum``), ``config.yml`` and
-``metrics.json``.
+``metrics.json``.  It is opened when the batch starts, so a batch stopped by Ctrl-C / SIGTERM says
+``interrupted`` in its ``status.json`` and one with failed logs ``failed``.
 """
 
 from __future__ import annotations
@@ -189,14 +190,16 @@ def run_eval_slam(settings: SlamConfig | None = None, *, logs: Sequence[str | os
     work = (root / f".tasks-{fp}").absolute()
     tasks = _tasks(pairs, inputs)
     store = TaskStore(work, command=COMMAND, fingerprint=fp, resume=resume)
-    report, where = run_job_tasks(tasks, stage="logs", store=store, history=TaskHistory(root / "task-seconds.json"),
-                                  executor=executor, workers=workers, retries=retries, bars=bars,
-                                  on_update=on_update)
-    if not report.complete:
-        raise EvalSlamFailed(report.failure_records(), tasks=len(tasks), work=work)
-    values = [report.values[t.key] for t in tasks]
-    summary = summarize(values)
+    # the folder from the start: Ctrl-C marks it interrupted, failed tasks mark it failed (and it
+    # does not become ``latest``); the finished tasks stay in ``work`` for --resume either way
     with recorded_run(output, COMMAND, settings) as res:
+        report, where = run_job_tasks(tasks, stage="logs", store=store,
+                                      history=TaskHistory(root / "task-seconds.json"), executor=executor,
+                                      workers=workers, retries=retries, bars=bars, on_update=on_update)
+        if not report.complete:
+            raise EvalSlamFailed(report.failure_records(), tasks=len(tasks), work=work)
+        values = [report.values[t.key] for t in tasks]
+        summary = summarize(values)
         _write_folder(res, pairs, values, summary, {"executor": where, "resumed": report.resumed})
         metrics = {"executor": where, "logs": len(tasks), "resumed": report.resumed, "mean": summary["mean"],
                    "total_slam_cpu_s": summary["total_slam_cpu_s"]}

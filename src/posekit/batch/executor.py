@@ -15,7 +15,8 @@ of this machine; :class:`posekit.batch.ray_executor.RayExecutor` runs the same t
 cluster.
 
 Workers run with one BLAS/OpenMP thread each (``THREAD_ENV``): the parallelism is the pool's,
-and single-threaded numerical kernels give bit-identical results everywhere.
+and single-threaded numerical kernels give bit-identical results everywhere.  Local workers ignore
+Ctrl-C (the parent stops them) and end themselves when the parent dies, even by SIGKILL.
 """
 
 from __future__ import annotations
@@ -24,7 +25,9 @@ import contextlib
 import importlib
 import logging
 import os
+import signal
 import socket
+import threading
 import time
 import traceback
 from abc import ABC, abstractmethod
@@ -33,7 +36,7 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
-from posekit.errors import ConfigError, PosekitError
+from posekit.errors import ConfigError, PosekitError, clip_message
 
 __all__ = ["THREAD_ENV", "BatchStatus", "Executor", "ExecutorError", "InlineExecutor", "LocalExecutor", "Task", "TaskOutcome",
            "execute_task", "make_executor"]
@@ -131,11 +134,11 @@ def execute_task(fn: str, kwargs: dict[str, Any]) -> dict[str, Any]:
         return {"value": value, "error": None, "input_error": False, "seconds": time.perf_counter() - t0,
                 "worker": worker}
     except PosekitError as exc:
-        return {"value": None, "error": f"{type(exc).__name__}: {exc}", "input_error": True,
+        return {"value": None, "error": clip_message(f"{type(exc).__name__}: {exc}"), "input_error": True,
                 "seconds": time.perf_counter() - t0, "worker": worker}
     except Exception as exc:  # noqa: BLE001 - the worker boundary: any failure of the work function is data
         tb = traceback.format_exc(limit=6)
-        return {"value": None, "error": f"{type(exc).__name__}: {exc}\n{tb}", "input_error": False,
+        return {"value": None, "error": clip_message(f"{type(exc).__name__}: {exc}") + f"\n{tb}", "input_error": False,
                 "seconds": time.perf_counter() - t0, "worker": worker}
 
 
@@ -242,9 +245,27 @@ class Executor(ABC):
 
 
 # ---------------------------------------------------------------------------------------------
-def _init_local_worker() -> None:
+#: How often (s) a local worker checks that the process that started it is still alive.
+PARENT_CHECK_S = 0.5
+
+
+def _init_local_worker(parent_pid: int | None = None) -> None:
+    """Worker set-up: one thread per BLAS; Ctrl-C ignored (the terminal sends it to the whole
+    process group: the parent stops the pool, and a worker's own ``KeyboardInterrupt`` traceback
+    would only clutter the screen); exit when the parent dies (SIGKILL leaves no orphans at work)."""
     for k, v in THREAD_ENV.items():
         os.environ[k] = v
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if parent_pid is not None:
+        threading.Thread(target=_exit_with_parent, args=(parent_pid,), name="posekit-parent-watch",
+                         daemon=True).start()
+
+
+def _exit_with_parent(parent_pid: int) -> None:
+    """End this worker at once when its parent is gone (re-parented: ``getppid`` changes)."""
+    while os.getppid() == parent_pid:
+        time.sleep(PARENT_CHECK_S)
+    os._exit(1)
 
 
 @contextlib.contextmanager
@@ -288,7 +309,7 @@ class LocalExecutor(Executor):
         import multiprocessing
 
         self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
-                                         initializer=_init_local_worker)
+                                         initializer=_init_local_worker, initargs=(os.getpid(),))
 
     def _submit(self, task: Task) -> Any:
         assert self._pool is not None

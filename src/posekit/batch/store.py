@@ -8,7 +8,10 @@ numpy-array items go into the ``.npz`` and whose other items go into a JSON memb
 ``np.load(..., allow_pickle=False)``.
 
 Resuming a folder made for different inputs or settings is refused (:class:`ConfigError`), so
-results of two configurations are never mixed.
+results of two configurations are never mixed.  A folder without a finished task (a batch
+refused at its start: no cluster, a bad input) holds nothing to resume: the next run of the same
+command takes it over without ``--resume``.  A non-empty folder whose ``batch.json`` is missing
+or names another command is never taken over.
 """
 
 from __future__ import annotations
@@ -82,23 +85,36 @@ class TaskStore:
     def __init__(self, root: str | os.PathLike[str], *, command: str, fingerprint: str, resume: bool = False) -> None:
         self.root = Path(root)
         manifest = self.root / "batch.json"
-        if self.root.exists() and any(self.root.iterdir()):
+        if self.root.exists() and any(self.root.glob("*.npz")):
             if not resume:
                 raise ConfigError(f"{self.root}: holds results of an earlier batch; pass --resume to continue it, "
                                   "or choose another folder")
-            if not manifest.exists():
-                raise ConfigError(f"{self.root}: not a posekit batch folder (no batch.json); refusing to resume into it")
-            try:
-                info = json.loads(manifest.read_text())
-            except json.JSONDecodeError as exc:
-                raise ConfigError(f"{manifest}:{exc.lineno}: not valid JSON ({exc.msg})") from exc
+            info = self._manifest(manifest)
             if info.get("fingerprint") != fingerprint or info.get("command") != command:
                 raise ConfigError(f"{self.root}: was made by `{info.get('command')}` with other inputs or settings "
                                   f"(fingerprint {info.get('fingerprint')} != {fingerprint}); resuming would mix "
                                   "results — use a new folder")
+        elif self.root.exists() and any(self.root.iterdir()):  # no finished task: nothing to resume
+            info = self._manifest(manifest)
+            if info.get("command") != command:
+                raise ConfigError(f"{self.root}: a folder of `{info.get('command')}`, not of `{command}`; "
+                                  "choose another folder")
         self.root.mkdir(parents=True, exist_ok=True)
         atomic_write_text(manifest, json.dumps({"command": command, "fingerprint": fingerprint}, indent=2) + "\n")
         self.command = command
+
+    def _manifest(self, manifest: Path) -> dict[str, Any]:
+        """The ``batch.json`` of a non-empty folder; :class:`ConfigError` when it is not a batch folder."""
+        if not manifest.exists():
+            raise ConfigError(f"{self.root}: not empty and not a posekit batch folder (no batch.json); "
+                              "refusing to use it")
+        try:
+            info = json.loads(manifest.read_text())
+        except json.JSONDecodeError as exc:
+            raise ConfigError(f"{manifest}:{exc.lineno}: not valid JSON ({exc.msg})") from exc
+        if not isinstance(info, dict):
+            raise ConfigError(f"{manifest}:1: not a posekit batch manifest (a JSON object)")
+        return info
 
     def _path(self, key: str) -> Path:
         return self.root / f"{key}.npz"

@@ -71,7 +71,8 @@ class TrainSummary:
 def run_train(settings: TrainingConfig | None = None, *, models: Sequence[str | os.PathLike[str]],
               write: str | os.PathLike[str], views_per_task: int = 20, bars: ProgressFactory = no_progress,
               executor: Executor | None = None, workers: int | None = None, retries: int = 2, resume: bool = False,
-              on_update: Callable[[str, BatchStatus], None] | None = None) -> TrainSummary:
+              on_update: Callable[[str, BatchStatus], None] | None = None,
+              allow_outside: bool = False) -> TrainSummary:
     """Train the database of ``models`` and write it to ``write`` (see the module notes).
 
     Parameters
@@ -94,6 +95,8 @@ def run_train(settings: TrainingConfig | None = None, *, models: Sequence[str | 
         Retries of a task that fails unexpectedly; reuse the finished tasks of an earlier run.
     on_update
         Receives ``(stage, status)`` for every :class:`~posekit.batch.BatchStatus` (the CLI's batch display).
+    allow_outside
+        Accept paths in a ``.txt`` list that leave the list's folder (``../``; refused by default).
 
     Raises
     ------
@@ -102,7 +105,7 @@ def run_train(settings: TrainingConfig | None = None, *, models: Sequence[str | 
     """
     settings = settings or TrainingConfig()
     units = None if settings.units == "auto" else settings.units
-    paths = collect_models(models)
+    paths = collect_models(models, allow_outside=allow_outside)
     database = Path(write)
     parts = database.with_name(database.name + ".parts")
     t0 = time.perf_counter()

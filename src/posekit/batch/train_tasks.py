@@ -32,6 +32,7 @@ from posekit.recognition.train import (
     render_view_batch,
     view_directions,
 )
+from posekit.util.paths import listed_path
 
 __all__ = ["MODEL_SUFFIXES", "TrainBatch", "collect_models", "fuse_task", "render_task", "train_batch"]
 
@@ -40,10 +41,12 @@ log = logging.getLogger(__name__)
 MODEL_SUFFIXES = (".ply", ".obj", ".stl", ".off", ".pcd")
 
 
-def collect_models(paths: Sequence[str | os.PathLike[str]]) -> list[Path]:
+def collect_models(paths: Sequence[str | os.PathLike[str]], *, allow_outside: bool = False) -> list[Path]:
     """Model files from files, folders (their model files, sorted by name) and ``.txt`` lists (one
     path per line, relative to the list; ``#`` comments).  Missing files are kept: their tasks
-    fail and are reported, the others still run."""
+    fail and are reported, the others still run.  A listed path that leaves the list's folder
+    (``../``, an absolute path elsewhere, a symlink out) is a :class:`DataError` naming the line
+    unless ``allow_outside``."""
     out: list[Path] = []
     for p in (Path(q).absolute() for q in paths):  # absolute: workers may run elsewhere
         if p.suffix.lower() == ".txt":
@@ -58,7 +61,7 @@ def collect_models(paths: Sequence[str | os.PathLike[str]]) -> list[Path]:
             for i, q in listed:
                 if Path(q).suffix.lower() not in MODEL_SUFFIXES:
                     raise DataError(f"{p}:{i}: {q!r} is not a model file ({', '.join(MODEL_SUFFIXES)})")
-                out.append((p.parent / q).absolute())
+                out.append(listed_path(p.parent, q, source=p, line=i, allow_outside=allow_outside).absolute())
         elif p.is_dir():
             found = sorted(q for q in p.iterdir() if q.suffix.lower() in MODEL_SUFFIXES and q.is_file())
             if not found:

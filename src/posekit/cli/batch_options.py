@@ -9,6 +9,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from posekit.cli.common import non_negative_int, positive_int
+from posekit.errors import clip_message
+
 __all__ = ["BatchProgress", "add_executor_arguments", "executor_from_args", "print_failures"]
 
 
@@ -17,11 +20,11 @@ def add_executor_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--executor", choices=["local", "ray", "inline"], default="local",
                    help="local: a process pool on this machine (default); ray: a Ray cluster (extra [ray]); "
                         "inline: one task at a time in this process (debugging)")
-    g.add_argument("--workers", type=int, default=None, metavar="N",
+    g.add_argument("--workers", type=positive_int, default=None, metavar="N",
                    help="tasks at a time (default: all CPUs of this machine / of the Ray cluster)")
     g.add_argument("--address", default=None, metavar="auto|HOST:PORT",
                    help="Ray cluster to join (default $RAY_ADDRESS, else a private local cluster)")
-    g.add_argument("--retries", type=int, default=2, metavar="N",
+    g.add_argument("--retries", type=non_negative_int, default=2, metavar="N",
                    help="retries of a task that fails unexpectedly or whose worker dies (default 2)")
     g.add_argument("--resume", action="store_true",
                    help="reuse the finished tasks of an interrupted run with the same inputs and settings")
@@ -79,7 +82,7 @@ def print_failures(out, failures: list[dict], work_dir: Path | None, headline: s
     for c in ("task", "input", "attempts", "error"):
         table.add_column(c, overflow="fold")
     for f in failures:
-        table.add_row(f["key"], f["input"], str(f["attempts"]), (f["error"] or "").splitlines()[0])
+        table.add_row(f["key"], f["input"], str(f["attempts"]), clip_message(((f["error"] or "").splitlines() or [""])[0]))
     out.print(table)
     if work_dir is not None:
         out.print(f"finished tasks are kept in {work_dir}{os.sep}; fix the inputs and run the same command "

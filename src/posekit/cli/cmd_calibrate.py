@@ -12,6 +12,7 @@ from posekit.cli.common import (
     bars,
     console,
     load_settings,
+    positive_float,
 )
 
 EXAMPLES = """\
@@ -43,7 +44,7 @@ def register(subparsers) -> None:
                         help="chessboard images of one camera, all the same size")
     parser.add_argument("--board", type=_board, default=None, metavar="COLSxROWS",
                         help="inner corners (setting board; default 9x6)")
-    parser.add_argument("--square", type=float, default=None, metavar="M",
+    parser.add_argument("--square", type=positive_float, default=None, metavar="M",
                         help="square side in metres (setting square_m; default 0.025)")
     parser.add_argument("--fix-aspect-ratio", action="store_true", default=None,
                         help="keep fx = fy (OpenCV CALIB_FIX_ASPECT_RATIO; setting fix_aspect_ratio)")

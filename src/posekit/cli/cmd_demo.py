@@ -15,11 +15,14 @@ from posekit.cli.common import (
     bars,
     console,
     load_settings,
+    non_negative_int,
+    positive_float,
 )
 
 EXAMPLES = """\
   posekit demo                               office world, seed 0, whole mission (~6 min of flight)
   posekit demo --world warehouse --seed 3    the three-storey layout
+  posekit demo --world intel                 a building made from the Intel lab's floor plan
   posekit demo --fault mirror_occluded       inject a fault (laser_dropout, mirror_occluded, baro_step, imu_bias)
   posekit demo --duration 60 --no-plot       the first minute, no figures
   posekit demo --write flight.uavlog         also keep the simulated log (replay it with posekit fly)
@@ -30,7 +33,7 @@ estimator settings) and the figures (trajectory_3d.png, altitude_and_errors.png,
 """
 
 #: The built-in worlds and fault scenarios (posekit.apps.uav_mission.WorldName / FaultName).
-WORLDS = ("office", "warehouse")
+WORLDS = ("office", "warehouse", "intel", "fr079", "csail", "infinite_corridor")
 FAULTS = ("none", "laser_dropout", "mirror_occluded", "baro_step", "imu_bias")
 #: The options of the simulated flight (posekit.apps.uav_mission.MissionSettings).
 MISSION_OPTIONS = ("world", "seed", "fault", "duration")
@@ -64,13 +67,15 @@ def register(subparsers) -> None:
 def add_mission_arguments(parser: argparse.ArgumentParser) -> None:
     """``--world``, ``--seed``, ``--fault``, ``--duration``: the simulated flight (None: not given)."""
     parser.add_argument("--world", choices=WORLDS, default=None,
-                        help="built-in world and its mission: office (2 storeys, default) or warehouse (3)")
-    parser.add_argument("--seed", type=int, default=None, metavar="N", help="simulation seed (default 0)")
+                        help="world and its mission: built in, office (2 storeys, default) or warehouse (3); "
+                             "or built from a real floor plan in ../shared/data (intel, fr079, csail, "
+                             "infinite_corridor: 2 storeys, glass, people, Hokuyo artefacts)")
+    parser.add_argument("--seed", type=non_negative_int, default=None, metavar="N", help="simulation seed (default 0)")
     parser.add_argument("--fault", type=_snake_case, choices=FAULTS, default=None,
                         help="fault scenario (default none): laser_dropout (60-62 s), mirror_occluded (downward "
                              "mirror, 40-55 s), baro_step (barometer +2 m at 30 s, no laser 80-84 s), imu_bias "
                              "(gyro z bias +0.02 rad/s at 50 s)")
-    parser.add_argument("--duration", type=float, default=None, metavar="S",
+    parser.add_argument("--duration", type=positive_float, default=None, metavar="S",
                         help="cut the flight after S seconds (default: the whole mission)")
 
 

@@ -20,7 +20,10 @@ from posekit.cli.common import (
     add_subcommand,
     add_truth_argument,
     console,
+    finite_float,
     load_settings,
+    non_negative_int,
+    positive_int,
 )
 from posekit.errors import UsageError
 
@@ -56,14 +59,14 @@ def register(subparsers) -> None:
     parser.add_argument("--units", choices=["m", "cm", "mm"], default=None, help="model units (default from file)")
     add_settings_arguments(parser, config_help="RecognitionConfig settings (YAML; the config.yml of an earlier run)",
                            set_example="matching.descriptor=vfh")
-    parser.add_argument("--tilts", type=float, nargs="+", default=None, metavar="DEG",
+    parser.add_argument("--tilts", type=finite_float, nargs="+", default=None, metavar="DEG",
                         help="camera tilts of the generated scenes (default -45 -30 -15 0 15; none with --scene)")
     parser.add_argument("--scene", type=Path, action="append", default=[], metavar="CLOUD",
                         help="a recorded scene (PCD/PLY, camera frame, m) to score on its --truth (repeatable)")
     add_truth_argument(parser, repeatable=True,
                        help="ground truth of a --scene: YAML object name -> 4x4 T_camera_object in metres")
-    parser.add_argument("--repeats", type=int, default=1, metavar="N", help="scenes per tilt (default 1)")
-    parser.add_argument("--seed", type=int, default=0, help="noise seed of the generated scenes")
+    parser.add_argument("--repeats", type=positive_int, default=1, metavar="N", help="scenes per tilt (default 1)")
+    parser.add_argument("--seed", type=non_negative_int, default=0, help="noise seed of the generated scenes")
     add_output_argument(parser)
     add_executor_arguments(parser)
     parser.set_defaults(func=run)

@@ -19,6 +19,9 @@ from posekit.cli.common import (
     add_truth_argument,
     console,
     load_settings,
+    non_negative_int,
+    positive_float,
+    positive_int,
 )
 from posekit.errors import UsageError
 
@@ -53,9 +56,9 @@ def register(subparsers) -> None:
     parser.add_argument("--odometry", choices=["auto", "odom", "ticks", "scan", "none"], default="auto",
                         help="odometry source of each log (default auto; none: scan matching only)")
     add_settings_arguments(parser, config_help="SLAM settings file", set_example="loop.min_score=0.65")
-    parser.add_argument("--first", type=int, default=0, metavar="N", help="skip the first N scans of each log")
-    parser.add_argument("--limit", type=int, default=None, metavar="N", help="at most N scans of each log")
-    parser.add_argument("--window", type=float, default=20.0, metavar="SECONDS",
+    parser.add_argument("--first", type=non_negative_int, default=0, metavar="N", help="skip the first N scans of each log")
+    parser.add_argument("--limit", type=positive_int, default=None, metavar="N", help="at most N scans of each log")
+    parser.add_argument("--window", type=positive_float, default=20.0, metavar="SECONDS",
                         help="relations at most this far apart (s) are local, the rest revisits (and the "
                              "window of relations drawn from a corrected log)")
     add_output_argument(parser)

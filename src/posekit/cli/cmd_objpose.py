@@ -10,6 +10,7 @@ import argparse
 from pathlib import Path
 
 from posekit.cli.common import (
+    add_allow_outside_argument,
     add_output_argument,
     add_plot_argument,
     add_settings_arguments,
@@ -17,6 +18,9 @@ from posekit.cli.common import (
     bars,
     console,
     load_settings,
+    non_negative_float,
+    non_negative_int,
+    positive_float,
 )
 from posekit.cli.main import EXIT_OK, EXIT_REJECTED
 
@@ -57,20 +61,21 @@ def register(subparsers) -> None:
     parser.add_argument("depth", type=Path, nargs="?", metavar="DEPTH", help="depth image registered to RGB")
     parser.add_argument("--views", type=Path, metavar="VIEWS",
                         help="several views at known camera poses, in place of RGB DEPTH (see below)")
+    add_allow_outside_argument(parser, what="the --views file")
     parser.add_argument("--camera", type=Path, required=True, metavar="CAM", help="OpenCV camera YAML")
     parser.add_argument("--model", required=True, metavar="SPEC", help="object model (see below)")
     group = parser.add_mutually_exclusive_group()
     group.add_argument("--class-model", type=Path, metavar="COLOURS", help="colour model .npz")
     group.add_argument("--mask", type=Path, metavar="MASK", help="foreground mask image (nonzero = object)")
-    parser.add_argument("--map-resolution", type=float, default=None, metavar="M",
+    parser.add_argument("--map-resolution", type=positive_float, default=None, metavar="M",
                         help="--views: ground-map cell size in m (setting multiview.resolution; default 0.02)")
-    parser.add_argument("--crf", type=float, default=None, metavar="W",
+    parser.add_argument("--crf", type=non_negative_float, default=None, metavar="W",
                         help="graph-cut CRF pairwise weight (0 = per-pixel only; needs PyMaxflow; setting crf)")
     parser.add_argument("--crf-weights", type=Path, metavar="WEIGHTS",
                         help="learned CRF (colour + Gabor unary, pairwise) weights .npz, with --class-model")
-    parser.add_argument("--depth-scale", type=float, default=None, metavar="M",
+    parser.add_argument("--depth-scale", type=positive_float, default=None, metavar="M",
                         help="metres per unit of an integer depth PNG (setting depth_scale; default 0.001)")
-    parser.add_argument("--seed", type=int, default=None,
+    parser.add_argument("--seed", type=non_negative_int, default=None,
                         help="seed of the pose sampling (setting seed; default 0)")
     add_settings_arguments(parser, set_example="pose.icp_iterations=50")
     add_plot_argument(parser, what="overlay.png / candidates.png")
@@ -84,6 +89,9 @@ def _print_single(con, summary) -> None:
         t = pose.T_camera_model[:3, 3]
         con.print(f"t = ({t[0]:.4f}, {t[1]:.4f}, {t[2]:.4f}) m, {100 * pose.inlier_fraction:.1f}% on surface, "
                   f"{'valid' if pose.valid else 'REJECTED: ' + pose.reason}")
+        if pose.icp_reason:
+            con.print(f"ICP {'converged' if pose.icp_converged else 'did not converge'}: {pose.icp_reason}; "
+                      f"{pose.timings.get('total_pose', 0.0):.2f} s")
     else:
         con.print(f"no pose: {pose.reason}")
 
@@ -110,7 +118,8 @@ def run(args: argparse.Namespace) -> int:
         "seed": args.seed})
     summary = app.run_objpose(camera=args.camera, model=args.model, rgb=args.rgb, depth=args.depth, views=args.views,
                               class_model=args.class_model, mask=args.mask, crf_weights=args.crf_weights,
-                              settings=settings, output=args.output, bars=bars(args), plot=args.plot)
+                              settings=settings, output=args.output, bars=bars(args), plot=args.plot,
+                              allow_outside=args.allow_outside)
     con = console()
     (_print_single if summary.mode == "single" else _print_candidates)(con, summary)
     con.print(f"{summary.seconds:.2f} s; results in {summary.results}")

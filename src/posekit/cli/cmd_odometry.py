@@ -15,6 +15,7 @@ from posekit.cli.common import (
     bars,
     console,
     load_settings,
+    non_negative_int,
 )
 
 EXAMPLES = """\
@@ -22,6 +23,7 @@ EXAMPLES = """\
   posekit odometry intel.clf.bz2 --matcher point_to_point --search kdtree --mode scan_to_scan
   posekit odometry fr079.clf.bz2 --fusion ci --set local_map.buffer_scans=30 -o runs
   posekit odometry exp1.dat --config odometry.yml --limit 500 --no-plot
+  posekit odometry mit-csail.bag --odom-topic /tf                 # a ROS bag, odometry from TF
 """
 
 
@@ -45,10 +47,15 @@ def register(subparsers) -> None:
     parser.add_argument("--fusion", choices=["none", "ci"], default=None,
                         help="fuse ICP with odometry by Covariance Intersection (default none)")
     add_log_arguments(parser, odometry_help="odometry source for the initial guesses (default auto)")
+    parser.add_argument("--scan-topic", metavar="TOPIC", default=None,
+                        help="ROS bag: the sensor_msgs/LaserScan topic (default: the only one)")
+    parser.add_argument("--odom-topic", metavar="TOPIC", default=None,
+                        help="ROS bag: the nav_msgs/Odometry topic, or /tf for the odom -> base transforms "
+                             "(default: the only Odometry topic, else /tf)")
     add_settings_arguments(parser, config_help="settings file (see config.yml of a run)",
                            set_example="icp.search.max_distance=0.3")
     add_output_argument(parser)
-    parser.add_argument("--plot-scans", type=int, default=400, metavar="N",
+    parser.add_argument("--plot-scans", type=non_negative_int, default=400, metavar="N",
                         help="draw at most N scans in the PNG (0: trajectory only)")
     add_plot_argument(parser, what="trajectory.png")
     parser.set_defaults(func=run)
@@ -62,11 +69,12 @@ def run(args: argparse.Namespace) -> int:
     settings = load_settings(app.OdometryConfig, args, dotted)
     s = app.run_odometry(settings, log=args.log, fmt=args.fmt, odometry=args.odometry, first=args.first,
                          limit=args.limit, plot_scans=args.plot_scans, output=args.output, bars=bars(args),
-                         plot=args.plot)
+                         plot=args.plot, scan_topic=args.scan_topic, odom_topic=args.odom_topic,
+                         graceful=True)
     out = console()
     out.print(f"[bold]{s.scans}[/] scans in {s.seconds:.1f} s ({s.scans_per_second:.0f} scans/s): "
               + ", ".join(f"{k} {v}" for k, v in s.status_counts.items() if v))
     if s.failure_reasons:
         out.print("failures: " + ", ".join(f"{k} ({v})" for k, v in s.failure_reasons.items()))
     out.print(f"results: {s.results}")
-    return 0
+    return 130 if s.interrupted else 0  # Ctrl-C / SIGTERM: the scans so far were written

@@ -12,6 +12,7 @@ from posekit.cli.common import (
     bars,
     console,
     load_settings,
+    positive_float,
 )
 
 EXAMPLES = """\
@@ -41,7 +42,7 @@ def register(subparsers) -> None:
                         help="folder of sign images (name = file stem)")
     parser.add_argument("--camera", type=Path, required=True, metavar="STEREO.yml",
                         help="stereo calibration (M1 D1 M2 D2 [R T]) or one camera's OpenCV calibration")
-    parser.add_argument("--baseline", type=float, default=None, metavar="M",
+    parser.add_argument("--baseline", type=positive_float, default=None, metavar="M",
                         help="stereo baseline in metres (setting baseline_m; default |T| of STEREO.yml)")
     parser.add_argument("--poses", type=Path, default=None, metavar="TUM", help="one pose per pair (T_world_body)")
     parser.add_argument("--pose-frame", choices=["body", "camera"], default=None,

@@ -11,7 +11,7 @@ from posekit.cli.batch_options import (
     executor_from_args,
     print_failures,
 )
-from posekit.cli.common import add_output_argument, add_subcommand, console
+from posekit.cli.common import add_output_argument, add_subcommand, console, positive_int
 
 EXAMPLES_TEMPLATE = """\
   posekit sweep slam-sweep.yaml                     # trials on a local process pool
@@ -46,7 +46,7 @@ def register(subparsers) -> None:
         examples=EXAMPLES,
     )
     parser.add_argument("spec", type=Path, metavar="SWEEP.yaml", help="the sweep file (see the examples)")
-    parser.add_argument("--top", type=int, default=10, metavar="N", help="rows of the ranked table (default 10)")
+    parser.add_argument("--top", type=positive_int, default=10, metavar="N", help="rows of the ranked table (default 10)")
     add_output_argument(parser)
     add_executor_arguments(parser)
     parser.set_defaults(func=run)

@@ -14,11 +14,13 @@ from posekit.cli.batch_options import (
     print_failures,
 )
 from posekit.cli.common import (
+    add_allow_outside_argument,
     add_settings_arguments,
     add_subcommand,
     add_write_argument,
     console,
     load_settings,
+    positive_int,
 )
 from posekit.errors import ConfigError
 
@@ -54,7 +56,8 @@ def register(subparsers) -> None:
     parser.add_argument("--drop-nadir", action="store_const", const=True, default=None,
                         help="drop the view from straight below")
     add_settings_arguments(parser, config_help="TrainingConfig settings (YAML)", set_example="level=2")
-    parser.add_argument("--views-per-task", type=int, default=20, metavar="N", help="views per task (default 20)")
+    add_allow_outside_argument(parser, what="a .txt model list")
+    parser.add_argument("--views-per-task", type=positive_int, default=20, metavar="N", help="views per task (default 20)")
     add_executor_arguments(parser)
     parser.set_defaults(func=run)
 
@@ -79,7 +82,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         with executor_from_args(args) as executor, BatchProgress(args) as bar:
             s = app.run_train(settings, models=args.models, write=args.write, views_per_task=args.views_per_task,
-                              executor=executor, retries=args.retries, resume=args.resume, on_update=bar)
+                              executor=executor, retries=args.retries, resume=args.resume, on_update=bar,
+                              allow_outside=args.allow_outside)
     except app.TrainFailed as exc:
         print_failures(out, exc.failures, exc.work,
                        f"{len(exc.failed_models)} of {exc.models} model(s) failed; {args.write} not written")

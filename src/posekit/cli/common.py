@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import math
 import sys
 from pathlib import Path
 from typing import Any, TypeVar
@@ -30,6 +31,7 @@ from posekit.errors import ConfigError
 from posekit.util.progress import Progress, RichProgress
 
 __all__ = [
+    "add_allow_outside_argument",
     "add_from_argument",
     "add_log_arguments",
     "add_output_argument",
@@ -40,11 +42,83 @@ __all__ = [
     "add_write_argument",
     "bars",
     "console",
+    "finite_float",
     "load_settings",
+    "non_negative_float",
+    "non_negative_int",
+    "positive_float",
+    "positive_int",
+    "probability",
     "progress_bar",
 ]
 
 C = TypeVar("C")
+
+
+# ---------------------------------------------------------------------------------------------
+# argparse ``type=`` functions: a number out of its range (NaN, a negative count, a zero size) is a
+# usage error (exit 2) naming the option, not a run that fails later or "succeeds" on nonsense.
+def _echo(text: str) -> str:
+    """The user's text as quoted in a message: at most 40 characters of it."""
+    return repr(text if len(text) <= 40 else text[:40] + "…")
+
+
+def finite_float(text: str) -> float:
+    """A finite real number (``nan``, ``inf`` refused)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {_echo(text)}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {_echo(text)}")
+    return value
+
+
+def positive_float(text: str) -> float:
+    """A finite number > 0 (a size, a distance, a duration, a scale)."""
+    value = finite_float(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {_echo(text)}")
+    return value
+
+
+def non_negative_float(text: str) -> float:
+    """A finite number >= 0 (a weight, a tolerance)."""
+    value = finite_float(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {_echo(text)}")
+    return value
+
+
+def probability(text: str) -> float:
+    """A probability: a number in [0, 1]."""
+    value = finite_float(text)
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"expected a probability in [0, 1], got {_echo(text)}")
+    return value
+
+
+def _integer(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {_echo(text)}") from None
+
+
+def non_negative_int(text: str) -> int:
+    """A whole number >= 0 (scans to skip, retries, a seed)."""
+    value = _integer(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {_echo(text)}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    """A whole number >= 1 (a limit, a count of workers, of words, of views)."""
+    value = _integer(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {_echo(text)}")
+    return value
 
 
 def progress_bar(args: argparse.Namespace, description: str, unit: str = "") -> RichProgress:
@@ -105,19 +179,28 @@ def add_plot_argument(parser: argparse.ArgumentParser, *, what: str = "the figur
     parser.add_argument("--no-plot", dest="plot", action="store_false", help=f"skip {what}")
 
 
-def add_truth_argument(parser: argparse.ArgumentParser, *, help: str, repeatable: bool = False) -> None:
-    """``--truth FILE``: ground truth; on a batch command repeatable, paired in order with the inputs."""
+def add_truth_argument(parser: argparse.ArgumentParser, *, help: str, repeatable: bool = False,
+                       required: bool = False) -> None:
+    """``--truth FILE``: ground truth; on a batch command repeatable, paired in order with the inputs;
+    ``required``: the command refuses to run without one."""
     if repeatable:
-        parser.add_argument("--truth", type=Path, action="append", default=[], metavar="FILE",
+        parser.add_argument("--truth", type=Path, action="append", default=[], metavar="FILE", required=required,
                             help=help + " (repeatable: the k-th --truth belongs to the k-th input)")
     else:
-        parser.add_argument("--truth", type=Path, default=None, metavar="FILE", help=help)
+        parser.add_argument("--truth", type=Path, default=None, metavar="FILE", required=required, help=help)
 
 
 def add_from_argument(parser: argparse.ArgumentParser, *, what: str = "the input") -> None:
     """``--from FORMAT``: skip format detection."""
     parser.add_argument("--from", dest="fmt", metavar="FORMAT", default=None,
                         help=f"skip format detection: read {what} as FORMAT (names: posekit info --formats)")
+
+
+def add_allow_outside_argument(parser: argparse.ArgumentParser, *, what: str) -> None:
+    """``--allow-outside``: paths in ``what`` may leave its folder (``../``; refused by default)."""
+    parser.add_argument("--allow-outside", action="store_true",
+                        help=f"accept paths in {what} that leave its folder (../, absolute, symlinks out); "
+                             "by default they are refused")
 
 
 #: Set by ``posekit.cli.main`` from ``-q``: summaries are not printed either.
@@ -137,8 +220,8 @@ def add_log_arguments(parser: argparse.ArgumentParser, *, odometry_help: str) ->
     parser.add_argument("--odometry", choices=["auto", "odom", "ticks", "scan", "none"], default="auto",
                         help=odometry_help)
     add_from_argument(parser, what="LOG")
-    parser.add_argument("--first", type=int, default=0, metavar="N", help="skip the first N scans")
-    parser.add_argument("--limit", type=int, default=None, metavar="N", help="process at most N scans")
+    parser.add_argument("--first", type=non_negative_int, default=0, metavar="N", help="skip the first N scans")
+    parser.add_argument("--limit", type=positive_int, default=None, metavar="N", help="process at most N scans")
 
 
 def add_settings_arguments(parser: argparse.ArgumentParser, *, config_help: str = "settings file (the config.yml "

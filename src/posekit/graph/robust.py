@@ -34,6 +34,7 @@ above can reject a whole group of correct closures that close one long loop (see
 from __future__ import annotations
 
 import logging
+import math
 import time
 from dataclasses import dataclass, field, replace
 from typing import Literal, TypeAlias
@@ -225,6 +226,36 @@ class RobustOptions:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "method", robust_method(self.method))  # checked, one spelling
+        _check_options(self)
+
+
+#: ``field: (low, high, low allowed, high allowed)`` of every numeric setting of :class:`RobustOptions`
+#: (``None``-able fields are checked when set): a zero GNC threshold divides by zero, a negative
+#: switch prior rewards switching correct closures off, a null component as wide as the closure
+#: rejects nothing.
+_RANGES: dict[str, tuple[float, float, bool, bool]] = {
+    "huber_delta": (0.0, math.inf, False, False), "cauchy_c": (0.0, math.inf, False, False),
+    "dcs_phi": (0.0, math.inf, False, False), "switch_prior": (0.0, math.inf, False, False),
+    "mm_null_weight": (0.0, 1.0, False, False), "mm_null_scale": (0.0, 1.0, False, False),
+    "gnc_c2": (0.0, math.inf, False, False), "gnc_mu_init": (0.0, math.inf, False, False),
+    "gnc_mu_factor": (1.0, math.inf, False, False), "gnc_max_outer": (1.0, math.inf, True, False),
+    "gnc_inner_iterations": (1.0, math.inf, True, False), "accept_weight": (0.0, 1.0, True, True),
+    "consistency_window": (1.0, math.inf, True, False),
+}
+
+
+def _check_options(opts: RobustOptions) -> None:
+    """Every numeric setting finite and in its range, else a :class:`ConfigError` naming it."""
+    for name, (low, high, low_ok, high_ok) in _RANGES.items():
+        value = getattr(opts, name)
+        if value is None:
+            continue
+        above = value >= low if low_ok else value > low
+        below = value <= high if high_ok else value < high
+        if not (math.isfinite(value) and above and below):
+            bound = f"{'>=' if low_ok else '>'} {low:g}" + ("" if high == math.inf else
+                                                           f" and {'<=' if high_ok else '<'} {high:g}")
+            raise ConfigError(f"robust setting {name} must be a finite number {bound}, got {value!r}")
 
 
 @dataclass

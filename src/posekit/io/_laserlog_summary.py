@@ -101,7 +101,7 @@ def summarize_records(stream: Iterable[Record], fields: dict[str, str] | None = 
     if t.size:
         summary["time span s"] = [float(t.min()), float(t.max())]
         summary["duration s"] = float(t.max() - t.min())
-        if t.min() > 1e8:  # Unix time stamps (after 1973): say when, readably
+        if 1e8 < t.min() < 2.5e11:  # Unix time stamps (1973 to 9999): say when, readably
             start = datetime.fromtimestamp(float(t.min()), tz=UTC)
             summary["start (UTC)"] = start.isoformat(timespec="milliseconds")
     if odom_xy:

@@ -14,6 +14,7 @@ from typing import SupportsIndex, TypeAlias
 import numpy as np
 
 from posekit.errors import FormatError
+from posekit.util.limits import require_regular_file
 from posekit.util.progress import Progress, report
 
 __all__ = ["LineLookup", "LineNumbers", "head_rows", "numeric_rows", "read_numeric_table"]
@@ -28,8 +29,8 @@ def numeric_rows(path: Path, *, progress: Progress | None = None,
     Raises FormatError naming file and line for a token that is not a number, for a trailing
     delimiter (``,``/``;``) and for non-UTF-8 bytes.
     """
+    total = require_regular_file(path).st_size
     try:
-        total = path.stat().st_size
         handle = path.open("rb")
     except OSError as exc:
         raise FormatError(path, f"cannot read file ({exc.strerror or exc})") from None
@@ -104,6 +105,7 @@ def read_numeric_table(path: Path, columns: tuple[int, ...], what: str, *,
     offending line.
     """
     report(progress, 0, None)
+    require_regular_file(path)
     fast = _fast_table(path)
     if fast is not None and fast.shape[1] in columns and np.all(np.isfinite(fast)):
         size = path.stat().st_size

@@ -15,9 +15,13 @@ import numpy as np
 
 from posekit.errors import FormatError
 from posekit.io._opencv_common import check_key, format_scalar, matrix_array, matrix_parts, parse_number
+from posekit.util.limits import MAX_NESTING_DEPTH
 
 
-def _xml_value(elem: ET.Element, path: str) -> Any:
+def _xml_value(elem: ET.Element, path: str, depth: int = 0) -> Any:
+    if depth > MAX_NESTING_DEPTH:
+        raise FormatError(path, f"<{elem.tag[:40]}> is nested more than {MAX_NESTING_DEPTH} levels deep "
+                                "(OpenCV files nest a few levels)")
     type_id = elem.get("type_id")
     children = list(elem)
     if type_id in ("opencv-matrix", "opencv-nd-matrix"):
@@ -36,8 +40,8 @@ def _xml_value(elem: ET.Element, path: str) -> Any:
         return matrix_array(path, None, shape, fields["dt"], fields["data"].split())
     if children:
         if all(child.tag == "_" for child in children):
-            return [_xml_value(child, path) for child in children]
-        return {child.tag: _xml_value(child, path) for child in children}
+            return [_xml_value(child, path, depth + 1) for child in children]
+        return {child.tag: _xml_value(child, path, depth + 1) for child in children}
     tokens = _xml_tokens(elem.text or "")
     values = [_xml_scalar(tok) for tok in tokens]
     if len(values) == 1:

@@ -31,6 +31,7 @@ from posekit.io.ply import read_ply_mesh
 from posekit.io.registry import FormatSpec
 from posekit.types.cloud import TriangleMesh
 from posekit.util.atomic import atomic_write_text
+from posekit.util.limits import require_regular_file
 from posekit.util.progress import Progress, report
 
 __all__ = [
@@ -117,16 +118,21 @@ class BopModelInfo:
 
 # ---------------------------------------------------------------------------------- helpers
 def _load_json(path: str | PathLike[str]) -> tuple[Any, str]:
+    require_regular_file(path)
     try:
         text = Path(path).read_text(encoding="utf-8")
     except OSError as exc:
         raise FormatError(path, f"cannot read file ({exc.strerror or exc})") from exc
+    except UnicodeDecodeError as exc:
+        raise FormatError(path, f"not UTF-8 text ({exc.reason})", offset=exc.start) from None
     if not text.strip():
         raise FormatError(path, "file is empty: expected a JSON object", line=1)
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise FormatError(path, f"invalid JSON: {exc.msg}", line=exc.lineno) from exc
+    except RecursionError:
+        raise FormatError(path, "JSON nested too deeply (BOP files nest 3 levels)") from None
     if not isinstance(data, dict):
         raise FormatError(path, f"expected a JSON object keyed by id, got {type(data).__name__}", line=1)
     return data, text
@@ -143,6 +149,40 @@ def _int_key(path: Any, text: str, key: str, what: str) -> int:
     except ValueError:
         raise FormatError(path, f"expected an integer {what} id as key, got {key!r}", line=_line_of_key(text, key)) \
             from None
+
+
+def _int_value(path: Any, text: str, key: str, value: Any, name: str) -> int:
+    """``value`` as an int when it is a JSON integer (``3`` or ``3.0``), else FormatError."""
+    if isinstance(value, bool) or not isinstance(value, int | float) or not np.isfinite(value) \
+            or value != int(value) or abs(value) >= 1 << 63:
+        raise FormatError(path, f"{name!r} of entry {key!r} must be an integer, got {str(value)[:40]!r}",
+                          line=_line_of_key(text, key))
+    return int(value)
+
+
+def _positive_number(path: Any, text: str, key: str, value: Any, name: str) -> float:
+    """``value`` as a float when it is a finite positive JSON number, else FormatError."""
+    if isinstance(value, bool) or not isinstance(value, int | float) or not 0 < value < float("inf"):
+        raise FormatError(path, f"{name!r} of entry {key!r} must be a positive number, got {str(value)[:40]!r}",
+                          line=_line_of_key(text, key))
+    return float(value)
+
+
+def _matrices(path: Any, text: str, key: str, values: Any, name: str, shape: tuple[int, ...]) -> list[np.ndarray]:
+    """A JSON list of number lists, each reshaped to ``shape``, else FormatError."""
+    if not isinstance(values, list):
+        raise FormatError(path, f"{name!r} of entry {key!r} must be a list", line=_line_of_key(text, key))
+    out = []
+    for item in values:
+        try:
+            arr = np.array(item, dtype=np.float64).reshape(shape)
+        except (TypeError, ValueError):
+            raise FormatError(path, f"{name!r} of entry {key!r} must hold {int(np.prod(shape))} numbers each",
+                              line=_line_of_key(text, key)) from None
+        if not np.all(np.isfinite(arr)):
+            raise FormatError(path, f"{name!r} of entry {key!r} must be finite", line=_line_of_key(text, key))
+        out.append(arr)
+    return out
 
 
 def _numbers(path: Any, text: str, key: str, entry: dict, name: str, count: int) -> np.ndarray:
@@ -193,7 +233,8 @@ def read_scene_gt(path: str | PathLike[str]) -> dict[int, list[BopGtPose]]:
                 raise FormatError(path, f"an instance of image {key!r} has no 'obj_id'", line=_line_of_key(text, key))
             R = _rotation(path, text, key, _numbers(path, text, key, entry, "cam_R_m2c", 9), "cam_R_m2c")
             t = _numbers(path, text, key, entry, "cam_t_m2c", 3)
-            poses.append(BopGtPose(obj_id=int(entry["obj_id"]), T_camera_model=_pose(R, t)))
+            obj_id = _int_value(path, text, key, entry["obj_id"], "obj_id")
+            poses.append(BopGtPose(obj_id=obj_id, T_camera_model=_pose(R, t)))
         out[image_id] = poses
     return out
 
@@ -207,7 +248,7 @@ def read_scene_camera(path: str | PathLike[str]) -> dict[int, BopCamera]:
         if not isinstance(entry, dict):
             raise FormatError(path, f"image {key!r} must map to an object", line=_line_of_key(text, key))
         K = _numbers(path, text, key, entry, "cam_K", 9).reshape(3, 3)
-        scale = float(entry.get("depth_scale", 1.0))
+        scale = _positive_number(path, text, key, entry["depth_scale"], "depth_scale") if "depth_scale" in entry else 1.0
         T = None
         if "cam_R_w2c" in entry or "cam_t_w2c" in entry:
             R = _rotation(path, text, key, _numbers(path, text, key, entry, "cam_R_w2c", 9), "cam_R_w2c")
@@ -228,12 +269,18 @@ def read_models_info(path: str | PathLike[str]) -> dict[int, BopModelInfo]:
         lo = np.array([_numbers(path, text, key, entry, f"min_{c}", 1)[0] for c in "xyz"])
         size = np.array([_numbers(path, text, key, entry, f"size_{c}", 1)[0] for c in "xyz"])
         discrete = []
-        for values in entry.get("symmetries_discrete", []):
-            S = np.array(values, dtype=np.float64).reshape(4, 4).copy()
+        for S in _matrices(path, text, key, entry.get("symmetries_discrete", []), "symmetries_discrete", (4, 4)):
             S[:3, 3] *= MM_TO_M
             discrete.append(S)
-        continuous = [(np.array(s["axis"], dtype=np.float64), np.array(s["offset"], dtype=np.float64) * MM_TO_M)
-                      for s in entry.get("symmetries_continuous", [])]
+        continuous = []
+        listed = entry.get("symmetries_continuous", [])
+        for s in listed if isinstance(listed, list) else [listed]:
+            if not isinstance(s, dict):
+                raise FormatError(path, f"'symmetries_continuous' of entry {key!r} must be objects with axis and "
+                                        "offset", line=_line_of_key(text, key))
+            axis = _numbers(path, text, key, s, "axis", 3)
+            offset = _numbers(path, text, key, s, "offset", 3)
+            continuous.append((axis, offset * MM_TO_M))
         out[obj_id] = BopModelInfo(obj_id=obj_id, diameter_m=diameter * MM_TO_M, bbox_min_m=lo * MM_TO_M,
                                    bbox_size_m=size * MM_TO_M,
                                    symmetries_discrete=np.array(discrete).reshape(-1, 4, 4),

@@ -28,6 +28,7 @@ a :class:`~posekit.errors.FormatError` unless ``skip_unknown=True``.
 from __future__ import annotations
 
 import logging
+from collections.abc import Iterator
 from os import PathLike
 from pathlib import Path
 
@@ -37,6 +38,7 @@ from posekit.errors import DataError, FormatError
 from posekit.geometry.quaternion import matrix_from_quaternion_xyzw, quaternion_xyzw_from_matrix
 from posekit.geometry.se2 import se2_from_xytheta, xytheta_from_se2
 from posekit.io.registry import FormatSpec
+from posekit.io.textlines import iter_line_chunks
 from posekit.types.posegraph import PoseGraph, loop_mask_from_ids
 from posekit.util.atomic import atomic_write
 from posekit.util.progress import Progress, report
@@ -74,17 +76,32 @@ def upper_from_information(info: np.ndarray) -> np.ndarray:
     return info[:, rows, cols]
 
 
-def _open_text(path: Path):
-    name = path.name.lower()
-    if name.endswith(".gz"):
-        import gzip
+def _numbered_lines(path: Path) -> Iterator[tuple[int, str]]:
+    """``(line number, text)`` of a plain, ``.gz`` or ``.bz2`` file (UTF-8, undecodable bytes replaced).
 
-        return gzip.open(path, "rt", encoding="utf-8", errors="replace")
-    if name.endswith(".bz2"):
-        import bz2
+    Streams through :func:`~posekit.io.textlines.iter_line_chunks`: only regular files, a capped
+    decompressed size, and long runs of blank lines skipped cheaply.
+    """
+    for chunk in iter_line_chunks(path):
+        for line_no, raw in chunk.numbered():
+            yield line_no, raw.decode("utf-8", "replace")
 
-        return bz2.open(path, "rt", encoding="utf-8", errors="replace")
-    return open(path, encoding="utf-8", errors="replace")
+
+#: Node ids must fit a signed 64-bit integer.
+_ID_LIMIT = 1 << 63
+
+
+def _node_ids(path: Path, line_no: int, tag: str, tokens: list[str]) -> None:
+    """Refuse node ids that are not integers (``1.5``, ``1e3``) or do not fit 64 bits, naming the line."""
+    for token in tokens:
+        try:
+            value = int(token)
+        except ValueError:
+            raise FormatError(path, f"expected an integer node id after {tag}, got {token[:40]!r}",
+                              line=line_no) from None
+        if not -_ID_LIMIT < value < _ID_LIMIT:
+            raise FormatError(path, f"node id {token[:40]} after {tag} does not fit a 64-bit integer",
+                              line=line_no)
 
 
 def _numbers(path: Path, line_no: int, tag: str, fields: list[str], expected: int | None) -> list[float]:
@@ -126,6 +143,7 @@ def repair_information(path: Path, info: np.ndarray, lines: np.ndarray, what: st
     policy = policy.replace("-", "_")
     if policy not in INFORMATION_POLICIES:
         raise DataError(f"information policy must be one of {', '.join(INFORMATION_POLICIES)}, got {policy!r}")
+    _check_finite(path, info, lines, what)
     if len(info) == 0 or policy == "strict":
         return info
     t = info.shape[1]
@@ -154,7 +172,11 @@ def repair_information(path: Path, info: np.ndarray, lines: np.ndarray, what: st
         return out
     sym = 0.5 * (info + np.swapaxes(info, 1, 2))
     asym = np.abs(info - sym).max(axis=(1, 2)) > 1e-9 * np.maximum(np.abs(info).max(axis=(1, 2)), 1e-300)
-    eig, vec = np.linalg.eigh(sym)
+    try:
+        eig, vec = np.linalg.eigh(sym)
+    except np.linalg.LinAlgError as exc:
+        raise FormatError(path, f"{what} information matrices cannot be decomposed ({exc})",
+                          line=int(lines[0])) from None
     scale = np.maximum(np.abs(eig).max(axis=1), 1e-300)
     floor = 1e-9 * scale
     bad = (eig[:, 0] <= 0) | asym  # what strict refuses (tiny positive eigenvalues are legal, if ill-conditioned)
@@ -170,11 +192,26 @@ def repair_information(path: Path, info: np.ndarray, lines: np.ndarray, what: st
     return out
 
 
+def _check_finite(path: Path, info: np.ndarray, lines: np.ndarray, what: str) -> None:
+    """Raise FormatError at the first line whose information matrix overflows (inf or NaN entries,
+    e.g. a square-root information of 1e200 squared)."""
+    finite = np.isfinite(info).all(axis=(1, 2)) if len(info) else np.ones(0, dtype=bool)
+    if not finite.all():
+        k = int(np.flatnonzero(~finite)[0])
+        raise FormatError(path, f"{what} information matrix has entries too large for float64 (they overflow)",
+                          line=int(lines[k]))
+
+
 def _check_information(path: Path, info: np.ndarray, lines: np.ndarray, what: str) -> None:
     """Raise FormatError at the first line whose information matrix is not positive definite."""
     if len(info) == 0:
         return
-    eig = np.linalg.eigvalsh(info)
+    _check_finite(path, info, lines, what)
+    try:
+        eig = np.linalg.eigvalsh(info)
+    except np.linalg.LinAlgError as exc:
+        raise FormatError(path, f"{what} information matrices cannot be decomposed ({exc})",
+                          line=int(lines[0])) from None
     bad = eig[:, 0] <= 0
     if np.any(bad):
         k = int(np.flatnonzero(bad)[0])
@@ -233,50 +270,51 @@ def read_g2o(path: str | PathLike[str], *, skip_unknown: bool = False, informati
     prior_lines: list[int] = []
     fixed: list[tuple[int, int]] = []
     warned: set[str] = set()
-    with _open_text(path) as handle:
-        for line_no, raw in enumerate(handle, start=1):
-            fields = raw.split()
-            if not fields or fields[0].startswith("#"):
+    for line_no, raw in _numbered_lines(path):
+        fields = raw.split()
+        if not fields or fields[0].startswith("#"):
+            continue
+        tag = fields[0]
+        spec = _COUNTS.get(tag)
+        if spec is None:
+            if tag in SAFE_SKIP or skip_unknown:
+                if tag not in warned:
+                    log.warning("%s:%d: skipping g2o tag %s (not used by pose-graph optimisation)",
+                                path, line_no, tag)
+                    warned.add(tag)
                 continue
-            tag = fields[0]
-            spec = _COUNTS.get(tag)
-            if spec is None:
-                if tag in SAFE_SKIP or skip_unknown:
-                    if tag not in warned:
-                        log.warning("%s:%d: skipping g2o tag %s (not used by pose-graph optimisation)",
-                                    path, line_no, tag)
-                        warned.add(tag)
-                    continue
-                raise FormatError(path, f"unknown g2o tag {tag!r}; posekit reads VERTEX_SE2, EDGE_SE2, "
-                                        "VERTEX_SE3:QUAT, EDGE_SE3:QUAT, EDGE_PRIOR_SE2, EDGE_SE3_PRIOR, "
-                                        "FIX (pass skip_unknown=True to skip it)", line=line_no)
-            tag_dim, count = spec
-            if tag == "FIX":
-                for v in _numbers(path, line_no, tag, fields[1:], None):
-                    fixed.append((int(v), line_no))
-                continue
-            if dim and tag_dim != dim:
-                raise FormatError(path, f"{tag} is a {tag_dim}D tag in a {dim}D graph", line=line_no)
-            dim = tag_dim
-            values = _numbers(path, line_no, tag, fields[1:], count)
-            if tag.startswith("VERTEX"):
-                vid = int(values[0])
-                if vid in vertices:
-                    raise FormatError(path, f"duplicate vertex id {vid} (first defined on line "
-                                            f"{vertices[vid][1]})", line=line_no)
-                vertices[vid] = (values[1:], line_no)
-            elif "PRIOR" in tag:
-                if tag == "EDGE_SE3_PRIOR":
-                    values = values[:1] + values[2:]  # drop the offset parameter id
-                prior_vals.append(values)
-                prior_lines.append(line_no)
-            else:
-                if int(values[0]) == int(values[1]):
-                    raise FormatError(path, f"edge from node {int(values[0])} to itself", line=line_no)
-                edge_vals.append(values)
-                edge_lines.append(line_no)
-            if line_no % 20000 == 0:
-                report(progress, line_no, None)
+            raise FormatError(path, f"unknown g2o tag {tag!r}; posekit reads VERTEX_SE2, EDGE_SE2, "
+                                    "VERTEX_SE3:QUAT, EDGE_SE3:QUAT, EDGE_PRIOR_SE2, EDGE_SE3_PRIOR, "
+                                    "FIX (pass skip_unknown=True to skip it)", line=line_no)
+        tag_dim, count = spec
+        if tag == "FIX":
+            _node_ids(path, line_no, tag, fields[1:])
+            for v in _numbers(path, line_no, tag, fields[1:], None):
+                fixed.append((int(v), line_no))
+            continue
+        if dim and tag_dim != dim:
+            raise FormatError(path, f"{tag} is a {tag_dim}D tag in a {dim}D graph", line=line_no)
+        dim = tag_dim
+        values = _numbers(path, line_no, tag, fields[1:], count)
+        _node_ids(path, line_no, tag, fields[1:2] if tag.startswith("VERTEX") or "PRIOR" in tag else fields[1:3])
+        if tag.startswith("VERTEX"):
+            vid = int(values[0])
+            if vid in vertices:
+                raise FormatError(path, f"duplicate vertex id {vid} (first defined on line "
+                                        f"{vertices[vid][1]})", line=line_no)
+            vertices[vid] = (values[1:], line_no)
+        elif "PRIOR" in tag:
+            if tag == "EDGE_SE3_PRIOR":
+                values = values[:1] + values[2:]  # drop the offset parameter id
+            prior_vals.append(values)
+            prior_lines.append(line_no)
+        else:
+            if int(values[0]) == int(values[1]):
+                raise FormatError(path, f"edge from node {int(values[0])} to itself", line=line_no)
+            edge_vals.append(values)
+            edge_lines.append(line_no)
+        if line_no % 20000 == 0:
+            report(progress, line_no, None)
     if dim == 0:
         raise FormatError(path, "no VERTEX or EDGE lines: not a g2o pose graph")
     edges_arr = np.array(edge_vals, dtype=np.float64) if edge_vals else np.zeros((0, 30))

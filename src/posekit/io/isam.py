@@ -31,8 +31,9 @@ from posekit.geometry.euler import euler_zyx_from_matrix, matrix_from_euler_zyx
 from posekit.geometry.se2 import se2_from_xytheta, xytheta_from_se2
 from posekit.io.g2o import (
     _check_information,
+    _node_ids,
+    _numbered_lines,
     _numbers,
-    _open_text,
     information_from_upper,
     upper_from_information,
 )
@@ -65,23 +66,23 @@ def read_isam(path: str | PathLike[str], *, information: Literal["sqrt", "full"]
     rows: list[list[float]] = []
     lines: list[int] = []
     dim = 0
-    with _open_text(path) as handle:
-        for line_no, raw in enumerate(handle, start=1):
-            fields = raw.split()
-            if not fields or fields[0].startswith("#"):
-                continue
-            spec = _TAGS.get(fields[0])
-            if spec is None:
-                raise FormatError(path, f"unknown iSAM line {fields[0]!r}; posekit reads ODOMETRY, EDGE2 and "
-                                        "EDGE3 (pose graphs without landmarks)", line=line_no)
-            if dim and spec[0] != dim:
-                raise FormatError(path, f"{fields[0]} is a {spec[0]}D line in a {dim}D graph", line=line_no)
-            dim = spec[0]
-            values = _numbers(path, line_no, fields[0], fields[1:], spec[1])
-            if int(values[0]) == int(values[1]):
-                raise FormatError(path, f"edge from node {int(values[0])} to itself", line=line_no)
-            rows.append(values)
-            lines.append(line_no)
+    for line_no, raw in _numbered_lines(path):
+        fields = raw.split()
+        if not fields or fields[0].startswith("#"):
+            continue
+        spec = _TAGS.get(fields[0])
+        if spec is None:
+            raise FormatError(path, f"unknown iSAM line {fields[0]!r}; posekit reads ODOMETRY, EDGE2 and "
+                                    "EDGE3 (pose graphs without landmarks)", line=line_no)
+        if dim and spec[0] != dim:
+            raise FormatError(path, f"{fields[0]} is a {spec[0]}D line in a {dim}D graph", line=line_no)
+        dim = spec[0]
+        values = _numbers(path, line_no, fields[0], fields[1:], spec[1])
+        _node_ids(path, line_no, fields[0], fields[1:3])
+        if int(values[0]) == int(values[1]):
+            raise FormatError(path, f"edge from node {int(values[0])} to itself", line=line_no)
+        rows.append(values)
+        lines.append(line_no)
     if not rows:
         raise FormatError(path, "no ODOMETRY/EDGE2/EDGE3 lines: not an iSAM pose graph")
     arr = np.array(rows)
@@ -90,7 +91,8 @@ def read_isam(path: str | PathLike[str], *, information: Literal["sqrt", "full"]
     upper = information_from_upper(arr[:, 2 + size:], size)
     if information == "sqrt":
         tri = np.triu(upper)
-        info = np.matmul(np.swapaxes(tri, 1, 2), tri)
+        with np.errstate(over="ignore", invalid="ignore"):  # overflow is refused by _check_information
+            info = np.matmul(np.swapaxes(tri, 1, 2), tri)
     else:
         info = upper
     _check_information(path, info, line_arr, "edge")

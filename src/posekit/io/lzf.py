@@ -22,7 +22,13 @@ byte offset of the bad token.
 When the optional C binding ``python-lzf`` (module ``lzf``) is installed, :func:`lzf_decompress`
 and :func:`lzf_compress` use it (about 50× faster); the pure-Python codec stays the reference,
 is used otherwise, and always produces the error message for a stream the binding rejects.
-Tests run both against each other.
+Tests run both against each other.  Without the binding :func:`lzf_compress` runs
+:func:`hash_compress_kernel` compiled by numba (liblzf's hash-table parse; 5 MB in ~15 ms);
+the pure-Python encoder works in 1 MiB segments, so its memory stays bounded on any cloud.
+
+Hostile input: :func:`lzf_decompress` refuses, before allocating, a declared size above
+:data:`MAX_EXPANSION` × the compressed size (no LZF stream expands more) or above
+:func:`posekit.util.limits.max_decompressed_bytes`.
 """
 
 from __future__ import annotations
@@ -35,11 +41,13 @@ import numpy as np
 
 from posekit.errors import ArgumentError, FormatError
 from posekit.io._lzf_deflate import decompress_via_deflate
+from posekit.util.limits import max_decompressed_bytes
 
 __all__ = [
     "MAX_OFFSET",
     "MAX_REF_LENGTH",
     "accelerated_backend",
+    "hash_compress_kernel",
     "lzf_compress",
     "lzf_compress_python",
     "lzf_decompress",
@@ -98,6 +106,7 @@ def lzf_decompress(data: bytes | bytearray | memoryview, expected_size: int, *,
     token-by-token reference :func:`lzf_decompress_python`, which also produces the error
     message (with byte offset) whenever a faster path rejects the stream.
     """
+    _check_expansion(data, expected_size, path, base_offset)
     if accelerated and _MODE == "auto" and _BACKEND is not None and expected_size > 0 and len(data) > 0:
         try:
             result = _BACKEND.decompress(bytes(data), expected_size)
@@ -111,6 +120,25 @@ def lzf_decompress(data: bytes | bytearray | memoryview, expected_size: int, *,
         if fast is not None:
             return fast
     return lzf_decompress_python(data, expected_size, path=path, base_offset=base_offset)
+
+
+#: The most an LZF stream can expand: a 3-byte back-reference yields 264 bytes.
+MAX_EXPANSION = 88
+
+
+def _check_expansion(data: bytes | bytearray | memoryview, expected_size: int, path: str | PathLike[str] | None,
+                     base_offset: int) -> None:
+    """Refuse, before allocating, an expected size the stream cannot reach or the limit forbids."""
+    if expected_size < 0:
+        raise FormatError(path, f"LZF block declares a negative size {expected_size}", offset=base_offset)
+    possible = MAX_EXPANSION * len(data) + MAX_LITERAL
+    if expected_size > possible:
+        raise FormatError(path, f"LZF block of {len(data)} bytes declares {expected_size} uncompressed bytes; "
+                                f"LZF expands at most {MAX_EXPANSION}x ({possible} bytes)", offset=base_offset)
+    limit = max_decompressed_bytes()
+    if expected_size > limit:
+        raise FormatError(path, f"LZF block declares {expected_size} uncompressed bytes, more than the limit "
+                                f"{limit} (POSEKIT_MAX_DECOMPRESSED_BYTES)", offset=base_offset)
 
 
 def lzf_decompress_python(data: bytes | bytearray | memoryview, expected_size: int, *,
@@ -203,13 +231,96 @@ def _previous_same_triple(a: np.ndarray) -> np.ndarray:
 
 
 def lzf_compress(data: bytes | bytearray | memoryview, *, accelerated: bool = True) -> bytes:
-    """Compress ``data`` into an LZF stream (python-lzf when installed, else pure Python)."""
+    """Compress ``data`` into an LZF stream.
+
+    python-lzf when installed; else the numba-compiled hash compressor (numba is a core
+    dependency; linear time, memory of the output plus a 512 KiB table); else (numba does not
+    import, or ``set_decoder("python")``) the pure-Python reference :func:`lzf_compress_python`.
+    """
     if accelerated and _MODE == "auto" and _BACKEND is not None and len(data) > 0:
         # python-lzf returns None when the data do not shrink; allow the LZF worst case
         result = _BACKEND.compress(bytes(data), len(data) + len(data) // 32 + 16)
         if result is not None:
             return result
+    kernel = _compiled_compressor() if accelerated and _MODE != "python" else None
+    if kernel is not None and len(data) > 0:
+        src = np.frombuffer(bytes(data), dtype=np.uint8)
+        out = np.empty(len(src) + len(src) // MAX_LITERAL + 16, dtype=np.uint8)
+        used = kernel(src, out, np.full(1 << _HASH_BITS, -1, dtype=np.int64))
+        return out[:used].tobytes()
     return lzf_compress_python(data)
+
+
+_HASH_BITS = 16
+_COMPILED: Any = None
+
+
+def _compiled_compressor() -> Any:
+    """:func:`hash_compress_kernel` compiled by numba, or None when numba does not import."""
+    global _COMPILED
+    if _COMPILED is None:
+        try:
+            import numba
+        except ImportError:  # a broken numba install: the pure-Python codec still works
+            _COMPILED = False
+        else:
+            _COMPILED = numba.njit(cache=True, nogil=True)(hash_compress_kernel)
+    return _COMPILED or None
+
+
+def hash_compress_kernel(src: np.ndarray, out: np.ndarray, table: np.ndarray) -> int:
+    """LZF-compress ``src`` (uint8) into ``out``; returns the bytes written (liblzf's greedy parse).
+
+    ``table`` (int64, ``2**16`` entries, -1 filled) maps a hash of three bytes to the last position
+    they were seen at; a candidate is used when its three bytes really match and it lies within the
+    8 KiB window, then extended up to 264 bytes.  ``out`` must hold ``n + n // 32 + 16`` bytes
+    (the worst case: all literals).  Written for numba (:func:`lzf_compress` compiles it); it
+    runs as plain Python too, slowly, and must decode to ``src`` with :func:`lzf_decompress`.
+    """
+    n = src.shape[0]
+    ip = 0
+    op = 0
+    lit = 0
+    shift = 32 - _HASH_BITS
+    while ip + 2 < n:
+        value = (np.int64(src[ip]) << 16) | (np.int64(src[ip + 1]) << 8) | np.int64(src[ip + 2])
+        h = ((value * 2654435761) & 0xFFFFFFFF) >> shift
+        ref = table[h]
+        table[h] = ip
+        if ref >= 0 and ip - ref <= MAX_OFFSET and src[ref] == src[ip] and src[ref + 1] == src[ip + 1] \
+                and src[ref + 2] == src[ip + 2]:
+            while lit < ip:  # pending literals, in runs of at most 32
+                run = min(MAX_LITERAL, ip - lit)
+                out[op] = run - 1
+                out[op + 1:op + 1 + run] = src[lit:lit + run]
+                op += run + 1
+                lit += run
+            limit = min(MAX_REF_LENGTH, n - ip)
+            length = 3
+            while length < limit and src[ref + length] == src[ip + length]:
+                length += 1
+            distance = ip - ref - 1
+            code = length - 2
+            if code < 7:
+                out[op] = (code << 5) | (distance >> 8)
+                op += 1
+            else:
+                out[op] = 0xE0 | (distance >> 8)
+                out[op + 1] = code - 7
+                op += 2
+            out[op] = distance & 0xFF
+            op += 1
+            ip += length
+            lit = ip
+        else:
+            ip += 1
+    while lit < n:
+        run = min(MAX_LITERAL, n - lit)
+        out[op] = run - 1
+        out[op + 1:op + 1 + run] = src[lit:lit + run]
+        op += run + 1
+        lit += run
+    return op
 
 
 def _match_length(src: bytes, i: int, j: int, limit: int) -> int:
@@ -231,8 +342,28 @@ def _match_length(src: bytes, i: int, j: int, limit: int) -> int:
     return lo
 
 
+#: Input bytes compressed at a time by :func:`lzf_compress_python` (bounds its memory).
+COMPRESS_SEGMENT = 1 << 20
+
+
 def lzf_compress_python(data: bytes | bytearray | memoryview) -> bytes:
     """Compress ``data`` into an LZF stream that :func:`lzf_decompress` (and liblzf) can read.
+
+    The input is compressed in segments of :data:`COMPRESS_SEGMENT` bytes whose streams are
+    concatenated (an LZF back-reference is relative to the output position, so the joined
+    stream decodes to the joined input): time is linear in the size and memory is bounded by
+    the segment (about 60 bytes per segment byte), whatever the size of the cloud.  A
+    reference never crosses a segment boundary, which costs a few bytes per MiB.
+    """
+    view = memoryview(bytes(data))
+    if len(view) <= COMPRESS_SEGMENT:
+        return _compress_segment(bytes(view))
+    return b"".join(_compress_segment(bytes(view[k:k + COMPRESS_SEGMENT]))
+                    for k in range(0, len(view), COMPRESS_SEGMENT))
+
+
+def _compress_segment(data: bytes) -> bytes:
+    """One LZF stream for ``data`` (see :func:`lzf_compress_python`).
 
     Greedy parse: at each position the nearest earlier occurrence of the next three bytes
     (within the 8 KiB window) is extended as far as it matches (up to 264 bytes); match

@@ -37,6 +37,7 @@ from posekit.io._opencv_common import Numbers, check_key, format_scalar, matrix_
 from posekit.io._opencv_xml import parse_xml_text, xml_lines
 from posekit.io.registry import FormatSpec
 from posekit.util.atomic import atomic_write_text
+from posekit.util.limits import check_plain_tree, require_regular_file
 from posekit.util.progress import Progress
 
 __all__ = ["FORMATS", "read_opencv_storage", "summarize", "write_opencv_storage"]
@@ -172,6 +173,7 @@ def _parse_yaml_text(text: str, path: str) -> dict[str, Any]:
     finally:
         loader.dispose()
     documents = [d for d in documents if d is not None]
+    check_plain_tree(documents, path)
     if not documents:
         raise FormatError(path, "file holds no OpenCV storage mapping (empty file?)")
     result: dict[str, Any] = {}
@@ -204,6 +206,7 @@ def read_opencv_storage(path: str | os.PathLike[str]) -> dict[str, Any]:
         unknown ``dt``; the message names file and line.
     """
     path = Path(path)
+    require_regular_file(path)
     try:
         raw = path.read_bytes()
     except OSError as exc:

@@ -231,7 +231,7 @@ def _cloud_from_columns(path: Any, header: PcdHeader, columns: list[np.ndarray])
         normals = np.column_stack([by_name.pop(f"normal_{c}")[1][:, 0].astype(np.float64) for c in "xyz"])
     colors = None
     for name in ("rgba", "rgb"):
-        if name in by_name and colors is None and by_name[name][0].nbytes == 4:
+        if name in by_name and colors is None and by_name[name][0].size == 4 and by_name[name][0].count == 1:
             colors = _unpack_rgb(by_name.pop(name)[1], with_alpha=(name == "rgba"))
     labels = None
     if "label" in by_name and by_name["label"][0].type in "IU" and by_name["label"][0].count == 1:
@@ -300,7 +300,9 @@ def _sniff(path: Path, head: bytes) -> bool:
 
 
 def _write_for_registry(cloud: PointCloud, path: str | PathLike[str]) -> None:
-    write_pcd(cloud, path, encoding="binary_compressed")
+    """``posekit convert ... OUT.pcd``: binary PCD (uncompressed), which every PCD reader takes and
+    which is written at disk speed (``write_pcd(..., encoding="binary_compressed")`` for LZF)."""
+    write_pcd(cloud, path, encoding="binary")
 
 
 FORMATS = [

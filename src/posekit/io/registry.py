@@ -13,12 +13,14 @@ import bz2
 import gzip
 import importlib
 import pkgutil
+import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from posekit.errors import FormatError, PosekitError
+from posekit.util.limits import require_regular_file
 from posekit.util.progress import Progress
 
 __all__ = ["FormatSpec", "all_formats", "convert", "detect", "get_format", "read_head"]
@@ -97,8 +99,13 @@ def get_format(name: str) -> FormatSpec:
 
 
 def read_head(path: Path, size: int = 4096) -> bytes:
-    """The first ``size`` bytes of a file, transparently decompressing .gz and .bz2."""
+    """The first ``size`` bytes of a file, transparently decompressing .gz and .bz2.
+
+    Only a regular file is read (a device such as ``/dev/zero`` never ends); a corrupt or cut-off
+    compressed stream is a :class:`FormatError`.
+    """
     name = path.name.lower()
+    require_regular_file(path)
     try:
         if name.endswith(".gz"):
             with gzip.open(path, "rb") as handle:
@@ -108,8 +115,8 @@ def read_head(path: Path, size: int = 4096) -> bytes:
                 return handle.read(size)
         with open(path, "rb") as handle:
             return handle.read(size)
-    except OSError as exc:
-        raise FormatError(path, f"cannot read file ({exc.strerror or exc})") from exc
+    except (OSError, zlib.error) as exc:
+        raise FormatError(path, f"cannot read file ({getattr(exc, 'strerror', None) or exc})") from exc
     except EOFError as exc:
         raise FormatError(path, f"compressed stream is truncated ({exc})") from exc
 

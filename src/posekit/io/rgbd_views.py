@@ -21,6 +21,7 @@ import numpy as np
 from posekit.errors import DataError, FormatError
 from posekit.geometry.quaternion import matrix_from_quaternion_xyzw
 from posekit.io.image_files import read_image_array
+from posekit.util.paths import listed_path
 
 __all__ = ["ViewEntry", "read_rgbd", "read_views"]
 
@@ -72,7 +73,7 @@ def read_rgbd(rgb_path: str | os.PathLike[str], depth_path: str | os.PathLike[st
     return rgb, depth
 
 
-def _view_line(path: Path, fields: list[str], no: int) -> ViewEntry:
+def _view_line(path: Path, fields: list[str], no: int, allow_outside: bool = False) -> ViewEntry:
     """One view from the fields of line ``no`` of ``path``."""
     if len(fields) not in _VIEW_FIELDS:
         raise FormatError(path, f"expected RGB DEPTH tx ty tz qx qy qz qw [MASK] (9 or 10 fields), "
@@ -87,13 +88,16 @@ def _view_line(path: Path, fields: list[str], no: int) -> ViewEntry:
         raise FormatError(path, f"expected a finite position and a unit quaternion (|q| = {norm:.4f})", line=no)
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = matrix_from_quaternion_xyzw(q_xyzw / norm), t
-    base = path.parent
-    return ViewEntry(rgb=base / fields[0], depth=base / fields[1], T_world_camera=T,
-                     mask=base / fields[9] if len(fields) == _VIEW_FIELDS[1] else None)
+    def image(written: str) -> Path:  # kept in the file's folder (posekit.util.paths)
+        return listed_path(path.parent, written, source=path, line=no, allow_outside=allow_outside)
+
+    return ViewEntry(rgb=image(fields[0]), depth=image(fields[1]), T_world_camera=T,
+                     mask=image(fields[9]) if len(fields) == _VIEW_FIELDS[1] else None)
 
 
-def read_views(path: str | os.PathLike[str]) -> list[ViewEntry]:
-    """The views of a views file (see the module notes), in file order.
+def read_views(path: str | os.PathLike[str], *, allow_outside: bool = False) -> list[ViewEntry]:
+    """The views of a views file (see the module notes), in file order; an image path that leaves
+    the file's folder (``../``) is a :class:`DataError` naming the line unless ``allow_outside``.
 
     Raises
     ------
@@ -110,7 +114,7 @@ def read_views(path: str | os.PathLike[str]) -> list[ViewEntry]:
     for no, line in enumerate(lines, start=1):
         fields = line.split("#", 1)[0].split()
         if fields:
-            views.append(_view_line(path, fields, no))
+            views.append(_view_line(path, fields, no, allow_outside))
     if not views:
         raise FormatError(path, "expected at least one view line, found none")
     return views

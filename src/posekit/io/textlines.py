@@ -35,6 +35,8 @@ import gzip
 import io
 import logging
 import os
+import re
+import zlib
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -44,6 +46,7 @@ from typing import BinaryIO
 import numpy as np
 
 from posekit.errors import FormatError
+from posekit.util.limits import max_decompressed_bytes, require_regular_file
 from posekit.util.progress import Progress, report
 
 __all__ = [
@@ -105,6 +108,7 @@ class CompressedReader(io.RawIOBase):
     def __init__(self, path: str | os.PathLike[str]) -> None:
         super().__init__()
         self.path = Path(path)
+        require_regular_file(self.path, verb="open")
         try:
             self._raw: BinaryIO = open(self.path, "rb")  # noqa: SIM115 - closed in close()
         except OSError as exc:
@@ -123,6 +127,7 @@ class CompressedReader(io.RawIOBase):
             self._stream = self._raw
             self.compression = None
         self.decompressed_position = 0
+        self.limit = max_decompressed_bytes() if self.compression else None
 
     @property
     def compressed_position(self) -> int:
@@ -140,12 +145,24 @@ class CompressedReader(io.RawIOBase):
                                          f"{self.decompressed_position} decompressed bytes "
                                          f"(expected the end-of-stream marker)",
                               offset=self.compressed_position) from exc
-        except OSError as exc:  # corrupt gzip/bz2 data (BadGzipFile, "Invalid data stream")
+        except (OSError, zlib.error) as exc:  # corrupt gzip/bz2 data (BadGzipFile, "Invalid data stream")
             raise FormatError(self.path, f"{self.compression or 'file'} data cannot be read after "
                                          f"{self.decompressed_position} bytes ({exc})",
                               offset=self.compressed_position) from exc
         self.decompressed_position += len(data)
+        if self.limit is not None and self.decompressed_position > self.limit:
+            raise FormatError(self.path, f"{self.compression} stream decompresses to more than {self.limit} bytes "
+                                         "(the limit POSEKIT_MAX_DECOMPRESSED_BYTES guards against compression "
+                                         "bombs; raise it for a larger legitimate file)",
+                              offset=self.compressed_position)
         return data
+
+    def readinto(self, buffer: bytearray | memoryview) -> int:  # type: ignore[override]
+        """Fill ``buffer`` (what :class:`io.BufferedReader` and text wrappers call)."""
+        view = memoryview(buffer).cast("B")
+        data = self.read(len(view))
+        view[:len(data)] = data
+        return len(data)
 
     def close(self) -> None:
         if not self.closed:
@@ -160,7 +177,9 @@ class CompressedReader(io.RawIOBase):
 def open_binary(path: str | os.PathLike[str]) -> CompressedReader:
     """Open ``path`` for binary reading, decompressing ``.gz``/``.bz2`` on the fly.
 
-    Use as a context manager; errors are :class:`~posekit.errors.FormatError`.
+    Use as a context manager; errors are :class:`~posekit.errors.FormatError`.  Only regular
+    files are opened, and a compressed stream may decompress to at most
+    :func:`posekit.util.limits.max_decompressed_bytes`.
     """
     return CompressedReader(path)
 
@@ -235,15 +254,40 @@ def iter_line_chunks(path: str | os.PathLike[str], *, chunk_bytes: int = DEFAULT
                 pending = data
                 continue
             pending = data[cut + 1:]
-            lines = data[:cut].split(b"\n")
-            if b"\r" in data:
-                lines = [ln.rstrip(b"\r") for ln in lines]
             report(progress, position, reader.size)
-            yield LineChunk(line_no, lines)
-            line_no += len(lines)
+            for first, lines in _split_blank_runs(data[:cut], line_no):
+                yield LineChunk(first, lines)
+            line_no += data.count(b"\n", 0, cut) + 1
         report(progress, reader.size, reader.size)
         if pending:
             yield LineChunk(line_no, [pending.rstrip(b"\r")], unterminated_last=True)
+
+
+#: A stretch of blank lines (at least 64 whitespace bytes from one newline to another) is skipped
+#: without a line object per line.
+_BLANK_RUN = re.compile(rb"\n[\n\r \t]{64,}\n")  # one character class: linear and fast in ``re``
+
+
+def _split_blank_runs(data: bytes, first_line: int) -> Iterator[tuple[int, list[bytes]]]:
+    """``(first line number, lines)`` of ``data`` (no final newline), long runs of blank lines left out.
+
+    A file of millions of blank lines (a compressed one is tiny) would otherwise cost one Python
+    object and one parser step per line; readers ignore blank lines anyway.
+    """
+    start, line_no = 0, first_line
+    for match in _BLANK_RUN.finditer(data):
+        lines = _lines(data[start:match.start()])
+        yield line_no, lines
+        line_no += len(lines) + data.count(b"\n", match.start() + 1, match.end())
+        start = match.end()
+    yield line_no, _lines(data[start:])
+
+
+def _lines(data: bytes) -> list[bytes]:
+    lines = data.split(b"\n")
+    if b"\r" in data:
+        lines = [ln.rstrip(b"\r") for ln in lines]
+    return lines
 
 
 def _describe(token: bytes | str) -> str:

@@ -46,10 +46,15 @@ def _check_increasing(path: Path, times: np.ndarray, lines: LineLookup) -> None:
 
 
 def _check_quaternions(path: Path, quat: np.ndarray, lines: LineLookup) -> None:
-    norms = np.linalg.norm(quat, axis=1)
+    with np.errstate(over="ignore", invalid="ignore"):
+        norms = np.linalg.norm(quat, axis=1)
     bad = np.flatnonzero(norms < 1e-9)
     if bad.size:
         raise FormatError(path, "quaternion qx qy qz qw is zero (not a rotation)", line=int(lines[bad[0]]))
+    bad = np.flatnonzero(~np.isfinite(norms) | (norms > 1e150))
+    if bad.size:
+        raise FormatError(path, f"quaternion qx qy qz qw has norm {norms[bad[0]]:.3g}: too large to normalise "
+                                "(expected about 1)", line=int(lines[bad[0]]))
     off = np.flatnonzero(np.abs(norms - 1.0) > 1e-3)
     if off.size:  # normalised, as evo does, but say so: such a file was probably not written as TUM
         log.warning("%s:%d: quaternion norm %.6g (and %d more lines off by > 1e-3) normalised to 1",
@@ -95,7 +100,7 @@ def read_tum(path: str | os.PathLike[str], *, layout: str = "auto", progress: Pr
     _check_quaternions(path, pose_values[:, 3:], lines)
     try:
         return Trajectory.from_positions_quat_xyzw(times, pose_values[:, :3], pose_values[:, 3:])
-    except DataError as exc:  # defensive: the checks above should have caught it with a line
+    except (DataError, ArgumentError) as exc:  # defensive: the checks above should have caught it with a line
         raise FormatError(path, str(exc)) from None
 
 

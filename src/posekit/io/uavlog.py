@@ -19,10 +19,12 @@ write these files can feed ``posekit fly``.
 from __future__ import annotations
 
 from pathlib import Path
+from tokenize import TokenError
 from typing import Any, cast
 
 import numpy as np
 import yaml
+from numpy.lib import format as npy_format
 
 from posekit.errors import ConfigError, DataError, FormatError
 from posekit.io._numeric_text import read_numeric_table
@@ -32,6 +34,7 @@ from posekit.types.laser_geometry import LaserGeometry, MirrorConfig
 from posekit.types.trajectory import Trajectory
 from posekit.types.uav_log import UavLog
 from posekit.util.atomic import atomic_write, atomic_write_text
+from posekit.util.limits import check_plain_tree, require_inside, require_regular_file
 from posekit.util.progress import Progress
 
 __all__ = ["FORMATS", "read_uavlog", "write_uavlog"]
@@ -51,7 +54,13 @@ def _laser_to_dict(laser: LaserGeometry) -> dict[str, Any]:
             "mirror_down": _mirror_to_dict(laser.mirror_down), "t_body_laser": list(laser.t_body_laser)}
 
 
-def _laser_from_dict(data: dict[str, Any], path: Path) -> LaserGeometry:
+def _laser_from_dict(data: Any, path: Path) -> LaserGeometry:
+    if not isinstance(data, dict):
+        raise FormatError(path, f"the 'laser' block must be a mapping (n_beams, angle_min, ...), got "
+                                f"{type(data).__name__}")
+    for key in ("mirror_up", "mirror_down"):
+        if data.get(key) is not None and not isinstance(data[key], dict):
+            raise FormatError(path, f"laser.{key} must be a mapping (first, last, direction, distance) or null")
     try:
         mirrors = {}
         for key in ("mirror_up", "mirror_down"):
@@ -93,28 +102,68 @@ def write_uavlog(log: UavLog, path: str | Path) -> Path:
     return folder
 
 
-def _load_npy(path: Path, ndim: int) -> np.ndarray:
-    if not path.exists():
+def _stream_file(folder: Path, name: str) -> Path:
+    """``folder/name`` checked: present, a regular file, and not a symbolic link out of the folder."""
+    path = folder / name
+    if not path.exists() and not path.is_symlink():
         raise FormatError(path, "missing stream: the UAV log folder has no such file")
+    require_inside(folder, path)
+    require_regular_file(path)
+    return path
+
+
+def _load_npy(path: Path, ndim: int) -> np.ndarray:
+    """A numeric ``.npy`` array whose header is checked against the bytes present before reading."""
+    size = path.stat().st_size
     try:
-        arr = np.load(path, allow_pickle=False)
-    except (ValueError, OSError) as exc:
+        with open(path, "rb") as handle:
+            version = npy_format.read_magic(handle)
+            if version not in ((1, 0), (2, 0)):
+                raise FormatError(path, f".npy format version {version} is not supported (expected 1.0 or 2.0)")
+            length_field = handle.read(2 if version == (1, 0) else 4)
+            header_length = int.from_bytes(length_field, "little")
+            if len(length_field) < 2 or header_length > size - handle.tell():
+                raise FormatError(path, f".npy header declares {header_length} header bytes, but the file has "
+                                        f"{size} bytes in all", offset=8)
+            handle.seek(8)
+            if version == (1, 0):
+                shape, fortran, dtype = npy_format.read_array_header_1_0(handle)
+            else:
+                shape, fortran, dtype = npy_format.read_array_header_2_0(handle)
+            if dtype.hasobject or dtype.kind not in "biuf":
+                raise FormatError(path, f"expected a numeric array, the header says dtype {dtype}")
+            if len(shape) != ndim:
+                raise FormatError(path, f"expected a {ndim}-D array, got shape {shape}")
+            count = int(np.prod(shape, dtype=object))
+            present = size - handle.tell()
+            if count * dtype.itemsize != present:
+                raise FormatError(path, f"header declares shape {shape} ({count * dtype.itemsize} bytes of "
+                                        f"{dtype}) but {present} bytes of data follow")
+            data = np.frombuffer(handle.read(present), dtype=dtype, count=count)
+    except (ValueError, OSError, SyntaxError, TokenError) as exc:  # numpy parses the header with ast/tokenize
         raise FormatError(path, f"not a readable .npy array ({exc})") from None
-    if arr.ndim != ndim:
-        raise FormatError(path, f"expected a {ndim}-D array, got shape {arr.shape}")
-    return arr
+    return data.reshape(shape, order="F" if fortran else "C")
 
 
 def _read_meta(folder: Path) -> dict[str, Any]:
     meta_path = folder / "meta.yaml"
-    if not meta_path.exists():
+    if not meta_path.exists() and not meta_path.is_symlink():
         raise FormatError(meta_path, "missing: a UAV log folder needs meta.yaml")
+    require_inside(folder, meta_path)
+    require_regular_file(meta_path)
     try:
         meta = yaml.safe_load(meta_path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as exc:
+        raise FormatError(meta_path, f"not UTF-8 text ({exc.reason})", offset=exc.start) from None
+    except OSError as exc:
+        raise FormatError(meta_path, f"cannot read file ({exc.strerror or exc})") from None
+    except RecursionError:
+        raise FormatError(meta_path, "YAML nested too deeply") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         raise FormatError(meta_path, f"invalid YAML ({getattr(exc, 'problem', exc)})",
                           line=mark.line + 1 if mark else None) from None
+    check_plain_tree(meta, meta_path)
     if not isinstance(meta, dict) or meta.get("format") != FORMAT_NAME:
         raise FormatError(meta_path, f"expected 'format: {FORMAT_NAME}'")
     if meta.get("version") != VERSION:
@@ -133,9 +182,7 @@ def read_uavlog(path: str | Path, *, progress: Progress | None = None) -> UavLog
     laser = _laser_from_dict(meta["laser"], folder / "meta.yaml")
     streams = {}
     for name, cols in (("imu", (7,)), ("baro", (2,))):
-        file = folder / f"{name}.txt"
-        if not file.exists():
-            raise FormatError(file, f"missing stream: the log has no {name} data")
+        file = _stream_file(folder, f"{name}.txt")
         values, lines = read_numeric_table(file, cols, f"{name} samples", progress=progress)
         bad = np.flatnonzero(np.diff(values[:, 0]) <= 0)
         if bad.size:
@@ -143,8 +190,12 @@ def read_uavlog(path: str | Path, *, progress: Progress | None = None) -> UavLog
             raise FormatError(file, f"timestamps out of order: {values[i, 0]!r} after {values[i - 1, 0]!r}",
                               line=int(lines[i]))
         streams[name] = values
-    times = _load_npy(folder / "laser_times.npy", 1).astype(np.float64)
-    ranges = _load_npy(folder / "laser_ranges.npy", 2).astype(np.float64)
+    _check_gravity(folder / "imu.txt", streams["imu"])
+    times = _load_npy(_stream_file(folder, "laser_times.npy"), 1).astype(np.float64)
+    ranges = _load_npy(_stream_file(folder, "laser_ranges.npy"), 2).astype(np.float64)
+    if not np.all(np.isfinite(times)):
+        raise FormatError(folder / "laser_times.npy",
+                          f"timestamp of scan {int(np.flatnonzero(~np.isfinite(times))[0]) + 1} is NaN or infinite")
     if ranges.shape[0] != len(times):
         raise FormatError(folder / "laser_ranges.npy", f"{ranges.shape[0]} scans but {len(times)} laser times")
     if ranges.shape[1] != laser.n_beams:
@@ -153,13 +204,32 @@ def read_uavlog(path: str | Path, *, progress: Progress | None = None) -> UavLog
     bad = np.flatnonzero(np.diff(times) <= 0)
     if bad.size:
         raise FormatError(folder / "laser_times.npy", f"timestamps out of order at scan {int(bad[0]) + 1}")
-    truth = read_tum(folder / "groundtruth.tum") if (folder / "groundtruth.tum").exists() else None
+    has_truth = (folder / "groundtruth.tum").exists() or (folder / "groundtruth.tum").is_symlink()
+    truth = read_tum(_stream_file(folder, "groundtruth.tum")) if has_truth else None
     extra = {k: v for k, v in meta.items() if k not in ("format", "version", "laser")}
     try:
         return UavLog(laser=laser, scan_times=times, ranges=ranges, imu=streams["imu"], baro=streams["baro"],
                       ground_truth=truth, meta=extra)
     except DataError as exc:
         raise FormatError(folder, str(exc)) from None
+
+
+#: Below this mean specific force (m/s²) an IMU log cannot be a vehicle under gravity (hovering: 9.81).
+MIN_MEAN_SPECIFIC_FORCE = 1.0
+
+
+def _check_gravity(path: Path, imu: np.ndarray) -> None:
+    """Refuse an IMU stream whose accelerometer reads (almost) nothing: no gravity, so no tilt.
+
+    A body at rest or in flight feels about 9.81 m/s² of specific force; a log whose mean is
+    below :data:`MIN_MEAN_SPECIFIC_FORCE` has a dead or unconnected accelerometer (or wrong units).
+    """
+    if len(imu) == 0:
+        return
+    mean_force = float(np.linalg.norm(imu[:, 4:7], axis=1).mean())
+    if mean_force < MIN_MEAN_SPECIFIC_FORCE:
+        raise FormatError(path, f"the accelerometer reads {mean_force:.3g} m/s² on average: no gravity "
+                                f"(expected about 9.81; a dead accelerometer, or not in m/s²?)")
 
 
 def summarize(path: Path, progress: Progress | None = None) -> dict[str, Any]:

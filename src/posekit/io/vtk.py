@@ -73,8 +73,8 @@ class _Cursor:
             return not self.blob[self.pos:].strip()
         return self.index >= len(self.tokens)
 
-    def words(self, count: int) -> list[str]:
-        """The next keyword line (binary) or ``count`` tokens (ascii)."""
+    def words(self, count: int, extra: bool = False) -> list[str]:
+        """The next ``count`` words: of the next keyword line (binary; all of it with ``extra``) or tokens."""
         if self.binary:
             while True:
                 end = self.blob.find(b"\n", self.pos)
@@ -84,7 +84,9 @@ class _Cursor:
                     raise self.error("unexpected end of file")
                 self.pos = end + 1
                 if text:
-                    return text
+                    if len(text) < count:
+                        raise self.error(f"expected {count} words on the {text[0][:20]!r} line, got {len(text)}")
+                    return text if extra else text[:count]
         if self.index + count > len(self.tokens):
             raise self.error("unexpected end of file")
         out = [t.decode("ascii", "replace") for t in self.tokens[self.index:self.index + count]]
@@ -137,6 +139,15 @@ def _int(cursor: _Cursor, text: str, what: str) -> int:
 
 
 def _cells_from_legacy(cursor: _Cursor, keyword: str, count: int, size: int) -> list[np.ndarray]:
+    start = cursor.pos if cursor.binary else cursor.index
+
+    def error_at(value: int, message: str) -> FormatError:  # the message points at the offending value
+        if cursor.binary:
+            cursor.pos = start + 4 * value
+        else:
+            cursor.index = start + value
+        return cursor.error(message)
+
     flat = cursor.values(size, "i4" if cursor.binary else "i8", f"{keyword} cells").astype(np.int64)
     cells = []
     pos = 0
@@ -148,8 +159,10 @@ def _cells_from_legacy(cursor: _Cursor, keyword: str, count: int, size: int) -> 
         if pos >= size:
             raise cursor.error(f"{keyword} declares {count} cells in {size} values, but they run out")
         n = int(flat[pos])
+        if n < 0:
+            raise error_at(pos, f"{keyword} cell has a negative point count {n}")
         if pos + 1 + n > size:
-            raise cursor.error(f"{keyword} cell of {n} points runs past the {size} declared values")
+            raise error_at(pos, f"{keyword} cell of {n} points runs past the {size} declared values")
         cells.append(flat[pos + 1:pos + 1 + n])
         pos += 1 + n
     if pos != size:
@@ -219,7 +232,7 @@ def _read_point_data(cursor: _Cursor, n: int, attrs: dict[str, Any]) -> None:
                 raise cursor.error(f"unknown NORMALS type {typ!r}")
             attrs["normals"] = cursor.values(3 * n, dtype, f"NORMALS {name}").astype(np.float64).reshape(n, 3)
         elif word == "SCALARS":
-            head = cursor.words(3)
+            head = cursor.words(3, extra=True)
             if not cursor.binary and (cursor.peek() or "").isdigit():
                 head.append(cursor.words(1)[0])
             if len(head) < 3:

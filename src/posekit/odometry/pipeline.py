@@ -21,7 +21,7 @@ odometry pose per scan (laser frame, odometry world frame).  Where the odometry 
 from __future__ import annotations
 
 import logging
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -128,7 +128,7 @@ def _laser_mount(laserlog) -> np.ndarray:
     ``FLASER``/``ROBOTLASER1`` records when they carry both, else ``PARAM robot_frontlaser_offset``."""
     pairs = [(r.odom_pose_xytheta, r.laser_pose_xytheta) for r in laserlog.scans
              if r.odom_pose_xytheta is not None and r.laser_pose_xytheta is not None
-             and r.message in ("FLASER", "ROBOTLASER1")]
+             and r.message in ("FLASER", "ROBOTLASER1", "LaserScan")]
     if pairs:
         odom = np.array([p[0] for p in pairs], dtype=np.float64)
         laser = np.array([p[1] for p in pairs], dtype=np.float64)
@@ -247,7 +247,7 @@ def odometry_inputs(laserlog, *, odometry: str = "auto") -> OdometryInputs:
         poses: list[np.ndarray] = []
         for r in records:
             if r.odom_pose_xytheta is not None:
-                if r.laser_pose_xytheta is not None and r.message in ("FLASER", "ROBOTLASER1"):
+                if r.laser_pose_xytheta is not None and r.message in ("FLASER", "ROBOTLASER1", "LaserScan"):
                     # raw CARMEN: laser pose = odometry pose ⊕ mount; the mount is their difference
                     poses.append(r.laser_pose_xytheta)
                 else:
@@ -269,6 +269,7 @@ def run_odometry(
     odometry_xytheta: np.ndarray | None = None,
     times: np.ndarray | None = None,
     progress: Progress | None = None,
+    stop: Callable[[], bool] | None = None,
 ) -> OdometryResult:
     """Laser odometry over a sequence of scans.
 
@@ -287,6 +288,9 @@ def run_odometry(
         ``(N,)`` scan times when ``inputs`` is a plain sequence (default: scan times, else indices).
     progress
         Receives (scans done, total).
+    stop
+        Asked before every scan after the first; True ends the run there and the result covers
+        the scans so far (e.g. the flag of :func:`posekit.util.interrupt.graceful_interrupt`).
 
     Returns
     -------
@@ -324,6 +328,9 @@ def run_odometry(
     last_motion = np.zeros(3)
     first_beams = inputs.scans[0].beam_count
     for k, scan in enumerate(inputs.scans):
+        if stop is not None and k and stop():
+            log.warning("odometry stopped on request after %d of %d scans", k, n)
+            break
         if odo is not None:
             increment = xytheta_between(odo[k - 1], odo[k]) if k else np.zeros(3)
         else:
@@ -342,4 +349,4 @@ def run_odometry(
     if odo is not None:  # express in the odometry frame of the first scan
         poses = xytheta_compose(odo[0], poses)
         steps = [replace(s, x=p[0], y=p[1], theta=p[2]) for s, p in zip(steps, poses)]
-    return OdometryResult(times=inputs.times.copy(), poses_xytheta=poses, steps=tuple(steps))
+    return OdometryResult(times=inputs.times[: len(steps)].copy(), poses_xytheta=poses, steps=tuple(steps))

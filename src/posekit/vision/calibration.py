@@ -146,6 +146,16 @@ def reprojection_errors(
     return np.linalg.norm(proj.reshape(-1, 2) - pixels, axis=1)
 
 
+def _copied_view(corners: np.ndarray, kept: list[np.ndarray], used: list[int], tolerance_px: float) -> int | None:
+    """Index (in the input) of an earlier kept view whose ``(M, 1, 2)`` corners lie within
+    ``tolerance_px`` RMS of ``corners``, else ``None``."""
+    c = np.asarray(corners, dtype=np.float64).reshape(-1, 2)
+    for index, other in zip(used, kept):
+        if np.sqrt(np.mean(np.sum((other.reshape(-1, 2) - c) ** 2, axis=1))) <= tolerance_px:
+            return index
+    return None
+
+
 def calibrate_chessboard(
     images: Sequence[np.ndarray],
     board: tuple[int, int],
@@ -154,6 +164,7 @@ def calibrate_chessboard(
     fix_aspect_ratio: bool = False,
     zero_tangential: bool = False,
     fix_k3: bool = False,
+    min_view_change_px: float = 2.0,
     progress=None,
 ) -> CalibrationResult:
     """Calibrate intrinsics and distortion from chessboard images.
@@ -166,11 +177,14 @@ def calibrate_chessboard(
     fix_aspect_ratio : keep ``fx = fy`` (OpenCV ``CALIB_FIX_ASPECT_RATIO`` with ratio 1, as the
         published ``left_intrinsics.yml`` was made).
     zero_tangential, fix_k3 : reduce the distortion model.
+    min_view_change_px : a view whose board corners lie within this RMS distance (px) of an
+        earlier view's is a copy of it and is left out (copies add no constraint, and a
+        calibration from copies of one view is degenerate however small its error).
 
     Raises
     ------
     DataError
-        When images have different sizes or fewer than 3 views show the board.
+        When images have different sizes or fewer than 3 distinct views show the board.
     """
     import cv2
 
@@ -182,18 +196,24 @@ def calibrate_chessboard(
         raise DataError(f"all calibration images must have the same size, got {sorted(sizes)}")
     (size,) = sizes
     obj = board_object_points(board, square).astype(np.float32)
-    obj_list, img_list, used, rejected = [], [], [], {}
+    obj_list: list[np.ndarray] = []
+    img_list: list[np.ndarray] = []
+    used: list[int] = []
+    rejected: dict[int, str] = {}
     for i, im in enumerate(images):
         corners = find_chessboard_corners(im, board)
         if corners is None:
             rejected[i] = f"no {board[0]}x{board[1]} chessboard found"
+        elif (copy := _copied_view(corners, img_list, used, min_view_change_px)) is not None:
+            rejected[i] = f"a copy of image {copy} (board corners within {min_view_change_px:g} px RMS)"
         else:
             obj_list.append(obj.reshape(-1, 1, 3))
             img_list.append(corners.astype(np.float32).reshape(-1, 1, 2))
             used.append(i)
         report(progress, i + 1, len(images))
     if len(used) < 3:
-        raise DataError(f"calibration needs >= 3 views with a detected board, got {len(used)} ({rejected})")
+        raise DataError(f"calibration needs >= 3 views with a detected board, distinct ones (copies are left "
+                        f"out), got {len(used)} ({rejected})")
     flags = 0
     K0 = None
     if fix_aspect_ratio:
