@@ -179,6 +179,21 @@ COMMAND_GRAPHS = {  # name -> (file, reference optimum: g2o chi2 from SOURCES.md
 }
 
 
+def _command_subprocess(path, tmp) -> tuple[float, float]:
+    """Wall and CPU seconds of ``python -m posekit -q optimize PATH -o TMP`` as its own process
+    (interpreter start and imports included: what a user at a shell waits for)."""
+    import resource
+    import subprocess
+
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "posekit", "-q", "optimize", str(path), "-o", str(tmp)], check=True,
+                   env={**os.environ, "OMP_NUM_THREADS": "1", "MPLBACKEND": "Agg"})
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+
+
 def section_command(gtsam) -> None:
     """``posekit optimize GRAPH`` with every default, timed end to end (read, initialisation,
     solve, certificate, plot, files), on the shared graphs and on synthetic cubes (posekit.sim.pose_graphs)."""
@@ -205,19 +220,24 @@ def section_command(gtsam) -> None:
                 raise RuntimeError(f"posekit optimize {path} failed")
             wall, cpu = time.perf_counter() - t0, time.process_time() - c0
             summary = json.loads((Path(tmp) / "optimize" / "latest" / "metrics.json").read_text())
+            sub_wall, sub_cpu = _command_subprocess(path, tmp)
             cert = summary["certificate"] or {}
             row = table.add(name, "posekit optimize (defaults)", {"median_s": wall, "runs": 1}, cpu_s=cpu,
+                            command_process_s=sub_wall, command_process_cpu_s=sub_cpu,
                             solve_s=summary["solve_s"], chi2=summary["chi2_final"], reference_chi2=ref,
                             rel_gap=None if ref is None else (summary["chi2_final"] - ref) / ref,
                             sesync_F=summary["sesync_objective"], initialisation=summary["initialisation"],
-                            certified=cert.get("certified"), certificate_s=cert.get("seconds"),
-                            lambda_min=cert.get("lambda_min"))
+                            certified=cert.get("certified"), certificate_s=summary.get("certificate_s"),
+                            certificate_vs_solve=summary.get("certificate_s", 0.0) / max(summary["solve_s"], 1e-9),
+                            proven_relative_gap=cert.get("relative_gap"), global_optimum=summary["global_optimum"])
             if gtsam is not None:
                 is3d = read_g2o(path).dim == 3
                 chi2, its = _gtsam_lm(gtsam, path, is3d)
                 timing = _gtsam_timing(gtsam, path, is3d)
                 table.add(name, "gtsam LM solve (file init)", timing, chi2=chi2, iterations=its)
                 row["command_vs_gtsam_solve"] = wall / timing["median_s"]
+                row["command_process_vs_gtsam_solve"] = sub_wall / timing["median_s"]
+                row["command_process_cpu_vs_gtsam_solve_cpu"] = sub_cpu / timing["cpu_median_s"]
     table.finish()
 
 

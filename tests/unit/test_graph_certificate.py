@@ -131,6 +131,17 @@ def test_optimize_command_certifies_and_writes_the_summary(shared_data, tmp_path
     assert s2["certificate"] is None and not (run / "before_after.png").exists()
 
 
+def test_optimize_settings_reach_the_certificate_options():
+    from posekit.apps.optimize import OptimizeSettings
+    from posekit.config import config_to_dict, override
+    from posekit.graph.staircase import CertificateOptions, StaircaseOptions
+
+    assert OptimizeSettings().certificate == CertificateOptions(staircase=StaircaseOptions())
+    s = override(OptimizeSettings(), {"certificate.rel_gap": 1e-6, "certificate.staircase.max_rank_steps": 5})
+    assert s.certificate.rel_gap == 1e-6 and s.certificate.staircase.max_rank_steps == 5
+    assert config_to_dict(s)["certificate"]["staircase"]["precon_shift"] == StaircaseOptions().precon_shift
+
+
 def test_synthetic_cube_file_start_is_a_local_minimum_the_default_command_is_not(tmp_path):
     from posekit.cli.main import main
     from posekit.graph.init_chordal import chordal_initialize

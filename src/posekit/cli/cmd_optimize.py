@@ -16,6 +16,8 @@ from posekit.cli.common import (
     bars,
     console,
     load_settings,
+    positive_float,
+    positive_int,
 )
 
 EXAMPLES = """\
@@ -37,7 +39,8 @@ def register(subparsers) -> None:
                     "Levenberg-Marquardt or dog-leg from the better of the file's poses and a global "
                     "initialisation (LAGO in 2D, chordal in 3D), optionally with a robust treatment of loop "
                     "closures; then certify global optimality (SE-Sync's dual certificate of the isotropic "
-                    "problem) and, when it fails, restart from the global initialisation and keep the better.",
+                    "problem: SE-Sync's F proven within 1e-4 of its global optimum) and, when it fails, restart "
+                    "from the global initialisation and climb SE-Sync's Riemannian staircase, keeping the best.",
         examples=EXAMPLES,
     )
     parser.add_argument("graph", type=Path, metavar="GRAPH", help="pose graph file (g2o SE2/SE3 or iSAM text)")
@@ -54,16 +57,16 @@ def register(subparsers) -> None:
                              "positive-definite one with a warning (default nearest_pd), use SE-Sync's isotropic "
                              "weights for every edge, or refuse the file (strict)")
     parser.add_argument("--no-certify", dest="certify", action="store_const", const=False, default=None,
-                        help="skip the global-optimality certificate (and the restart when it fails)")
+                        help="skip the global-optimality certificate (and the restart and staircase when it fails)")
     parser.add_argument("--robust", choices=("none", "huber", "cauchy", "dcs", "switchable", "max_mixture", "gnc"),
                         default=None, help="robust treatment of loop closures (default none)")
-    parser.add_argument("--robust-scale", type=float, default=None,
+    parser.add_argument("--robust-scale", type=positive_float, default=None,
                         help="kernel scale on the squared error chi2 (dcs phi, switch prior, GNC threshold)")
     parser.add_argument("--incremental", action="store_const", const=True, default=None,
                         help="with --robust: feed the graph in online order, 100 nodes at a time")
     parser.add_argument("--se3-residual", choices=("geodesic", "g2o", "boxminus"), default=None,
                         help="SE(3) edge residual (default geodesic)")
-    parser.add_argument("--max-iterations", type=int, default=None, metavar="N",
+    parser.add_argument("--max-iterations", type=positive_int, default=None, metavar="N",
                         help="solver iteration limit (default 100)")
     add_plot_argument(parser, what="before_after.png")
     add_from_argument(parser, what="GRAPH")
@@ -97,7 +100,7 @@ def _table(name: str, s, settings):
     table.add_column("quantity", style="bold")
     table.add_column("value")
     outer = f" ({m['outer_iterations']} GNC steps)" if m["outer_iterations"] else ""
-    cert_s = f" ({s.certificate.seconds:.3f} s)" if s.certificate is not None else ""
+    cert_s = f" ({m['certificate_s']:.3f} s with the polish)" if s.certificate is not None else ""
     rows = [("poses / edges / loop closures", f"{m['poses']} / {m['edges']} / {m['loop_closures']}"),
             ("initialisation", f"{m['initialisation']} ({m['init_s']:.3f} s)"),
             ("method / robust", f"{settings.method} / {settings.robust}"),

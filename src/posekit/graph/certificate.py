@@ -12,14 +12,19 @@ relaxation -- when the certificate matrix ``S = M − blkdiag(0, Λ)`` is positi
 (Rosen et al. 2019; keeping the translations in ``S`` instead of eliminating them is
 equivalent, since ``M`` leaves the translations' common shift free).
 
-:func:`certify` tests that by an ``LDLᵀ`` factorisation of ``S + εI`` (SciPy's SuperLU in
-symmetric mode without pivoting, as :class:`~posekit.graph.linear.SPDSolver` uses it): every
-pivot is positive exactly when ``λ_min(S) > −ε``, with
-``ε = rel_tol · max |diag M|`` -- a test with no eigen-solver tolerance to tune, and about the cost
-of one Gauss-Newton step.  The smallest eigenvalue itself is then estimated by shift-invert
-Lanczos around ``−ε`` on the same factor (reported, not needed for the verdict).  ``S Xᵀ = 0`` always holds at a
-critical point (the ``d`` rows of ``X*`` and the translations' shift span its null space), so a
-certified ``S`` has ``λ_min ≈ 0``.
+:func:`certify` turns that into a proof at any point, stationary or not (weak Lagrangian
+duality): with the translations made least-squares optimal for the rotations (then
+``F(X) = tr(Λ)``), ``S + ε blkdiag(0, I) ⪰ 0`` makes ``Λ − εI`` dual feasible, so
+``F* ≥ tr(Λ) − ε n d``.  Choosing ``ε = rel_gap · F / (n d)`` the test proves *F within
+``rel_gap`` (default 1e-4) of the global optimum*.  Positive definiteness is decided by one
+sparse Cholesky factorisation (CHOLMOD through CVXOPT when installed, else SciPy's SuperLU
+``LDLᵀ`` without pivoting: every pivot positive) of that matrix without node 0's translation row
+and column (the translations' common shift is an exact null vector of ``S``) -- no eigen-solver
+tolerance in the verdict, and about the cost of one Gauss-Newton step.  Only near a critical
+point can it succeed (``S Xᵀ = 0`` there, the ``d`` rows of ``X*`` and the shift spanning the
+null space of a certified ``S``), so the command takes one (rarely ten) Gauss-Newton steps on
+SE-Sync's problem first.  When the test fails, :func:`negative_curvature` finds the most
+negative eigenpair of ``S`` (LOBPCG), the escape direction of :mod:`posekit.graph.staircase`.
 """
 
 from __future__ import annotations
@@ -27,43 +32,49 @@ from __future__ import annotations
 import logging
 import time
 import warnings
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
-from scipy.sparse import coo_matrix, csr_matrix, identity
-from scipy.sparse.linalg import ArpackNoConvergence, LinearOperator, MatrixRankWarning, eigsh, splu
+from scipy.sparse import coo_matrix, csr_matrix, diags, identity
+from scipy.sparse import triu as sparse_triu
+from scipy.sparse.linalg import ArpackNoConvergence, LinearOperator, MatrixRankWarning, eigsh, lobpcg, splu
 
 from posekit.errors import DataError
-from posekit.graph.init_global import global_initialize
-from posekit.graph.metrics import sesync_objective
+from posekit.graph.linear import cholmod_provider
 from posekit.graph.residuals_sesync import sesync_precisions
-from posekit.graph.solver import OptimizeResult, SolverOptions, optimize
+from posekit.graph.stiefel import blocks
 from posekit.types.posegraph import PoseGraph
 
-__all__ = ["Certificate", "certify", "certify_or_restart", "data_matrix"]
+__all__ = ["Certificate", "certificate_matrix", "certify", "data_matrix", "dual_gap_test", "negative_curvature",
+           "optimal_translations", "stacked_poses"]
 
 log = logging.getLogger(__name__)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Certificate:
     """Verdict of :func:`certify`.
 
     Attributes
     ----------
     certified
-        ``S + εI`` is positive definite: the poses are a global minimiser of SE-Sync's problem.
+        ``S + ε blkdiag(0, I)`` is positive definite: SE-Sync's ``F`` at the poses is proven
+        within ``rel_gap`` of the global optimum (see :func:`certify`).
     epsilon
-        The margin ``ε`` of the test (``λ_min(S) > −ε``).
+        The margin ``ε`` of the test (``λ_min(S) > −ε`` on the rotations).
     lambda_min
-        Estimate of the smallest eigenvalue of ``S`` (NaN when the eigen-solver did not converge).
+        Estimate of the smallest eigenvalue of ``S`` (NaN when not asked for or not found).
     objective
-        SE-Sync's ``F`` at the poses.
+        SE-Sync's ``F`` at the poses, their translations made least-squares optimal.
     stationarity
-        ``‖X* S‖_F / ‖M‖``-like residual of the first-order conditions (0 at an exact critical point;
-        a certificate is only meaningful when this is small).
+        ``‖S Xᵀ‖_F / max|diag M|``: residual of the first-order conditions (0 at an exact critical
+        point; the proof does not depend on it).
     seconds
         Wall time.
+    lower_bound
+        A proven lower bound on SE-Sync's optimum ``F*`` when certified (``F* ≥ tr(Λ) − ε n d``,
+        weak duality with the multipliers ``Λ − εI``), else NaN: ``objective − lower_bound``
+        bounds the poses' suboptimality.
     """
 
     certified: bool
@@ -72,12 +83,19 @@ class Certificate:
     objective: float
     stationarity: float
     seconds: float
+    lower_bound: float = float("nan")
+
+    @property
+    def relative_gap(self) -> float:
+        """``(F − lower_bound) / F``: the proven relative suboptimality (NaN when not certified)."""
+        return (self.objective - self.lower_bound) / max(abs(self.objective), 1e-300)
 
     def line(self) -> str:
         """``certified (λ_min = …)`` / ``not certified (…)`` for a terminal."""
         if self.certified:
             lam = "" if not np.isfinite(self.lambda_min) else f" = {self.lambda_min:.3g}"
-            return f"certified global optimum (λ_min(S){lam} > −{self.epsilon:.1g})"
+            return (f"certified global optimum (F within {max(self.relative_gap, 0.0):.0e} of F*: "
+                    f"λ_min(S){lam} > −{self.epsilon:.1g})")
         lam = f" = {self.lambda_min:.3g}" if np.isfinite(self.lambda_min) else ""
         return f"not certified (λ_min(S){lam} < −{self.epsilon:.1g})"
 
@@ -128,7 +146,7 @@ def data_matrix(graph: PoseGraph) -> csr_matrix:
     return M
 
 
-def _stacked(graph: PoseGraph) -> np.ndarray:
+def stacked_poses(graph: PoseGraph) -> np.ndarray:
     """``X = [t_1 … t_n | R_1 … R_n]`` (``d × n(d+1)``) of the graph's poses."""
     d = graph.dim
     t = graph.poses[:, :d, d].T  # (d, n)
@@ -136,89 +154,197 @@ def _stacked(graph: PoseGraph) -> np.ndarray:
     return np.concatenate([t, R], axis=1)
 
 
-def certify(graph: PoseGraph, *, rel_tol: float = 1e-7) -> Certificate:
-    """Check whether ``graph.poses`` globally minimise SE-Sync's problem (see the module text).
-
-    Parameters
-    ----------
-    graph
-        The graph at a (local) minimiser of SE-Sync's objective, e.g. after
-        :func:`posekit.graph.solver.optimize` with ``se3_residual="sesync"``.
-    rel_tol
-        ``ε = rel_tol · max |diag M|``.
-    """
-    t0 = time.perf_counter()
-    d, n = graph.dim, graph.num_nodes
-    M = data_matrix(graph)
-    X = _stacked(graph)
-    XM = np.asarray((M @ X.T).T)  # (d, N)
-    R = graph.poses[:, :d, :d]
-    G = XM[:, n:].reshape(d, n, d).transpose(1, 0, 2)  # (n, d, d): block i = (X M)_{:, rotation i}
-    L = np.einsum("nki,nkj->nij", R, G)  # R_i^T (X M)_i
+def certificate_matrix(M: csr_matrix, Y: np.ndarray, n: int, d: int) -> csr_matrix:
+    """``S = M − blkdiag(0, Λ)`` at a point ``Y`` (``(r, n(d+1))``, any rank ``r ≥ d``; see the
+    module text): ``Λ_i = sym(Y_iᵀ (Y M)_i)``, ``d × d`` on every rotation block."""
+    YM = np.asarray((M @ Y.T).T)  # (r, N)
+    L = np.matmul(np.swapaxes(blocks(Y, n, d), 1, 2), blocks(YM, n, d))  # Y_i^T (Y M)_i
     lam_blocks = 0.5 * (L + np.swapaxes(L, 1, 2))
     base = n + d * np.arange(n)
     r = (base[:, None, None] + np.arange(d)[None, :, None]) * np.ones((1, 1, d), dtype=np.int64)
     c = (base[:, None, None] + np.arange(d)[None, None, :]) * np.ones((1, d, 1), dtype=np.int64)
-    size = n * (d + 1)
+    size = M.shape[0]
     Lam = coo_matrix((lam_blocks.ravel(), (r.ravel(), c.ravel())), shape=(size, size)).tocsr()
-    S = (M - Lam).tocsr()
-    scale = float(np.abs(M.diagonal()).max()) if size else 1.0
-    eps = rel_tol * scale
-    stationarity = float(np.linalg.norm(np.asarray(S @ X.T).ravel()) / max(scale, 1e-300))
+    return (M - Lam).tocsr()
+
+
+def _factor_test(S: csr_matrix, eps: float):
+    """(``S + εI`` positive definite, its ``LDLᵀ`` factor or None when exactly singular, the shifted
+    matrix).  Every pivot is positive exactly when the matrix is positive definite."""
+    size = S.shape[0]
     shifted = (S + eps * identity(size, format="csr")).tocsc()
-    # one LDL^T factorisation (symmetric ordering, no pivoting, Cholesky's fill) gives both the
-    # verdict -- every pivot positive exactly when S + eps I is positive definite -- and the solves
-    # of the shift-invert Lanczos estimate of lambda_min
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("error", MatrixRankWarning)
             lu = splu(shifted, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
         pivots = lu.U.diagonal()
-        certified = bool(np.all(np.isfinite(pivots)) and np.all(pivots > 0))
+        return bool(np.all(np.isfinite(pivots)) and np.all(pivots > 0)), lu, shifted
     except (RuntimeError, MatrixRankWarning):  # exactly singular: not positive definite
-        lu, certified = None, False
-    lam_min = float("nan")
-    if lu is not None:
+        return False, None, shifted
+
+
+def _is_positive_definite(A: csr_matrix) -> bool:
+    """Whether the symmetric ``A`` is positive definite: CHOLMOD's Cholesky factorisation succeeds
+    (through CVXOPT, when installed), else every pivot of SuperLU's ``LDLᵀ`` is positive."""
+    A = A.tocsr()
+    A.sort_indices()
+    if cholmod_provider() == "cvxopt":
+        from cvxopt import cholmod, matrix, spmatrix
+
+        coo = sparse_triu(A, format="coo")  # CSR upper triangle = CSC lower triangle (symmetric A)
+        L = spmatrix(matrix(coo.data), matrix(coo.col.astype(np.int64)), matrix(coo.row.astype(np.int64)), A.shape)
         try:
-            op = LinearOperator((size, size), matvec=lu.solve, dtype=np.float64)
-            # the eigenvalue of S nearest -eps: that of S + eps I nearest 0
-            vals = eigsh(shifted, k=1, sigma=0.0, which="LM", OPinv=op, tol=1e-8, return_eigenvectors=False,
-                         maxiter=500)
-            lam_min = float(np.min(vals) - eps)
-        except (ArpackNoConvergence, RuntimeError, ValueError) as exc:  # the verdict does not depend on it
-            log.info("smallest eigenvalue of the certificate not estimated: %s", exc)
-    if not certified and not lam_min < -eps:  # the Lanczos estimate found a nearer eigenvalue: say only the bound
-        lam_min = float("nan")
-    return Certificate(certified, eps, lam_min, sesync_objective(graph), stationarity, time.perf_counter() - t0)
+            F = cholmod.symbolic(L, uplo="L")
+            cholmod.numeric(L, F)
+        except ArithmeticError:
+            return False
+        return True
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", MatrixRankWarning)
+            lu = splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+    except (RuntimeError, MatrixRankWarning):  # exactly singular
+        return False
+    pivots = lu.U.diagonal()
+    return bool(np.all(np.isfinite(pivots)) and np.all(pivots > 0))
 
 
-def certify_or_restart(graph: PoseGraph, result: OptimizeResult, solver: SolverOptions,
-                       global_poses: np.ndarray | None = None) -> tuple[Certificate, OptimizeResult | None]:
-    """Certify the solution ``result`` (an :class:`~posekit.graph.solver.OptimizeResult` of ``graph``
-    under ``solver``) and, when that fails, solve again from the global initialisation and keep the
-    lower cost.
+def _dual_test_matrix(S: csr_matrix, n: int, eps: float) -> csr_matrix:
+    """``S + ε blkdiag(0, I)`` without node 0's translation row and column (``S``'s exact null
+    vector, the translations' common shift, removed; ``S ⪰ 0`` on the rest is ``S ⪰ 0``)."""
+    size = S.shape[0]
+    shift = np.zeros(size)
+    shift[n:] = eps
+    A = (S + diags(shift, format="csr")).tocsr()
+    return A[1:, 1:]
 
-    The certificate is that of SE-Sync's isotropic problem at a critical point next to the
-    solution (≤ 10 Gauss-Newton steps on it: city10000 2, sphere2500 9), where it is meaningful.
 
-    Returns
-    -------
-    certificate, restarted
-        The certificate of the kept solution, and the new result when the restart was kept (else
-        ``None``).
+def dual_gap_test(S: csr_matrix, n: int, d: int, objective: float, scale: float,
+                  rel_gap: float = 1e-4) -> tuple[bool, float]:
+    """The dual test that "certified" means everywhere in posekit: ``(S + ε blkdiag(0, I)`` positive
+    definite without node 0's translation, ``ε)``.
+
+    With ``ε = rel_gap · |F| / (n d)`` (at least ``1e-14 · scale``) a positive definite matrix makes
+    ``Λ − εI`` dual feasible, proving ``F`` within ``rel_gap`` of the optimum of SE-Sync's
+    semidefinite relaxation (weak duality; see :func:`certify`).
+
+    Parameters
+    ----------
+    S
+        The certificate matrix (:func:`certificate_matrix`) at a point of any rank.
+    n, d
+        Nodes and dimension.
+    objective
+        ``F = tr(Y M Yᵀ)`` at that point (its translations least-squares optimal for the proof).
+    scale
+        ``max|diag M|`` (the floor of ``ε``).
+    rel_gap
+        The relative suboptimality proven.
     """
-    def check(res):
-        polish = optimize(res.graph, replace(solver, se3_residual="sesync", method="gn", max_iterations=10,
-                                             rel_tol=1e-6))
-        return certify(polish.graph)
+    eps = max(rel_gap * abs(objective) / max(n * d, 1), 1e-14 * scale)
+    return _is_positive_definite(_dual_test_matrix(S, n, eps)), eps
 
-    cert = check(result)
-    if cert.certified:
-        return cert, None
-    start = global_poses if global_poses is not None else global_initialize(graph)
-    again = optimize(graph.with_poses(start), solver)
-    if again.chi2_final < result.chi2_final * (1 - 1e-9):
-        log.warning("the solution was not certified globally optimal; the solve from the global initialisation "
-                    "reached a lower cost (%.6g < %.6g) and is kept", again.chi2_final, result.chi2_final)
-        return check(again), again
-    return cert, None
+
+def negative_curvature(S: csr_matrix, eps: float, precondition=None, k: int = 2) -> tuple[float, np.ndarray | None]:
+    """The most negative eigenpair ``(λ, v)`` of ``S`` when ``λ < −ε``, else ``(nan, None)``.
+
+    LOBPCG for the ``k`` smallest eigenvalues (preconditioned by ``precondition``, a function
+    applying an approximate inverse of ``S``'s positive part to ``(N, k)`` arrays, e.g. a
+    factor of ``M + δI``), falling back on Lanczos for the smallest algebraic eigenvalue.
+    ``v`` (``(N,)``, unit norm) is a direction of negative curvature of SE-Sync's problem at the
+    point ``S`` was built from -- the staircase's escape direction.  (Shift-invert around
+    ``−ε`` is no good here: the null space of ``S`` and its small positive eigenvalues lie nearer.)
+    """
+    size = S.shape[0]
+    if size < 3 * k + 2:
+        return float("nan"), None
+    rng = np.random.default_rng(0)
+    vals, vecs = np.array([np.nan]), None
+    try:
+        op = None if precondition is None else LinearOperator((size, size), matvec=precondition, matmat=precondition,
+                                                              dtype=np.float64)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # "not reaching the requested tolerance": checked below
+            vals, vecs = lobpcg(S, rng.standard_normal((size, k)), M=op, largest=False, tol=1e-4, maxiter=100)
+    except (np.linalg.LinAlgError, ValueError, RuntimeError) as exc:
+        log.info("LOBPCG on the certificate failed: %s", exc)
+    if vecs is None or not float(np.min(vals)) < -eps:
+        try:
+            vals, vecs = eigsh(S, k=1, which="SA", tol=1e-6, maxiter=min(20 * size, 2000))
+        except (ArpackNoConvergence, RuntimeError, ValueError) as exc:
+            log.info("no eigenpair of the certificate found: %s", exc)
+            return float("nan"), None
+    best = int(np.argmin(vals))
+    v = vecs[:, best] / np.linalg.norm(vecs[:, best])
+    lam = float(v @ (S @ v))  # the Rayleigh quotient: exact for the vector returned
+    if not lam < -eps:
+        return float("nan"), None
+    return lam, v
+
+
+def optimal_translations(M: csr_matrix, X: np.ndarray, n: int) -> np.ndarray:
+    """``X`` with its translations replaced by the least-squares optimal ones for its rotations
+    (``T M_tt = −R M_Rt``, node 0's translation kept: ``M_tt`` is the ``τ``-weighted graph
+    Laplacian, singular along the common shift)."""
+    Mtt = M[:n, :n].tocsc()
+    rhs = -np.asarray(M[:n, n:] @ X[:, n:].T)  # (n, r)
+    rhs = rhs[1:] - np.asarray(Mtt[1:, :1] @ X[:, :1].T)
+    lu = splu(Mtt[1:, 1:].tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+    out = X.copy()
+    out[:, 1:n] = np.asarray(lu.solve(np.ascontiguousarray(rhs))).T
+    return out
+
+
+def certify(graph: PoseGraph, *, rel_gap: float = 1e-4, estimate: bool = True) -> Certificate:
+    """Check whether ``graph.poses`` globally minimise SE-Sync's problem (see the module text).
+
+    The translations are first made least-squares optimal for the rotations (so ``F = tr(Λ)``);
+    then ``S + ε blkdiag(0, I)`` (node 0's translation removed) positive definite proves
+    ``F* ≥ tr(Λ) − ε n d = F − rel_gap·|F|`` by weak duality, with ``ε = rel_gap·|F|/(n d)``
+    (at least ``1e-14 · max|diag M|``): certified means *within ``rel_gap`` of the global
+    optimum*, at any point, stationary or not (only near a critical point can it succeed).
+
+    Parameters
+    ----------
+    graph
+        The graph near a (local) minimiser of SE-Sync's objective, e.g. after
+        :func:`posekit.graph.solver.optimize` with ``se3_residual="sesync"``.
+    rel_gap
+        The relative suboptimality that a certificate proves.
+    estimate
+        Also estimate ``λ_min(S)`` by Lanczos (reported only; the verdict never depends on it).
+        When False, ``lambda_min`` is NaN.
+    """
+    t0 = time.perf_counter()
+    d, n = graph.dim, graph.num_nodes
+    M = data_matrix(graph)
+    X = optimal_translations(M, stacked_poses(graph), n) if n > 1 else stacked_poses(graph)
+    S = certificate_matrix(M, X, n, d)
+    scale = float(np.abs(M.diagonal()).max()) if n else 1.0
+    XM = np.asarray((M @ X.T).T)
+    objective = float(np.sum(XM * X))
+    trace_lambda = objective - float(np.sum(XM[:, :n] * X[:, :n]))  # tr(Λ): F less the translations' share (≈ 0)
+    stationarity = float(np.linalg.norm(np.asarray(S @ X.T).ravel()) / max(scale, 1e-300))
+    certified, eps = dual_gap_test(S, n, d, objective, scale, rel_gap)
+    lower = trace_lambda - eps * n * d if certified else float("nan")
+    lam_min = float("nan")
+    if estimate and certified:
+        _, lu, shifted = _factor_test(S, eps)
+        lam_min = _nearest_eigenvalue(shifted, lu, eps) if lu is not None else lam_min
+    elif estimate:
+        lam_min, _ = negative_curvature(S, eps)
+    return Certificate(certified=certified, epsilon=eps, lambda_min=lam_min, objective=objective,
+                       stationarity=stationarity, seconds=time.perf_counter() - t0, lower_bound=lower)
+
+
+def _nearest_eigenvalue(shifted, lu, eps: float) -> float:
+    """The eigenvalue of ``S`` nearest ``−ε`` (shift-invert Lanczos on the factor), NaN if not found."""
+    size = shifted.shape[0]
+    try:
+        op = LinearOperator((size, size), matvec=lu.solve, dtype=np.float64)
+        vals = eigsh(shifted, k=1, sigma=0.0, which="LM", OPinv=op, tol=1e-8, return_eigenvectors=False,
+                     maxiter=500)
+        return float(np.min(vals) - eps)
+    except (ArpackNoConvergence, RuntimeError, ValueError) as exc:  # the verdict does not depend on it
+        log.info("smallest eigenvalue of the certificate not estimated: %s", exc)
+        return float("nan")
