@@ -1,6 +1,7 @@
 """Object pose (issue 9): generated scenes with ground truth, distractors, real mOSD scenes.
 
 Run: ``cd /work/main && OMP_NUM_THREADS=1 .venv/bin/python -m bench.objpose [--scenes 10] [--skip-mosd]``
+(``--only-real-frames``: only section 5, written to ``bench/out/objpose_real_frames.json``)
 
 Times are wall clock (``median_s``) and the process CPU time (``cpu_median_s``); the load
 average of the machine at the start and end of the run is in the ``machine load`` row.
@@ -24,6 +25,10 @@ average of the machine at the start and end of the run is in the ``machine load`
    segmentation per view plus a false detection injected into one view; the views fused into
    candidates on the ground map, a pose per candidate checked against the other views:
    candidates found / false, world position and heading errors, time per object.
+5. Real frames at sensor rate (issue 19): every mOSD box of at least 5,000 points (640x480
+   Kinect), the sized box analytic and as a mesh (distance field vs. a k-d tree per point, the
+   lookup before): CPU per pose and per stage, points within 1 cm, the mesh pose's offset from
+   the analytic box's.
 """
 
 from __future__ import annotations
@@ -37,7 +42,7 @@ import numpy as np
 from bench.harness import BenchTable, data_file
 from posekit.objpose.crf_learning import UnaryWeights
 from posekit.objpose.metrics import pose_errors
-from posekit.objpose.models import BoxModel, CylinderModel
+from posekit.objpose.models import BoxModel, CylinderModel, PointModel
 from posekit.objpose.multiview import View, estimate_poses_multiview
 from posekit.objpose.pipeline import PoseConfig, estimate_pose, estimate_pose_from_points
 from posekit.objpose.scene_gen import Ellipsoid, generate_scene
@@ -237,6 +242,75 @@ def mosd(table: BenchTable) -> None:
               objects_ge_90pct=int(np.sum(np.array(fracs) >= 0.9)))
 
 
+class _KdTreePointModel(PointModel):
+    """A point model whose likelihood queries a k-d tree per point (the lookup before issue 19)."""
+
+    use_distance_field = False
+
+
+def _turn_deg(R_a: np.ndarray, R_b: np.ndarray, model: BoxModel) -> float:
+    """Angle (°) between two box orientations, modulo the box's four proper symmetries."""
+    flips = (np.eye(3), np.diag([-1.0, -1.0, 1.0]), np.diag([-1.0, 1.0, -1.0]), np.diag([1.0, -1.0, -1.0]))
+    return min(float(np.degrees(np.arccos(np.clip((np.trace((R_a @ F).T @ R_b) - 1) / 2, -1, 1)))) for F in flips)
+
+
+def real_frames(table: BenchTable, min_points: int = 5000) -> None:
+    """Issue 19: sensor-rate pose on real 640x480 Kinect frames (mOSD), every labelled box of at
+    least ``min_points`` points; the sized box as an analytic model and as a triangle mesh (12
+    faces, sampled to 20,000 points), the mesh's likelihood from the distance field (default)
+    and from a k-d tree per point (before). No ground-truth pose exists for mOSD: accuracy is
+    the share of the object's points within 1 cm of the fitted surface and the mesh pose's
+    agreement with the analytic box's (mm, ° modulo the box symmetries)."""
+    import trimesh
+
+    from posekit.io.pcd import read_pcd
+
+    rows: dict[str, list] = {"box": [], "mesh": [], "mesh_kdtree": []}
+    for rel in ["test/test0", "test/test16", "test/test24", "learn/learn0", "learn/learn33"]:
+        cloud = read_pcd(data_file(f"clouds/mosd/{rel}.pcd"))
+        xyz, lab = cloud.xyz, cloud.labels
+        up, c0 = plane_frame(xyz[(lab > 0) & (lab < 10)])
+        for obj in sorted(set((lab[lab >= 20] // 10).tolist())):
+            pts = xyz[(lab // 10 == obj) & np.isfinite(xyz).all(1)]
+            if len(pts) < min_points:
+                continue
+            box = size_models_on_plane(pts, up, c0)[0]
+            mesh = trimesh.creation.box(extents=box.size)
+            models = {"box": box, "mesh": PointModel.from_mesh(mesh.vertices, mesh.faces),
+                      "mesh_kdtree": _KdTreePointModel.from_mesh(mesh.vertices, mesh.faces)}
+            field_cpu = _timed(models["mesh"].distance_field)[2]   # once per model
+            poses = {}
+            for name, model in models.items():
+                res, wall, cpu = _timed(estimate_pose_from_points, model, pts, PoseConfig(),
+                                        rng=np.random.default_rng(obj))
+                poses[name] = res.T_camera_model
+                f = surface_fraction(model, pts, res.T_camera_model, 0.01, visibility=False)
+                t = res.timings
+                rows[name].append((wall, cpu, f, res.valid, res.icp_converged, t.get("scaling_series", 0.0),
+                                   t.get("icp", 0.0), len(pts), field_cpu if name == "mesh" else 0.0))
+            for name in ("mesh", "mesh_kdtree"):
+                T, T_box = poses[name], poses["box"]
+                rows[name][-1] += (float(np.linalg.norm(T[:3, 3] - T_box[:3, 3]) * 1000),
+                                   _turn_deg(T[:3, :3], T_box[:3, :3], box))
+    labels = {"box": "analytic box", "mesh": "box mesh, distance field (default)",
+              "mesh_kdtree": "box mesh, k-d tree per point (before)"}
+    for name, r in rows.items():
+        a = np.array([x[:9] for x in r], dtype=float)
+        extra = {}
+        if name != "box":
+            d = np.array([x[9:] for x in r], dtype=float)
+            extra = {"mean_offset_from_box_mm": float(d[:, 0].mean()), "max_offset_from_box_mm": float(d[:, 0].max()),
+                     "mean_turn_from_box_deg": float(d[:, 1].mean()), "max_turn_from_box_deg": float(d[:, 1].max())}
+        if name == "mesh":
+            extra["field_build_cpu_s"] = float(a[:, 8].mean())
+        table.add(f"real frames (mOSD, {len(a)} boxes, {int(a[:, 7].min())}-{int(a[:, 7].max())} points): {labels[name]}",
+                  "posekit" if name != "mesh_kdtree" else "posekit-before", _times(a[:, 0], a[:, 1]), target_s=0.5,
+                  cpu_max_s=float(a[:, 1].max()), cpu_target_passed=bool(np.median(a[:, 1]) <= 0.5),
+                  valid=int(a[:, 3].sum()), icp_converged=int(a[:, 4].sum()),
+                  mean_within_1cm=float(a[:, 2].mean()), min_within_1cm=float(a[:, 2].min()),
+                  scaling_series_median_s=float(np.median(a[:, 5])), icp_median_s=float(np.median(a[:, 6])), **extra)
+
+
 def multiview(table: BenchTable, n_scenes: int, rng) -> None:
     yaws = (-0.5, 0.0, 0.5)
     train = [_scene(rng, False) for _ in range(2)]
@@ -290,17 +364,27 @@ def main() -> None:
     ap.add_argument("--scenes", type=int, default=10)
     ap.add_argument("--skip-mosd", action="store_true")
     ap.add_argument("--skip-multiview", action="store_true")
+    ap.add_argument("--only-real-frames", action="store_true", help="only the sensor-rate rows of issue 19")
     args = ap.parse_args()
     rng = np.random.default_rng(2026)
     load0 = os.getloadavg()
     t0, c0 = time.perf_counter(), time.process_time()
-    table = BenchTable("objpose", description="Object pose: Scaling Series + ICP + validation (issue 9)")
-    generated(table, args.scenes, rng)
-    distractors(table, args.scenes, rng)
-    if not args.skip_mosd:
-        mosd(table)
-    if not args.skip_multiview:
-        multiview(table, args.scenes, np.random.default_rng(7))
+    name = "objpose_real_frames" if args.only_real_frames else "objpose"
+    table = BenchTable(name, description="Object pose: Scaling Series + ICP + validation (issues 9, 19)")
+    if args.only_real_frames:
+        real_frames(table)
+        table.add("machine load", "posekit", load_avg_1min_start=load0[0], load_avg_1min_end=os.getloadavg()[0],
+                  omp_num_threads=os.environ.get("OMP_NUM_THREADS"))
+        table.finish()
+        return
+    else:
+        generated(table, args.scenes, rng)
+        distractors(table, args.scenes, rng)
+        if not args.skip_mosd:
+            mosd(table)
+            real_frames(table)
+        if not args.skip_multiview:
+            multiview(table, args.scenes, np.random.default_rng(7))
     table.add("machine load", "posekit", load_avg_1min_start=load0[0], load_avg_1min_end=os.getloadavg()[0],
               omp_num_threads=os.environ.get("OMP_NUM_THREADS"), run_wall_s=time.perf_counter() - t0,
               run_cpu_s=time.process_time() - c0)

@@ -3,8 +3,12 @@ segmentation precision/recall, processing speed side by side with Open3D (voxel 
 normals, DBSCAN vs Euclidean clustering), training time on the LM-O meshes and recognition
 of synthetic LM-O table scenes at the design's tilts.
 
-Run: ``cd /work/main && .venv/bin/python -m bench.recognition [milk] [mosd] [peers] [lmo]``
-(all parts by default; ``lmo`` is the slow one: it trains 8 objects × 80 views).
+Run: ``cd /work/main && .venv/bin/python -m bench.recognition [milk] [mosd] [peers] [frames] [lmo]``
+(all parts by default; ``lmo`` is the slow one: it trains 8 objects × 80 views; ``frames`` alone
+writes ``bench/out/recognition_frames.json``: issue 19, the milk scene in three sensor frames,
+with Open3D's FPFH + RANSAC + ICP beside it when the peers extra is installed; ``lmo_bop``
+alone writes ``bench/out/recognition_lmo_bop.json``: ADD(-S), MSSD and MSPD recall on the
+rendered LM-O scenes).
 """
 
 from __future__ import annotations
@@ -61,6 +65,74 @@ def bench_milk(table: BenchTable) -> None:
                   found=bool(milk), n_detections=len(r.detections), t_err_mm=float(np.linalg.norm(T[:3, 3]) * 1e3),
                   r_err_deg=_rot_err(T[:3, :3]) if milk else float("nan"),
                   stages={k: round(v, 4) for k, v in r.timings.items()})
+
+
+def _frame_cases() -> list[tuple[str, np.ndarray, np.ndarray, np.ndarray | None]]:
+    """(name, scene points, true T_scene_milk, sensor pose given) of the PCL milk scene in three
+    frames: the camera's (+z), PCL's correspondence-grouping copy (turned 180° about x, every
+    point at z < 0, axis auto-detected) and a world frame with the sensor pose given."""
+    scene = read_pcd(data_file("clouds/pcl_test/milk_cartoon_all_small_clorox.pcd")).xyz
+    rotated = read_pcd(data_file("clouds/pcl_tutorials/correspondence_grouping/milk_cartoon_all_small_clorox.pcd")).xyz
+    from posekit.geometry.so3 import so3_exp
+
+    T_world_sensor = np.eye(4)
+    T_world_sensor[:3, :3], T_world_sensor[:3, 3] = so3_exp(np.array([0.4, -1.9, 0.7])), [1.5, -0.3, 0.8]
+    world = scene @ T_world_sensor[:3, :3].T + T_world_sensor[:3, 3]
+    return [("camera frame, +z", scene, np.eye(4), None),
+            ("turned 180° about x (PCL correspondence_grouping), -z auto", rotated, np.diag([1.0, -1, -1, 1]), None),
+            ("world frame, --sensor-pose given", world, T_world_sensor, T_world_sensor)]
+
+
+def _pose_errors(T: np.ndarray, T_true: np.ndarray) -> tuple[float, float]:
+    return float(np.linalg.norm(T[:3, 3] - T_true[:3, 3]) * 1e3), _rot_err(T[:3, :3].T @ T_true[:3, :3])
+
+
+def _open3d_fpfh_ransac_icp(o3d, model_xyz: np.ndarray, scene_xyz: np.ndarray, voxel: float = 0.005) -> np.ndarray:
+    """Open3D's global registration (FPFH features + RANSAC on feature matches + point-to-plane
+    ICP) of the model onto the whole scene: ``T_scene_model`` (4, 4)."""
+    reg = o3d.pipelines.registration
+
+    def prep(xyz):
+        pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(xyz[np.isfinite(xyz).all(1)]))
+        pc = pc.voxel_down_sample(voxel)
+        pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=2 * voxel, max_nn=30))
+        return pc, reg.compute_fpfh_feature(pc, o3d.geometry.KDTreeSearchParamHybrid(radius=5 * voxel, max_nn=100))
+
+    (src, f_src), (dst, f_dst) = prep(model_xyz), prep(scene_xyz)
+    ransac = reg.registration_ransac_based_on_feature_matching(
+        src, dst, f_src, f_dst, True, 1.5 * voxel, reg.TransformationEstimationPointToPoint(False), 3,
+        [reg.CorrespondenceCheckerBasedOnEdgeLength(0.9), reg.CorrespondenceCheckerBasedOnDistance(1.5 * voxel)],
+        reg.RANSACConvergenceCriteria(100000, 0.999))
+    icp = reg.registration_icp(src, dst, voxel, ransac.transformation, reg.TransformationEstimationPointToPlane())
+    return np.asarray(icp.transformation)
+
+
+def bench_frames(table: BenchTable) -> None:
+    """Issue 19: the milk found in any sensor frame (posekit; Open3D FPFH + RANSAC + ICP beside it)."""
+    model = read_pcd(data_file("clouds/pcl_test/milk.pcd"))
+    db = train_database([ModelSource("milk", model)], TrainingConfig(level=1))
+    try:
+        o3d = optional_peer("open3d")
+    except ImportError as exc:  # installed but unusable (a missing system library such as libusb)
+        print(f"[peer 'open3d' cannot be imported: {exc}]", file=sys.stderr)
+        o3d = None
+    for name, xyz, T_true, sensor_pose in _frame_cases():
+        c0, t0 = time.process_time(), time.perf_counter()
+        r = recognize(xyz, db, RecognitionConfig(), sensor_pose=sensor_pose)
+        cpu, wall = time.process_time() - c0, time.perf_counter() - t0
+        milk = [d for d in r.detections if d.object_name == "milk"]
+        te, re = _pose_errors(milk[0].T_camera_object, T_true) if milk else (float("nan"), float("nan"))
+        table.add(f"milk in any frame: {name}", "posekit", {"median_s": wall, "runs": 1}, cpu_s=round(cpu, 3),
+                  found=bool(milk), correct=bool(milk) and te <= 1.0 and re <= 0.5, t_err_mm=te, r_err_deg=re,
+                  n_detections=len(r.detections), stages={k: round(v, 4) for k, v in r.timings.items()})
+        if o3d is not None:
+            c0, t0 = time.process_time(), time.perf_counter()
+            T = _open3d_fpfh_ransac_icp(o3d, model.xyz, xyz)
+            cpu, wall = time.process_time() - c0, time.perf_counter() - t0
+            te, re = _pose_errors(T, T_true)
+            table.add(f"milk in any frame: {name}", "open3d", {"median_s": wall, "runs": 1}, cpu_s=round(cpu, 3),
+                      found=True, correct=te <= 1.0 and re <= 0.5, t_err_mm=te, r_err_deg=re,
+                      method="FPFH + RANSAC + point-to-plane ICP, voxel 5 mm")
 
 
 def _mosd_eval(path, cfg):
@@ -206,6 +278,74 @@ def bench_lmo(table: BenchTable) -> None:
         ev_mod.recognize = plain
 
 
+def bench_lmo_bop(table: BenchTable, tilts: tuple[float, ...] = (-45, -30, -15, 0, 15)) -> None:
+    """Issue 19: BOP scores of the rendered LM-O table scenes (the 8 LM-O meshes, 80 views
+    each; the 5 tilts of ``bench_lmo``, ESF with its settings): ADD(-S) recall at 0.1 d (BOP's
+    rule), VSD, MSSD and MSPD average recall with the symmetries of ``models_info.json`` (an
+    object with no correct detection within 5 cm scores an infinite error, VSD 1) and their
+    mean, the BOP AR; the test depth is the rendered scene's, the model depth renders use
+    300,000 surface samples per object; CPU per scene."""
+    from posekit.apps.model_files import read_model
+    from posekit.recognition.bop_metrics import (
+        MSPD_THRESHOLDS_PX,
+        MSSD_THRESHOLD_FRACTIONS,
+        average_recall,
+        mspd,
+        mssd,
+        render_model_depth,
+        symmetry_transforms,
+        vsd,
+        vsd_average_recall,
+    )
+    from posekit.recognition.evaluate import add_error, adi_error, table_layout
+    from posekit.recognition.scene_gen import render_scene, tilted_camera
+    from posekit.recognition.views import sample_mesh_surface
+    from posekit.types.cloud import TriangleMesh
+
+    models = [read_model(data_file(f"objects/lmo/models/{o}.ply"), units="mm") for o in LMO_OBJECTS]
+    db = train_database(models, TrainingConfig(level=1))
+    meshes = {m.name: TriangleMesh(m.geometry.vertices * 0.001, m.geometry.faces) for m in models}
+    info = _bop_models_info()
+    syms = {n: symmetry_transforms(info[n]) for n in meshes}
+    dense = {n: sample_mesh_surface(np.asarray(m.vertices), np.asarray(m.faces), 300_000, np.random.default_rng(0))[0]
+             for n, m in meshes.items()}  # for the VSD depth renders (several samples per pixel)
+    cfg = load_config(RecognitionConfig, {"matching": {"descriptor": "esf", "k": 10},
+                                          "segmentation": {"plane_threshold": 0.005, "cluster_tolerance": 0.03},
+                                          "verification": {"min_inlier_fraction": 0.5, "min_explained_fraction": 0.5}})
+    K = np.array([[525.0, 0.0, 320.0], [0.0, 525.0, 240.0], [0.0, 0.0, 1.0]])  # render_scene's camera
+    e_mssd, e_mspd, e_vsd, add_ok, cpus = [], [], [], 0, []
+    for k, tilt in enumerate(tilts):
+        sc = render_scene(table_layout(meshes), tilted_camera(tilt, distance=0.9), rng=np.random.default_rng([0, k]))
+        c0 = time.process_time()
+        r = recognize(sc.points, db, cfg)
+        cpus.append(time.process_time() - c0)
+        depth_test = sc.points[:, 2].reshape(sc.height, sc.width)
+        for name, T_gt in sc.T_camera_object.items():
+            v, d = np.asarray(meshes[name].vertices), info[name]["diameter"] * 1e-3
+            near = [x for x in r.detections if x.object_name == name
+                    and np.linalg.norm(x.T_camera_object[:3, 3] - T_gt[:3, 3]) < 0.05]
+            if not near:
+                e_mssd.append(np.inf)
+                e_mspd.append(np.inf)
+                e_vsd.append(np.ones(10))
+                continue
+            T = near[0].T_camera_object
+            e_vsd.append(vsd(depth_test, render_model_depth(dense[name], T, K, sc.width, sc.height),
+                             render_model_depth(dense[name], T_gt, K, sc.width, sc.height), K, d))
+            e_mssd.append(mssd(v, T, T_gt, syms[name]) / d)
+            e_mspd.append(mspd(v, K, T, T_gt, syms[name]) * 640 / sc.width)
+            symmetric = any(key.startswith("symmetries") for key in info[name])
+            add_ok += int((adi_error(v, T, T_gt) if symmetric else add_error(v, T, T_gt)) < 0.1 * d)
+    n = len(e_mssd)
+    ar_mssd, ar_mspd = average_recall(e_mssd, MSSD_THRESHOLD_FRACTIONS), average_recall(e_mspd, MSPD_THRESHOLDS_PX)
+    ar_vsd = vsd_average_recall(e_vsd)
+    table.add(f"LM-O rendered, {len(tilts)} tilts x 8 objects: BOP scores (esf)", "posekit",
+              {"median_s": float("nan"), "runs": len(tilts)}, cpu_per_scene_median_s=round(float(np.median(cpus)), 3),
+              add_s_01d_recall=round(add_ok / n, 3), ar_vsd=round(ar_vsd, 3), ar_mssd=round(ar_mssd, 3),
+              ar_mspd=round(ar_mspd, 3), ar_bop=round((ar_vsd + ar_mssd + ar_mspd) / 3, 3), objects=n,
+              anchor="PPF Vidal-Sensors18 on real LM-O (BOP'19): AR 0.582 -- real frames, not these renders")
+
+
 def _other_layout(meshes: dict, variant: int) -> list:
     """A held-out arrangement of the same objects (not the one the pipeline was developed
     on): another order on a 0.28 m grid, other yaws (1.1 rad × index + 0.3 × variant)."""
@@ -274,10 +414,12 @@ def _bop_add_s(ev, info: dict) -> int:
 
 
 def main(argv: list[str]) -> None:
-    parts = argv or ["milk", "mosd", "peers", "lmo"]
-    table = BenchTable("recognition", "issue 7: global-descriptor recognition")
+    parts = argv or ["milk", "mosd", "peers", "frames", "lmo"]
+    name = {("frames",): "recognition_frames", ("lmo_bop",): "recognition_lmo_bop"}.get(tuple(parts), "recognition")
+    table = BenchTable(name, "issues 7, 19: global-descriptor recognition")
     for p in parts:
-        {"milk": bench_milk, "mosd": bench_mosd, "peers": bench_peers, "lmo": bench_lmo}[p](table)
+        {"milk": bench_milk, "mosd": bench_mosd, "peers": bench_peers, "frames": bench_frames, "lmo": bench_lmo,
+         "lmo_bop": bench_lmo_bop}[p](table)
     table.finish()
 
 

@@ -149,7 +149,7 @@ def test_cli_train_and_recognize(tmp_path, shared_data):
     assert json.loads((run / "metrics.json").read_text())["detections"] == 1
     from posekit.batch.jobs import job_spec
 
-    assert set(job_spec("recognize").inputs()) == {"scene", "db", "plot"}
+    assert set(job_spec("recognize").inputs()) == {"scene", "db", "plot", "sensor_pose"}
 
 
 def test_derived_structures_are_built_once_per_database_and_dropped_with_it():

@@ -48,11 +48,13 @@ def _project(points: np.ndarray, focal: float, width: int, height: int) -> tuple
 
 
 def draw_overlay(path: str | os.PathLike[str], cloud: PointCloud, result: RecognitionResult, db: ViewDatabase,
-                 style: OverlayStyle = OverlayStyle()) -> None:
+                 style: OverlayStyle = OverlayStyle(), T_scene_sensor: np.ndarray | None = None) -> None:
     """``overlay.png``: the scene's points (grey by depth) and every detection's model cloud at its
-    pose (one colour per detection, named with its score in the legend)."""
+    pose (one colour per detection, named with its score in the legend), as the sensor at
+    ``T_scene_sensor`` (4, 4; default identity) sees them."""
     matplotlib.use("Agg")
-    xyz = cloud.xyz
+    T_sensor_scene = np.eye(4) if T_scene_sensor is None else np.linalg.inv(T_scene_sensor)
+    xyz = transform(T_sensor_scene, cloud.xyz)
     ok = np.isfinite(xyz).all(axis=1) & (xyz[:, 2] > 0)
     f = style.focal_px
     w, h = style.image_size
@@ -63,7 +65,7 @@ def draw_overlay(path: str | os.PathLike[str], cloud: PointCloud, result: Recogn
     ax.scatter(*_project(p, f, w, h), s=style.scene_marker, c=p[:, 2], cmap="gray")
     colors = plt.get_cmap("tab10").colors  # type: ignore[attr-defined]  # a ListedColormap
     for k, det in enumerate(result.detections):
-        m = transform(det.T_camera_object, db.model_cloud(det.object_index)[0])
+        m = transform(T_sensor_scene @ det.T_camera_object, db.model_cloud(det.object_index)[0])
         m = m[m[:, 2] > 0]
         ax.scatter(*_project(m, f, w, h), s=style.model_marker, color=colors[k % 10],
                    label=f"{det.object_name} ({det.score:.2f})")

@@ -18,6 +18,7 @@ from posekit.recognition.database import ViewDatabase, load_database
 from posekit.recognition.evaluate import SceneScore, score_detections, score_scene
 from posekit.recognition.pipeline_config import RecognitionConfig
 from posekit.recognition.recognize import recognize
+from posekit.recognition.sensor_frame import viewpoint_pose
 from posekit.types.cloud import UNIT_SCALE_TO_M, TriangleMesh
 
 __all__ = ["eval_recorded_scene_task", "eval_scene_task", "load_eval_meshes", "read_truth"]
@@ -75,7 +76,8 @@ def eval_recorded_scene_task(db: str, models: list[str], units: str | None, conf
         raise DataError(f"{truth}: objects {unknown} have no model among the given ones ({sorted(models_m)})")
     cloud = detect(scene, kind="pointcloud").readers["pointcloud"](scene)
     t0 = time.perf_counter()
-    r = recognize(cloud.xyz[cloud.finite_mask()], database, load_config(RecognitionConfig, config))
+    r = recognize(cloud.xyz[cloud.finite_mask()], database, load_config(RecognitionConfig, config),
+                  viewpoint=viewpoint_pose(cloud))  # as `posekit recognize` does
     seconds = time.perf_counter() - t0
     verts = {n: (np.asarray(m.vertices) if isinstance(m, TriangleMesh) else m) for n, m in models_m.items()}
     objects = score_detections(r.detections, gt, verts, {o["name"]: o["diameter_m"] for o in database.objects})

@@ -13,6 +13,7 @@ from posekit.cli.common import (
     add_subcommand,
     bars,
     console,
+    finite_float,
     load_settings,
 )
 
@@ -20,6 +21,11 @@ EXAMPLES = """\
   posekit recognize milk_cartoon_all_small_clorox.pcd --db milk.db.npz
   posekit recognize scene.pcd --db lmo.db.npz --config pipeline.yaml -o results
   posekit recognize scene.pcd --db lmo.db.npz --set matching.descriptor=vfh --no-plot
+  posekit recognize milk_cartoon_all_small_clorox.pcd --db milk.db.npz --set optical_axis=minus_z
+  posekit recognize scene.pcd --db milk.db.npz --sensor-pose 0 0 1.2 0 1 0 0   # T_scene_sensor, 180° about x
+The sensor frame (optical axis +z) is the --sensor-pose, else the cloud's VIEWPOINT, else the
+cloud's own frame; optical_axis: auto takes the axis as -z when (almost) every point has z < 0.
+Detections are reported in the scene cloud's frame.
 pipeline.yaml (RecognitionConfig): filters (in order), normals, segmentation, matching
 (descriptor esf|vfh, metric l1|l2|chi2, k), pose, icp, verification, seed.
 The run folder DIR/recognize/<time>/ holds detections.json, overlay.png, config.yml and metrics.json.
@@ -35,8 +41,12 @@ def register(subparsers) -> None:
                     "detections.json (object, T_camera_object, score, MSE, timings) and overlay.png.",
         examples=EXAMPLES,
     )
-    parser.add_argument("scene", type=Path, metavar="SCENE", help="scene cloud (.pcd or .ply), camera frame, m")
+    parser.add_argument("scene", type=Path, metavar="SCENE", help="scene cloud (.pcd or .ply), m; poses come out in its frame")
     parser.add_argument("--db", type=Path, required=True, metavar="DB", help="database from 'posekit train'")
+    parser.add_argument("--sensor-pose", type=finite_float, nargs=7, default=None,
+                        metavar=("TX", "TY", "TZ", "QW", "QX", "QY", "QZ"),
+                        help="the sensor's pose T_scene_sensor in the scene cloud's frame (m; quaternion w x y z, "
+                             "the PCD VIEWPOINT order), optical axis +z; default: the cloud's VIEWPOINT")
     add_output_argument(parser)
     add_settings_arguments(parser, config_help="RecognitionConfig settings (YAML; the config.yml of an earlier run)",
                            set_example="matching.descriptor=vfh")
@@ -49,8 +59,9 @@ def run(args: argparse.Namespace) -> int:
     from posekit.apps import recognize as app
 
     settings = load_settings(app.RecognitionConfig, args)
+    sensor_pose = None if args.sensor_pose is None else app.pose_from_viewpoint(args.sensor_pose)
     s = app.run_recognize(settings, scene=args.scene, db=args.db, output=args.output, bars=bars(args),
-                          plot=args.plot)
+                          plot=args.plot, sensor_pose=sensor_pose)
     out = console()
     for d in s.detections:
         t = d.T_camera_object[:3, 3]

@@ -18,7 +18,9 @@ Public API::
         T_world_model = cp.T_world_model
 
 Modules: :mod:`.models` (surface distance of boxes, cylinders, open cups, meshes/point
-models), :mod:`.likelihood` (inlier-fraction measurement model, free-space check),
+models), :mod:`.distance_field` (a mesh model's precomputed distance field, read by the
+compiled kernel of :mod:`._field_kernels`), :mod:`.subsample` (voxel-stratified point
+budgets), :mod:`.likelihood` (inlier-fraction measurement model, free-space check),
 :mod:`.scaling_series` (annealed hierarchical particle filter), :mod:`.validation`,
 :mod:`.segmentation` (Lab colour histogram back-projection, graph-cut CRF),
 :mod:`.crf_learning` (Gabor features, learned unary/pairwise weights), :mod:`.crf_ssvm`

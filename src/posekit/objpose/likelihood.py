@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.ndimage import binary_dilation, minimum_filter
 
-from posekit.objpose.models import ObjectModel
+from posekit.objpose.models import ObjectModel, PointModel
 
 __all__ = ["inlier_fractions", "log_likelihood"]
 
@@ -46,6 +46,12 @@ def inlier_fractions(model: ObjectModel, points_camera: np.ndarray, R_camera_mod
     z = np.asarray(points_camera, dtype=np.float64)
     R = np.asarray(R_camera_model, dtype=np.float64)
     t = np.asarray(t_camera_model, dtype=np.float64)
+    if isinstance(model, PointModel) and model.use_distance_field:  # a mesh: the precomputed field, compiled
+        two_sided = getattr(model, "two_sided", False)
+        fast = model.distance_field(reach=eps).inlier_fractions(z, R, t, eps, grazing=grazing,
+                                                                visibility=visibility and not two_sided)
+        if fast is not None:
+            return fast
     # model-frame points R^T (z - t), component-first (P, 3, N), by one batched product with
     # the homogeneous points: [R^T | -R^T t] @ [z; 1]
     Rt = np.swapaxes(R, 1, 2)

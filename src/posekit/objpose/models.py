@@ -17,8 +17,9 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from posekit.errors import ConfigError, DataError, FormatError
+from posekit.objpose.distance_field import DistanceField
 
-__all__ = ["BoxModel", "CylinderModel", "ObjectModel", "PointModel", "model_from_spec"]
+__all__ = ["BoxModel", "CylinderModel", "DistanceFieldConfig", "ObjectModel", "PointModel", "model_from_spec"]
 
 
 class ObjectModel:
@@ -253,6 +254,27 @@ class CylinderModel(ObjectModel):
                 "closed_top": self.closed_top}
 
 
+@dataclass(frozen=True)
+class DistanceFieldConfig:
+    """A point model's distance field (:meth:`PointModel.distance_field`).
+
+    Attributes
+    ----------
+    enabled
+        The likelihood looks distances up in the field (False: a k-d tree query per point).
+    cell_factor, min_cell
+        Voxel edge as a fraction of the model radius, and its floor (m).
+    margin_factor
+        The margin around the samples as a fraction of the radius (at least the widest
+        surface width asked for, see :meth:`PointModel.distance_field`).
+    """
+
+    enabled: bool = True
+    cell_factor: float = 0.02
+    min_cell: float = 0.0005
+    margin_factor: float = 0.5
+
+
 @dataclass(frozen=True, eq=False)
 class PointModel(ObjectModel):
     """Any mesh or point model, as dense surface samples with normals (model frame, m).
@@ -264,7 +286,13 @@ class PointModel(ObjectModel):
     points: np.ndarray
     normals: np.ndarray
     name: str = "points"
+    field_config: DistanceFieldConfig = field(default_factory=DistanceFieldConfig)
     _tree: cKDTree = field(init=False, repr=False)
+
+    @property
+    def use_distance_field(self) -> bool:
+        """The likelihood looks distances up in :meth:`distance_field` (``field_config.enabled``)."""
+        return self.field_config.enabled
 
     def __post_init__(self) -> None:
         pts = np.asarray(self.points, dtype=np.float64)
@@ -310,6 +338,34 @@ class PointModel(ObjectModel):
     def surface_distance(self, points: np.ndarray) -> np.ndarray:
         d, _ = self._tree.query(points.reshape(-1, 3))
         return d.reshape(points.shape[:-1])
+
+    def distance_field(self, reach: float = 0.0) -> DistanceField:
+        """The model's :class:`~posekit.objpose.distance_field.DistanceField`, built on first
+        use: voxels of ``field_config.cell_factor`` × the radius (at least ``min_cell``), over
+        the samples grown by ``max(margin_factor × radius, reach)`` plus two voxels. ``reach``
+        (m) is the widest surface width the caller tests (the Scaling Series' ``eps``, half
+        the radius by default): a cached field narrower than that is rebuilt wider, so a large
+        ``eps_initial`` never turns inliers into ``inf``."""
+        cfg = self.field_config
+        margin = max(cfg.margin_factor * self.radius, float(reach))
+        cached: tuple[float, DistanceField] | None = getattr(self, "_field", None)
+        if cached is None or cached[0] < margin:
+            cell = max(cfg.min_cell, cfg.cell_factor * self.radius)
+            cached = (margin, DistanceField.build(self.points, self.normals, margin=margin + 2 * cell, cell=cell))
+            object.__setattr__(self, "_field", cached)
+        return cached[1]
+
+    def distance_and_normal_xyz(self, x, y, z):
+        """The likelihood's lookup from the :meth:`distance_field` (the distance to the disc of
+        a sample nearest the point's voxel; ``inf`` beyond the field's margin)."""
+        if not self.use_distance_field:
+            return super().distance_and_normal_xyz(x, y, z)
+        return self.distance_field().query_xyz(x, y, z)
+
+    def surface_distance_xyz(self, x, y, z):
+        if not self.use_distance_field:
+            return super().surface_distance_xyz(x, y, z)
+        return self.distance_field().query_xyz(x, y, z)[0]
 
     def closest_normal(self, points: np.ndarray) -> np.ndarray:
         return self.distance_and_normal(points)[1]

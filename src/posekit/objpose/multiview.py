@@ -35,6 +35,7 @@ from posekit.geometry.se3 import se3_inverse, transform_points
 from posekit.objpose.candidates import Candidate, CandidateMap
 from posekit.objpose.models import ObjectModel
 from posekit.objpose.pipeline import ObjectPose, PoseConfig, _icp, estimate_pose, points_from_mask
+from posekit.objpose.subsample import stratified_subset
 from posekit.objpose.validation import surface_fraction
 from posekit.types.camera import CameraIntrinsics
 from posekit.util.progress import Progress, report
@@ -198,7 +199,7 @@ def _pose_in_view(model: ObjectModel, views: list[View], regions: list[np.ndarra
             if len(pts) < min_points:
                 continue
             if len(pts) > cfg.pose.max_points:
-                pts = pts[rng.choice(len(pts), cfg.pose.max_points, replace=False)]
+                pts = pts[stratified_subset(pts, cfg.pose.max_points, rng)]  # as estimate_pose does
             clouds.append((k, pts))
 
         def on_surface(T_wm: np.ndarray, skip: int | None) -> list[float]:
@@ -219,8 +220,8 @@ def _pose_in_view(model: ObjectModel, views: list[View], regions: list[np.ndarra
             t0 = time.perf_counter()
             world = np.concatenate([transform_points(views[k].T_world_camera, pts) for k, pts in clouds])
             if len(world) > cfg.pose.max_points * 2:
-                world = world[rng.choice(len(world), cfg.pose.max_points * 2, replace=False)]
-            T_ref, _ = _icp(model, world, T_world_model, cfg.pose, rng)
+                world = world[stratified_subset(world, cfg.pose.max_points * 2, rng)]
+            T_ref, _, _ = _icp(model, world, T_world_model, cfg.pose, rng)
             ref_fracs = on_surface(T_ref, best)
             if (np.mean(on_surface(T_ref, None)) >= np.mean(on_surface(T_world_model, None))
                     and (not ref_fracs or min(ref_fracs) >= min_frac)):

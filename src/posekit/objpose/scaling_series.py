@@ -9,6 +9,16 @@ surviving particle, weights them by the inlier-fraction likelihood (optionally t
 A final importance-sampling step at the target resolution, ``tau = 1`` and ``eps_final``
 ranks the particles on all the points (not only the ``max_points`` subset); the best one is returned (the pipeline refines it by ICP).
 
+Sensor-rate budget: the rounds score a voxel-stratified subset of ``max_points`` points
+(:func:`~posekit.objpose.subsample.stratified_subset`, even over the visible surface), and the
+series can stop early once the posterior has collapsed (``early_stop``): after
+``min_rounds``, when every surviving particle lies within ``collapse_translation`` and
+``collapse_rotation`` of the best one, the final step runs at once at the current ball. It is
+off by default: on generated box scenes the particle set often collapses onto one particle
+at a coarse resolution (systematic resampling of a peaked likelihood), and stopping there
+raised the mean position error from 0.9 to 2.7 mm with no time saved (more restarts). Mesh models
+look distances up in a precomputed field (:class:`~posekit.objpose.distance_field.DistanceField`).
+
 Deviations (documented): the paper's likelihood is Gaussian in point-to-surface distance; here
 it is the inlier fraction of the design. The even-density cover of the union of balls is
 approximated by ``per_ball`` samples per resampled particle (duplicates thin naturally because
@@ -25,6 +35,7 @@ from scipy.spatial.transform import Rotation
 from posekit.geometry.so3 import so3_exp
 from posekit.objpose.likelihood import FreeSpace, inlier_fractions, log_likelihood
 from posekit.objpose.models import ObjectModel
+from posekit.objpose.subsample import stratified_subset
 
 __all__ = ["ScalingSeriesConfig", "ScalingSeriesResult", "scaling_series"]
 
@@ -44,14 +55,19 @@ class ScalingSeriesConfig:
     mu: float = 1.0                  #: expected inlier fraction at the true pose
     sigma: float = 0.05
     temper: bool = False             #: also divide the log-likelihood by tau = (delta/delta*)^2
-    max_points: int = 120            #: foreground points used (random subset)
+    max_points: int = 120            #: foreground points scored by the rounds (voxel-stratified subset)
+    early_stop: bool = False         #: stop once the posterior has collapsed (off: see the module notes)
+    collapse_translation: float = 0.004  #: m; the posterior has collapsed when every particle is this close ...
+    collapse_rotation: float = 0.05      #: rad (3°); ... and this little turned from the best
+    min_rounds: int = 8              #: rounds before the collapse test applies
     free_space_samples: int = 150    #: model samples checked against the depth image
     free_space_weight: float = 1.0   #: score = inlier fraction - weight * violation fraction
 
 
 @dataclass(frozen=True, kw_only=True)
 class ScalingSeriesResult:
-    """Best particle ``T_camera_model`` (4, 4) with its inlier fraction at ``eps_final``."""
+    """Best particle ``T_camera_model`` (4, 4) with its inlier fraction at ``eps_final``;
+    ``rounds`` run (fewer than the schedule's when the posterior collapsed: ``collapsed``)."""
 
     T_camera_model: np.ndarray
     inlier_fraction: float
@@ -59,6 +75,13 @@ class ScalingSeriesResult:
     evaluations: int
     particles_R: np.ndarray   #: (P, 3, 3) final particle set
     particles_t: np.ndarray   #: (P, 3)
+    collapsed: bool = False
+
+
+def _spread(R: np.ndarray, t: np.ndarray, best: int) -> tuple[float, float]:
+    """Largest distance (m) and turn (rad) of a particle from particle ``best``."""
+    rot = Rotation.from_matrix(np.swapaxes(R, 1, 2) @ R[best]).magnitude()
+    return float(np.linalg.norm(t - t[best], axis=1).max()), float(rot.max())
 
 
 def _ball(n: int, dim: int, rng: np.random.Generator) -> np.ndarray:
@@ -107,7 +130,7 @@ def scaling_series(model: ObjectModel, points_camera: np.ndarray, t_initial: np.
     rng = np.random.default_rng(0) if rng is None else rng
     z = z_all = np.asarray(points_camera, dtype=np.float64)
     if len(z) > cfg.max_points:
-        z = z[rng.choice(len(z), cfg.max_points, replace=False)]
+        z = z[stratified_subset(z, cfg.max_points, rng)]
     ts = cfg.translation_scale if cfg.translation_scale is not None else model.radius
     rs = cfg.rotation_scale
     eps0 = cfg.eps_initial if cfg.eps_initial is not None else 0.5 * model.radius
@@ -129,6 +152,8 @@ def scaling_series(model: ObjectModel, points_camera: np.ndarray, t_initial: np.
     t = np.asarray(t_initial, dtype=np.float64) + _ball(cfg.initial_particles, 3, rng) * ts
     evals = 0
     delta = 1.0
+    collapsed = False
+    n = 0
     for n in range(1, rounds + 1):
         delta *= zoom
         eps = eps0 * (eps1 / eps0) ** (n / rounds)
@@ -143,6 +168,11 @@ def scaling_series(model: ObjectModel, points_camera: np.ndarray, t_initial: np.
         best = int(np.argmax(logw))
         keep = np.concatenate([[best], keep])          # never lose the best hypothesis
         R, t = R[keep], t[keep]
+        if cfg.early_stop and cfg.min_rounds <= n < rounds:
+            dt, dr = _spread(R, t, 0)
+            if dt < cfg.collapse_translation and dr < cfg.collapse_rotation:  # one mode left, within ICP's reach
+                collapsed = True
+                break
     # final importance sampling at the target resolution with tau = 1
     R, t = _perturb(R, t, delta, cfg.per_ball, ts, rs, rng)
     r = score(R, t, eps1, z_all)   # all points: small parts (a cup's rim) decide the last mm
@@ -151,5 +181,5 @@ def scaling_series(model: ObjectModel, points_camera: np.ndarray, t_initial: np.
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = R[best], t[best]
     order = np.argsort(-r)[: cfg.particles]
-    return ScalingSeriesResult(T_camera_model=T, inlier_fraction=float(r[best]), rounds=rounds, evaluations=evals,
-                               particles_R=R[order], particles_t=t[order])
+    return ScalingSeriesResult(T_camera_model=T, inlier_fraction=float(r[best]), rounds=n, evaluations=evals,
+                               particles_R=R[order], particles_t=t[order], collapsed=collapsed)

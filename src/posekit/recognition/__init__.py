@@ -17,6 +17,8 @@ Pipeline (one small module per stage)::
     candidates.py  hypotheses of a cluster: the view sweep or the k nearest views (hypotheses.py: batched)
     icp_stages.py  coarse-to-fine ICP of a hypothesis, point-to-plane polish onto the fused model
     recognize.py   the orchestrator (filters -> ... -> ICP -> verification -> best pose per cluster)
+    sensor_frame.py  the sensor frame of a scene (--sensor-pose, PCD VIEWPOINT, optical axis -z / +z)
+    bop_metrics.py   BOP MSSD / MSPD with object symmetries and their average recall
     scene_gen.py   synthetic table scenes with ground truth and structured-light noise
 
 Example::

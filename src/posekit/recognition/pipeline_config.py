@@ -236,7 +236,10 @@ class RecognitionConfig:
     taken over an even sample of about ``units_check_points`` points. ``max_extent_factor``: a
     cluster more than this × the largest model diameter across is not matched.
     ``default_leaf`` (m): the scene's voxel leaf (verification, occlusion cells) when no
-    ``voxel_grid`` filter sets one (the training default)."""
+    ``voxel_grid`` filter sets one (the training default). ``optical_axis``: the sensor's
+    viewing direction in its frame (:mod:`.sensor_frame`): ``plus_z``, ``minus_z`` (OpenGL /
+    PCL-visualiser clouds) or ``auto`` (−z when no sensor pose or ``VIEWPOINT`` says otherwise
+    and at least ``min_axis_fraction`` of the points have z < 0)."""
 
     filters: tuple[FilterStep, ...] = field(default_factory=default_filters)
     normals: NormalConfig = field(default_factory=NormalConfig)
@@ -250,6 +253,8 @@ class RecognitionConfig:
     units_check_points: int = 20000
     max_extent_factor: float = 1.5
     default_leaf: float = 0.005
+    optical_axis: Literal["auto", "plus_z", "minus_z"] = "auto"
+    min_axis_fraction: float = 0.95
 
 
 @dataclass(frozen=True)

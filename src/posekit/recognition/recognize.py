@@ -73,6 +73,7 @@ from posekit.recognition.occlusion import OccluderDepth
 from posekit.recognition.pipeline_config import RecognitionConfig, VerificationConfig, VisibilityConfig
 from posekit.recognition.pose import Verification, transform, verify, verify_visible
 from posekit.recognition.segment import Segmentation, apply_filters, segment_scene
+from posekit.recognition.sensor_frame import SensorFrame, resolve_sensor_frame
 from posekit.registration import Target, build_target
 from posekit.util.progress import Progress, report
 
@@ -82,7 +83,7 @@ __all__ = ["ClusterReport", "Detection", "RecognitionResult", "VerifiedHypothesi
 @dataclass(frozen=True, kw_only=True)
 class Detection:
     """One recognised object: ``T_camera_object`` (4, 4) maps object (model) coordinates into
-    the scene's camera frame (m); ``score``, ``mse`` (m²), ``inlier_fraction`` and
+    the scene cloud's frame (m; the sensor's frame only when the cloud is stored in it); ``score``, ``mse`` (m²), ``inlier_fraction`` and
     ``explained_fraction`` are its verification's; ``view`` the training view that seeded it
     and ``descriptor_distance`` that view's distance to the cluster's descriptor."""
 
@@ -127,14 +128,17 @@ class ClusterReport:
 
 @dataclass(frozen=True, kw_only=True)
 class RecognitionResult:
-    """Detections (at most one per cluster), a report per cluster, the segmentation, wall time
-    per stage (s) and notes on the scene."""
+    """Detections (at most one per cluster; ``T_camera_object`` in the scene cloud's frame), a
+    report per cluster, the segmentation (in the sensor frame), wall time per stage (s), notes
+    on the scene and ``T_scene_sensor`` (4, 4), the sensor frame recognition ran in
+    (:mod:`.sensor_frame`)."""
 
     detections: list[Detection]
     clusters: list[ClusterReport]
     segmentation: Segmentation
     timings: dict[str, float]
     notes: list[str] = field(default_factory=list)
+    T_scene_sensor: np.ndarray = field(default_factory=lambda: np.eye(4))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -494,31 +498,70 @@ def _scene_points(scene_points: np.ndarray, cfg: RecognitionConfig) -> np.ndarra
     return raw
 
 
+def _in_sensor_frame(raw: np.ndarray, cfg: RecognitionConfig, sensor_pose: np.ndarray | None,
+                     viewpoint: np.ndarray | None) -> tuple[np.ndarray, SensorFrame, list[str]]:
+    """The scene points in the sensor frame, the frame and notes. Points behind the sensor
+    (z <= 0 in its frame) are dropped only when a sensor frame was given or derived (a sensor
+    pose, a ``VIEWPOINT`` or a −z optical axis); an untouched identity frame keeps every point
+    (e.g. a scene stored in a z-up world frame keeps its table)."""
+    frame = resolve_sensor_frame(raw, sensor_pose=sensor_pose, viewpoint=viewpoint, optical_axis=cfg.optical_axis,
+                                 min_axis_fraction=cfg.min_axis_fraction)
+    notes = [frame.note] if frame.note else []
+    pts = raw if frame.is_identity else frame.to_sensor(raw)
+    front = pts[:, 2] > 0
+    if frame.source != "identity" and not front.all():
+        notes.append(f"{int((~front).sum())} of {len(pts)} scene points lie behind the sensor (z <= 0 in its "
+                     "frame) and were dropped")
+        pts = np.compress(front, pts, axis=0)
+    return pts, frame, notes
+
+
+def _filtered(raw: np.ndarray, cfg: RecognitionConfig) -> np.ndarray:
+    """The scene after ``cfg.filters``; DataError when they leave no point."""
+    pts = apply_filters(raw, cfg.filters)
+    if len(pts) == 0:
+        kinds = ", ".join(f.kind for f in cfg.filters)
+        raise DataError(f"the scene's filters ({kinds}) left none of its {len(raw)} points in front of the sensor; "
+                        "check the pass-through limits (sensor frame, m)")
+    return pts
+
+
 def recognize(scene_points: np.ndarray, db: ViewDatabase, config: RecognitionConfig | None = None,
-              progress: Progress | None = None) -> RecognitionResult:
+              progress: Progress | None = None, *, sensor_pose: np.ndarray | None = None,
+              viewpoint: np.ndarray | None = None) -> RecognitionResult:
     """Recognise the database's objects in one scene.
 
     Parameters
     ----------
     scene_points
-        ``(N, 3)`` scene points in the camera frame (m); NaN rows (invalid pixels) allowed.
+        ``(N, 3)`` scene points in the scene cloud's frame (m); NaN rows (invalid pixels) allowed.
     db
         The trained view database.
     config
         Pipeline settings (default :class:`RecognitionConfig`).
     progress
         Told the clusters done so far.
+    sensor_pose, viewpoint
+        ``(4, 4)`` ``T_scene_sensor`` given by the user, and the cloud's own ``VIEWPOINT``
+        (identity or ``None``: says nothing); see :func:`~.sensor_frame.resolve_sensor_frame`.
 
     Returns
     -------
     RecognitionResult
-        Detections (at most one per cluster), a report per cluster, timings per stage (s).
+        Detections (at most one per cluster, poses in the scene cloud's frame), a report per
+        cluster, timings per stage (s).
+
+    Raises
+    ------
+    DataError
+        No finite point, millimetres, no point in front of the sensor, or none left by the filters.
     """
     cfg = config or RecognitionConfig()
     raw = _scene_points(scene_points, cfg)
+    raw, frame, frame_notes = _in_sensor_frame(raw, cfg, sensor_pose, viewpoint)
     rng = np.random.default_rng(cfg.seed)
     tm = _Timer()
-    pts = apply_filters(raw, cfg.filters)
+    pts = _filtered(raw, cfg)
     tm.lap("filters")
     seg = segment_scene(pts, cfg.segmentation, rng)
     tm.lap("segmentation")
@@ -531,7 +574,12 @@ def recognize(scene_points: np.ndarray, db: ViewDatabase, config: RecognitionCon
             detections.append(det)
         reports.append(rep)
     report(progress, len(seg.clusters), len(seg.clusters))
-    notes = list(seg.notes)
+    notes = frame_notes + list(seg.notes)
     if not seg.clusters:
         notes.append("no clusters in the scene (empty result)")
-    return RecognitionResult(detections=detections, clusters=reports, segmentation=seg, timings=tm.t, notes=notes)
+    if not frame.is_identity:
+        detections = [replace(d, T_camera_object=frame.to_scene_pose(d.T_camera_object)) for d in detections]
+        R, t = frame.T_scene_sensor[:3, :3], frame.T_scene_sensor[:3, 3]
+        reports = [replace(r, centroid=R @ r.centroid + t) for r in reports]
+    return RecognitionResult(detections=detections, clusters=reports, segmentation=seg, timings=tm.t, notes=notes,
+                             T_scene_sensor=frame.T_scene_sensor)
