@@ -7,6 +7,8 @@ Cases (612 poses each, ``../shared/data/images/slambook2_trajectories``):
 - ``read TUM`` -- ``posekit.io.tum.read_tum`` vs ``evo.tools.file_interface.read_tum_trajectory_file``;
 - ``ATE se3`` / ``ATE sim3`` -- association (max 0.02 s) + Umeyama alignment + translation APE;
 - ``RPE 1 frame`` -- translation RPE between consecutive poses;
+- ``APE angle_deg se3`` / ``RPE 1 m full`` -- ``posekit.eval.trajectory_compare`` (what ``posekit traj``
+  runs) with evo's pose relations, the CPU seconds of one call beside the wall-clock timings;
 - ``read 100k TUM`` / ``write 100k TUM`` -- a synthetic 100,000-pose file (posekit only).
 
 The ``value`` column is the RMSE each implementation reports; both must agree to ~1e-12.
@@ -17,11 +19,13 @@ from __future__ import annotations
 
 import copy
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
 
 from bench.harness import BenchTable, data_file, optional_peer, time_call
+from posekit.eval.trajectory_compare import ape, rpe
 from posekit.eval.trajectory_metrics import absolute_trajectory_error, relative_pose_error
 from posekit.io.tum import read_tum, write_tum
 from posekit.types.trajectory import Trajectory
@@ -63,6 +67,45 @@ def _evo_rpe(evo, gt_path: Path, est_path: Path) -> float:
     return float(rpe.get_statistic(metrics.StatisticsType.rmse))
 
 
+def _posekit_relation(gt_path: Path, est_path: Path, metric: str) -> float:
+    ref, est = read_tum(gt_path).associate(read_tum(est_path), max_difference=0.02)
+    if metric == "ape":
+        return ape(ref, est, pose_relation="angle_deg", align="se3").stats.rmse
+    return rpe(ref, est, pose_relation="full", delta=1.0, delta_unit="m").stats.rmse
+
+
+def _evo_relation(gt_path: Path, est_path: Path, metric: str) -> float:
+    from evo.core import metrics, sync
+    from evo.tools import file_interface
+
+    ref = file_interface.read_tum_trajectory_file(str(gt_path))
+    est = file_interface.read_tum_trajectory_file(str(est_path))
+    ref, est = sync.associate_trajectories(ref, est, max_diff=0.02)
+    if metric == "ape":
+        est = copy.deepcopy(est)
+        est.align(ref)
+        m: object = metrics.APE(metrics.PoseRelation.rotation_angle_deg)
+    else:
+        m = metrics.RPE(metrics.PoseRelation.full_transformation, delta=1.0, delta_unit=metrics.Unit.meters)
+    m.process_data((ref, est))  # type: ignore[attr-defined]
+    return float(m.get_statistic(metrics.StatisticsType.rmse))  # type: ignore[attr-defined]
+
+
+def _cpu_s(fn) -> float:  # type: ignore[no-untyped-def]
+    t0 = time.process_time()
+    fn()
+    return time.process_time() - t0
+
+
+def _relation_rows(table: BenchTable, gt: Path, est: Path, evo: object) -> None:
+    for metric, case in (("ape", "APE angle_deg se3"), ("rpe", "RPE 1 m full")):
+        table.add(case, "posekit", time_call(lambda m=metric: _posekit_relation(gt, est, m)),
+                  value=_posekit_relation(gt, est, metric), cpu_s=_cpu_s(lambda m=metric: _posekit_relation(gt, est, m)))
+        if evo is not None:
+            table.add(case, "evo", time_call(lambda m=metric: _evo_relation(gt, est, m)),
+                      value=_evo_relation(gt, est, metric), cpu_s=_cpu_s(lambda m=metric: _evo_relation(gt, est, m)))
+
+
 def main() -> None:
     gt = data_file("images/slambook2_trajectories/groundtruth.txt")
     est = data_file("images/slambook2_trajectories/estimated.txt")
@@ -86,6 +129,7 @@ def main() -> None:
     if evo is not None:
         table.add("RPE 1 frame", "evo", time_call(lambda: _evo_rpe(evo, gt, est)),
                   value=_evo_rpe(evo, gt, est))
+    _relation_rows(table, gt, est, evo)
     rng = np.random.default_rng(0)
     n = 100_000
     q = rng.normal(size=(n, 4))

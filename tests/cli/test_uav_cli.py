@@ -7,6 +7,7 @@ import shutil
 import typing
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -57,6 +58,14 @@ def test_fly_scores_the_log_and_skips_the_figures(flight_log, tmp_path, capsys):
     assert not list(folder.glob("*.png"))
     assert "Figures were skipped" in (folder / "report.md").read_text()
     assert (folder / "trajectory.tum").is_file() and (folder / "map_level0.pgm").is_file()
+    assert "origin alignment in the plane" in (folder / "report.md").read_text()
+    # groundtruth.tum is in the estimate's frame: an unaligned APE gives the report's errors
+    assert main(["-q", "traj", str(folder / "trajectory.tum"), "--truth", str(folder / "groundtruth.tum"),
+                 "-o", str(tmp_path), "--no-plot"]) == 0
+    ape = json.loads((_run_folder(tmp_path, "traj") / "metrics.json").read_text())["estimates"]["trajectory"]
+    e = metrics["errors"]
+    assert ape["compared"] == len(np.loadtxt(folder / "trajectory.tum"))
+    assert ape["rmse"] == pytest.approx(np.hypot(e["horizontal_ate_rmse"], e["altitude_rmse"]), rel=1e-6)
 
 
 def test_fly_without_ground_truth(flight_log, tmp_path):
@@ -74,7 +83,7 @@ def test_fly_without_ground_truth(flight_log, tmp_path):
 def test_demo_short_mission_with_figures(tmp_path):
     saved = tmp_path / "demo.uavlog"
     argv = ["demo", "--duration", DEMO, "--fault", "imu_bias", "--write", str(saved),
-            "--set", "ekf.accel_noise=0.05", "-o", str(tmp_path), "-q"]
+            "--set", "ekf.accel_noise=0.2", "-o", str(tmp_path), "-q"]
     assert main(argv) == 0
     folder = _run_folder(tmp_path, "demo")
     metrics = json.loads((folder / "metrics.json").read_text())

@@ -13,6 +13,7 @@ from posekit.eval.trajectory_metrics import (
     ErrorStats,
     absolute_trajectory_error,
     align_trajectory,
+    delta_pairs,
     relation_error,
     relative_pose_error,
     umeyama_alignment,
@@ -293,3 +294,11 @@ def test_bad_metric_input(rng):
         umeyama_alignment(np.zeros((4, 3)), rng.normal(size=(4, 3)), with_scale=True)
     with pytest.raises(DataError, match="no errors"):
         ErrorStats.from_errors([])
+
+
+def test_delta_pairs_in_frames_and_seconds():
+    traj = Trajectory.from_positions_quat_xyzw(np.arange(7) * 0.5, np.zeros((7, 3)), np.tile([0, 0, 0, 1.0], (7, 1)))
+    np.testing.assert_array_equal(delta_pairs(traj, 2, "frames", False), [[0, 2], [2, 4], [4, 6]])
+    assert len(delta_pairs(traj, 2, "frames", True)) == 5
+    pairs = delta_pairs(traj, 1.0, "seconds", True)
+    np.testing.assert_allclose(traj.timestamps[pairs[:, 1]] - traj.timestamps[pairs[:, 0]], 1.0)

@@ -17,14 +17,15 @@ __all__ = ["read_odometry_inputs"]
 
 
 def read_odometry_inputs(path: str | os.PathLike[str], *, fmt: str | None = None, odometry: str = "auto",
-                         first: int = 0, limit: int | None = None,
-                         progress: Progress | None = None) -> tuple[FormatSpec, Any, OdometryInputs]:
+                         first: int = 0, limit: int | None = None, progress: Progress | None = None,
+                         scan_topic: str | None = None,
+                         odom_topic: str | None = None) -> tuple[FormatSpec, Any, OdometryInputs]:
     """Read a laser log into odometry inputs cut to ``first`` / ``limit`` scans.
 
     Parameters
     ----------
     path
-        The log, of any registered laser-log format.
+        The log, of any registered laser-log format (a ROS 2 bag is a folder).
     fmt
         A format name (``posekit info --formats``) to skip detection.
     odometry
@@ -34,6 +35,10 @@ def read_odometry_inputs(path: str | os.PathLike[str], *, fmt: str | None = None
         Skip the first ``first`` scans, keep at most ``limit`` of the rest (``None``: all).
     progress
         Receives the bytes read.
+    scan_topic, odom_topic
+        ROS bags only: the ``sensor_msgs/LaserScan`` topic and the ``nav_msgs/Odometry`` topic (or
+        ``/tf``); each auto-detected when ``None`` and the bag has exactly one
+        (:func:`posekit.io.rosbag_laserlog.read_laserlog`).
 
     Returns
     -------
@@ -44,15 +49,19 @@ def read_odometry_inputs(path: str | os.PathLike[str], *, fmt: str | None = None
     Raises
     ------
     DataError
-        The file is missing, its format holds no laser scans, or no scan is left after the cut.
+        The file is missing, its format holds no laser scans, a topic was given for a file that
+        is not a bag, or no scan is left after the cut.
     """
     p = Path(path)
-    if not p.is_file():
+    if not (p.is_file() or p.is_dir()):
         raise DataError(f"{p}: log file not found")
     spec = get_format(fmt) if fmt else detect(p, kind="laserlog")
     if "laserlog" not in spec.readers:
         raise DataError(f"{p}: format {spec.name} holds no laser scans")
-    laserlog = spec.readers["laserlog"](p, progress=progress)
+    topics = {k: v for k, v in (("scan_topic", scan_topic), ("odom_topic", odom_topic)) if v is not None}
+    if topics and spec.name not in ("rosbag", "rosbag2"):
+        raise DataError(f"{p}: --{next(iter(topics)).replace('_', '-')} applies to ROS bags, not {spec.name} files")
+    laserlog = spec.readers["laserlog"](p, progress=progress, **topics)
     inputs: OdometryInputs = odometry_inputs(laserlog, odometry=odometry)
     inputs = inputs.subset(first, None if limit is None else first + limit).without_backward_times()
     if len(inputs) == 0:

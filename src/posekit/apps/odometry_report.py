@@ -66,7 +66,10 @@ def odometry_metrics(result: OdometryResult, inputs: OdometryInputs, cfg: Odomet
         "seconds": seconds, "scans_per_second": len(inputs) / seconds if seconds > 0 else None,
         "icp_ms_median": float(np.median(icp_ms)) if icp_ms else None,
         "status_counts": result.counts(), "failure_reasons": result.failure_reasons(),
-        "path_length_m": float(np.sum(np.hypot(*np.diff(result.poses_xytheta[:, :2], axis=0).T))),
+        # of trajectory.tum (time order, what evo measures); the scan-order path differs when stamps jitter
+        "path_length_m": result.trajectory().path_length(),
+        "path_length_scan_order_m": float(np.sum(np.hypot(*np.diff([(s.x, s.y) for s in result.steps], axis=0).T)))
+        if len(result.steps) > 1 else 0.0,
         "map_insertions": int(sum(s.inserted for s in result.steps)),
     }
     if inputs.odometry_xytheta is not None:

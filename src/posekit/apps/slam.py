@@ -123,7 +123,8 @@ def run_slam(settings: SlamConfig | None = None, *, log: str | os.PathLike[str],
              odometry: str = "auto", first: int = 0, limit: int | None = None,
              truth: str | os.PathLike[str] | None = None, window: float = 20.0,
              output: str | os.PathLike[str] = Path("results"), bars: ProgressFactory = no_progress,
-             plot: bool = True, stop: Callable[[], bool] | None = None, graceful: bool = False) -> SlamSummary:
+             plot: bool = True, stop: Callable[[], bool] | None = None, graceful: bool = False,
+             scan_topic: str | None = None, odom_topic: str | None = None) -> SlamSummary:
     """SLAM over the log ``log``; writes ``output/slam/<time>/`` (see the module notes).
 
     Parameters
@@ -150,13 +151,16 @@ def run_slam(settings: SlamConfig | None = None, *, log: str | os.PathLike[str],
     graceful
         Handle Ctrl-C during the SLAM loop: the first stops after the current scan and the results
         of the scans so far are written, a second aborts (what ``posekit slam`` does).
+    scan_topic, odom_topic
+        ROS bags: the ``sensor_msgs/LaserScan`` and ``nav_msgs/Odometry`` (or ``/tf``) topics, each
+        auto-detected when ``None`` and unique (:func:`posekit.apps.log_inputs.read_odometry_inputs`).
     """
     settings = settings or SlamConfig()
     path = Path(log)
     known = None if truth is None else read_truth(truth)  # a bad file fails before the run, naming its line
     with bars(f"reading {path.name}", unit="B") as bar:
         spec, laserlog, inputs = read_odometry_inputs(path, fmt=fmt, odometry=odometry, first=first, limit=limit,
-                                                      progress=bar)
+                                                      progress=bar, scan_topic=scan_topic, odom_topic=odom_topic)
     if stop is not None and stop():  # stopped while the log was read: nothing to write yet
         raise KeyboardInterrupt
     skipped = dict(getattr(laserlog, "skipped", {}) or {})

@@ -127,8 +127,12 @@ def unmatched_scans(result: SlamResult) -> int:
 
 def slam_metrics(result: SlamResult) -> dict:
     """Counts and timings of a run as a JSON-friendly dict."""
-    path = float(np.sum(np.hypot(*np.diff(result.poses_xytheta[:, :2], axis=0).T))) if len(result.times) > 1 else 0.0
+    # path_length_m is that of trajectory.tum (time order, what evo measures); a log whose stamps jitter
+    # (intel.clf: 1,612 scans up to 0.9 s early) zigzags in time order, so the scan-order path is kept beside it
+    scan_order = float(np.sum(np.hypot(*np.diff(result.poses_xytheta[:, :2], axis=0).T))) if len(result.times) > 1 else 0.0
+    path = result.trajectory("base").path_length()
     return {"scans": len(result.times), "keyframes": len(result.keyframes), "path_length_m": path,
+            "path_length_scan_order_m": scan_order,
             "scans_unmatched": unmatched_scans(result),
             "counts": result.counts.to_dict(), "timings_s": result.timings,
             "closures_verified": sum(a.verified for a in result.attempts),

@@ -1,6 +1,8 @@
 """The results folder of a flight (``posekit fly``, ``posekit demo``): trajectories, maps, figures, report.
 
-:func:`write_flight_results` writes ``trajectory.tum`` / ``.kitti``, ``diagnostics.csv`` (one row
+:func:`write_flight_results` writes ``trajectory.tum`` / ``.kitti``, with ground truth
+``groundtruth.tum`` (the truth at the scan times in the estimate's frame, see
+:func:`groundtruth_in_estimate_frame`), ``diagnostics.csv`` (one row
 per scan), the per-storey maps (``map_level<k>.pgm`` + ``.yaml``, ROS ``map_server``), unless
 ``plot`` is off the figures (``trajectory_3d.png``, ``altitude_and_errors.png``,
 ``map_level<k>.png``) and ``report.md``; it returns the metrics (timings, storeys, pose graphs,
@@ -18,6 +20,8 @@ import matplotlib
 import matplotlib.pyplot as plt
 import numpy as np
 
+from posekit.geometry.euler import euler_zyx_from_matrix
+from posekit.geometry.se3 import se3_inverse
 from posekit.io.kitti import write_kitti
 from posekit.io.tum import write_tum
 from posekit.mapping.map_io import map_image, write_map_server
@@ -29,7 +33,15 @@ from posekit.uav.evaluate import FlightErrors, aligned_estimate
 from posekit.uav.pipeline import EstimatorResult
 from posekit.util.figures import save_figure
 
-__all__ = ["build_level_grids", "write_flight_results"]
+__all__ = ["ALIGNMENT_NOTE", "build_level_grids", "groundtruth_in_estimate_frame", "write_flight_results"]
+
+#: How the figures and the accuracy table put the estimate and the truth in one frame (report.md says it).
+ALIGNMENT_NOTE = ("The errors and figures compare the estimate with the ground truth after an *origin alignment in "
+                  "the plane*: the estimate's frame is moved onto the true pose at the first scan (x, y and yaw; "
+                  "z, roll and pitch untouched; nothing fitted). `groundtruth.tum` is the ground truth at the scan "
+                  "times in the estimate's frame, so `posekit traj trajectory.tum --truth groundtruth.tum` (or "
+                  "`evo_ape tum groundtruth.tum trajectory.tum`) without alignment gives these errors (its "
+                  "`trans_part` adds the altitude error to the horizontal one).")
 
 #: Goals of the accuracy table in ``report.md``.
 _GOALS = {"horizontal_ate_rmse": "≤ 0.05 m", "yaw_max_deg": "≤ 1°", "altitude_rmse": "≤ 0.03 m"}
@@ -48,6 +60,23 @@ def build_level_grids(result: EstimatorResult, resolution: float = 0.05) -> Mult
             a = np.arctan2(pts[:, 1], pts[:, 0])
             grids.insert_scan(pose, r, a)
     return grids
+
+
+def groundtruth_in_estimate_frame(result: EstimatorResult, truth: Trajectory) -> Trajectory:
+    """The ground truth at the estimate's times, ``T_est_body``.
+
+    The estimate starts in its own frame; the report (:func:`posekit.uav.evaluate.aligned_estimate`)
+    maps it into the world by ``T_world_est``, the planar pose (x, y, yaw) of the truth at the first
+    scan.  This returns ``T_world_est^-1 T_world_body`` of the truth, so both files share one frame.
+    """
+    gt = truth.as_se3().interpolate(result.trajectory.timestamps)
+    first = gt[:1]
+    _, _, yaw0 = euler_zyx_from_matrix(first.rotations)
+    c, s = float(np.cos(yaw0[0])), float(np.sin(yaw0[0]))
+    T_world_est = np.eye(4)
+    T_world_est[:2, :2] = [[c, -s], [s, c]]
+    T_world_est[:2, 3] = first.positions[0, :2]
+    return gt.transformed(se3_inverse(T_world_est))
 
 
 def _diagnostics_csv(diagnostics: Mapping[str, np.ndarray]) -> str:
@@ -186,6 +215,9 @@ def write_flight_results(results: ResultsDir, result: EstimatorResult, *, truth:
     """
     write_tum(result.trajectory, results.file("trajectory.tum"))
     write_kitti(result.trajectory, results.file("trajectory.kitti"))
+    if truth is not None:
+        write_tum(groundtruth_in_estimate_frame(result, truth), results.file("groundtruth.tum"),
+                  header="posekit: ground truth at the scan times in the frame of trajectory.tum (T_est_body)")
     results.write_text("diagnostics.csv", _diagnostics_csv(result.diagnostics))
     grids = build_level_grids(result)
     for level in grids.levels:
@@ -237,6 +269,8 @@ def _report_text(result: EstimatorResult, errors: FlightErrors | None, figures: 
         lines += [(f"World **{metrics['world']}**, seed {metrics.get('seed')}, "
                    f"faults: {metrics.get('faults') or 'none'}."), ""]
     lines += ["## Accuracy", "", *_accuracy_lines(errors)]
+    if errors is not None:
+        lines += ["", ALIGNMENT_NOTE]
     lines += ["", "## What the estimator did", "", *_estimator_lines(result), "", "## Timings", "",
               (f"- flight {tm['flight_s']:.1f} s, estimator {tm['estimator_s']:.1f} s "
                f"(**{tm['real_time_factor']:.1f}× real time**), of which ICP {tm['icp_s']:.1f} s")]

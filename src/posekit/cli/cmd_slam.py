@@ -16,6 +16,7 @@ from posekit.cli.common import (
     bars,
     console,
     load_settings,
+    positive_float,
 )
 
 EXAMPLES = """\
@@ -24,6 +25,7 @@ EXAMPLES = """\
   posekit slam fr079.clf.bz2 --truth ../shared/data/laser/radish_corrected/freiburg-079-corrected.log.gz
   posekit slam intel.clf.bz2 --limit 2000 --set loop.min_score=0.65 -o runs
   posekit slam exp1.dat --odometry none --no-plot        # scan matching only, no figures
+  posekit slam run.bag --scan-topic /scan --odom-topic /odom   # a ROS 1 bag (ROS 2: the bag folder)
 """
 
 
@@ -42,12 +44,17 @@ def register(subparsers) -> None:
     )
     parser.add_argument("log", type=Path, metavar="LOG", help="laser log (any format posekit reads as a laserlog)")
     add_log_arguments(parser, odometry_help="odometry source (default auto; none: scan matching only)")
+    parser.add_argument("--scan-topic", metavar="TOPIC", default=None,
+                        help="ROS bag: the sensor_msgs/LaserScan topic (default: the only one)")
+    parser.add_argument("--odom-topic", metavar="TOPIC", default=None,
+                        help="ROS bag: the nav_msgs/Odometry topic, or /tf for the odom -> base transforms "
+                             "(default: the only Odometry topic, else /tf)")
     add_truth_argument(parser, help="score the robot trajectory on FILE: Kümmerle et al. (2009) ground-truth "
                                     "relations (a .relations file: all, local, revisit, share above 0.5 m, the worst "
                                     "drawn on the map in relations_worst.png), or a GMapping-corrected Radish log of "
                                     "the same run (relations drawn from GMapping's poses and the loop closures' "
                                     "precision/recall: a diagnostic, not ground truth)")
-    parser.add_argument("--window", type=float, default=20.0, metavar="SECONDS",
+    parser.add_argument("--window", type=positive_float, default=20.0, metavar="SECONDS",
                         help="relations at most this far apart (s) are local, the rest revisits (and the window of "
                              "the relations drawn from a corrected log)")
     add_plot_argument(parser, what="the figures (map.png, trajectory.png, relations_worst.png, "
@@ -64,7 +71,8 @@ def run(args: argparse.Namespace) -> int:
     settings = load_settings(app.SlamConfig, args)
     s = app.run_slam(settings, log=args.log, fmt=args.fmt, odometry=args.odometry, first=args.first,
                      limit=args.limit, truth=args.truth, window=args.window, output=args.output, bars=bars(args),
-                     plot=args.plot, graceful=True)
+                     plot=args.plot, graceful=True,
+                     scan_topic=args.scan_topic, odom_topic=args.odom_topic)
     _print_summary(s)
     return 130 if s.interrupted else 0
 

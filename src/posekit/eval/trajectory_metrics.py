@@ -47,6 +47,7 @@ __all__ = [
     "RpeResult",
     "absolute_trajectory_error",
     "align_trajectory",
+    "delta_pairs",
     "relation_error",
     "relative_pose_error",
     "umeyama_alignment",
@@ -276,8 +277,10 @@ def absolute_trajectory_error(reference: Trajectory, estimate: Trajectory, *, al
                      rotation=ErrorStats.from_errors(rot), alignment=alignment, aligned=aligned)
 
 
-def _pairs(reference: Trajectory, delta: float, unit: str, all_pairs: bool) -> NDArray[np.intp]:
-    """Index pairs; ``reference`` is the trajectory whose path/time defines the deltas."""
+def delta_pairs(reference: Trajectory, delta: float, unit: str, all_pairs: bool) -> NDArray[np.intp]:
+    """``(P, 2)`` index pairs ``(i, j)`` whose ``j`` lies ``delta`` ``unit`` (``"frames"``,
+    ``"meters"`` or ``"seconds"``) after ``i``; ``reference`` is the trajectory whose path/time
+    defines the deltas; ``all_pairs``: from every ``i``, else from every ``delta`` only."""
     n = len(reference)
     if unit == "frames":
         step = int(delta)
@@ -355,7 +358,7 @@ def relative_pose_error(reference: Trajectory, estimate: Trajectory, *, delta: f
     if pairs_from not in ("reference", "estimate"):
         raise DataError(f"pairs_from must be 'reference' or 'estimate', got {pairs_from!r}")
     reference, estimate = _check_pair(reference, estimate)
-    pairs = _pairs(reference if pairs_from == "reference" else estimate, delta, delta_unit, all_pairs)
+    pairs = delta_pairs(reference if pairs_from == "reference" else estimate, delta, delta_unit, all_pairs)
     if len(pairs) == 0:
         raise DataError(f"no pose pairs {delta} {delta_unit} apart in a trajectory of {len(reference)} poses "
                         f"(duration {reference.duration:.6g} s, length {reference.path_length():.6g} m)")

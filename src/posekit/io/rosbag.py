@@ -15,7 +15,10 @@ Supported messages and what they become:
   either endianness, row padding; ``intensity`` -> ``intensities``, packed ``rgb``/``rgba`` ->
   ``colors``, every other field kept in ``fields``, per-point ``t``/``time`` included);
 - ``nav_msgs/Odometry`` -> :class:`posekit.types.trajectory.Trajectory` (``T_frame_child``),
-  and back with :func:`write_odometry` (so ``posekit convert traj.tum traj.bag`` works).
+  and back with :func:`write_odometry` (so ``posekit convert traj.tum traj.bag`` works);
+- ``LaserScan`` + ``Odometry`` (or ``/tf``) + ``/tf_static`` -> a
+  :class:`~posekit.types.laserlog.LaserLog` and back (:mod:`posekit.io.rosbag_laserlog`: the
+  ``laserlog`` kind, so ``posekit slam run.bag`` and ``posekit convert LOG out.bag`` work).
 
 Times are the message ``header.stamp`` in seconds (the bag's receive time only when the stamp
 is zero).  Readers stream: ``iter_*`` functions hold one message at a time.
@@ -23,7 +26,6 @@ is zero).  Readers stream: ``iter_*`` functions hold one message at a time.
 
 from __future__ import annotations
 
-import contextlib
 import logging
 from collections.abc import Iterator
 from pathlib import Path
@@ -32,7 +34,17 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from posekit.errors import DataError, FormatError
+from posekit.io._rosbag_common import (
+    IMU,
+    LASER_SCAN,
+    ODOMETRY,
+    POINT_CLOUD2,
+    laser_scan_from_msg,
+    open_bag,
+    stamp_of,
+)
 from posekit.io.registry import FormatSpec
+from posekit.io.rosbag_laserlog import read_laserlog, write_laserlog
 from posekit.types.cloud import PointCloud
 from posekit.types.imu import ImuSample, ImuSeries, covariance_from_rep145
 from posekit.types.scan import LaserScan
@@ -60,66 +72,12 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-LASER_SCAN = "sensor_msgs/msg/LaserScan"
-IMU = "sensor_msgs/msg/Imu"
-POINT_CLOUD2 = "sensor_msgs/msg/PointCloud2"
-ODOMETRY = "nav_msgs/msg/Odometry"
-
 # sensor_msgs/PointField datatypes
 _POINTFIELD_TYPES = {1: "i1", 2: "u1", 3: "i2", 4: "u2", 5: "i4", 6: "u4", 7: "f4", 8: "f8"}
 
-
-def _errors() -> tuple[type[BaseException], ...]:
-    from rosbags.highlevel import AnyReaderError
-    from rosbags.rosbag1 import ReaderError as Reader1Error
-    from rosbags.rosbag2 import ReaderError as Reader2Error
-    from rosbags.serde import SerdeError
-
-    return (AnyReaderError, Reader1Error, Reader2Error, SerdeError)
-
-
-def _bag_paths(path: Path) -> list[Path]:
-    if path.is_dir():
-        if not (path / "metadata.yaml").exists():
-            raise FormatError(path, "folder is not a ROS 2 bag (no metadata.yaml)")
-        return [path]
-    name = path.name.lower()
-    if name.endswith(".bag"):
-        return [path]
-    if name == "metadata.yaml" or name.endswith((".db3", ".mcap")):
-        if not (path.parent / "metadata.yaml").exists():
-            raise FormatError(path, "a ROS 2 storage file needs the bag's metadata.yaml beside it")
-        return [path.parent]
-    raise FormatError(path, "not a ROS bag: expected a .bag file, a ROS 2 bag folder, its metadata.yaml, "
-                            ".db3 or .mcap")
-
-
-@contextlib.contextmanager
-def _open(path: str | Path) -> Iterator[Any]:
-    require("rosbags", extra="ros", purpose="reading ROS bags")
-    from rosbags.highlevel import AnyReader
-    from rosbags.typesys import Stores, get_typestore
-
-    path = Path(path)
-    if not path.exists():
-        raise FormatError(path, "no such file or folder")
-    errors = _errors()
-    try:
-        reader = AnyReader(_bag_paths(path), default_typestore=get_typestore(Stores.ROS2_HUMBLE))
-        reader.open()
-    except errors as exc:
-        raise FormatError(path, f"cannot open bag: {exc}") from None
-    try:
-        yield reader
-    except errors as exc:
-        raise FormatError(path, f"corrupt bag: {exc}") from None
-    finally:
-        reader.close()
-
-
 def bag_topics(path: str | Path) -> dict[str, tuple[str, int]]:
     """``{topic: (msgtype, message count)}`` of a bag."""
-    with _open(path) as reader:
+    with open_bag(path) as reader:
         return {name: (info.msgtype or "?", int(info.msgcount)) for name, info in reader.topics.items()}
 
 
@@ -143,18 +101,11 @@ def _connections(reader: Any, path: Path, msgtype: str, topic: str | None) -> li
     return conns
 
 
-def _stamp(msg: Any, bag_time_ns: int) -> float:
-    stamp = msg.header.stamp
-    if stamp.sec == 0 and stamp.nanosec == 0:
-        return bag_time_ns * 1e-9
-    return stamp.sec + stamp.nanosec * 1e-9
-
-
 def _messages(path: str | Path, msgtype: str, topic: str | None,
               progress: Progress | None = None) -> Iterator[tuple[int, Any]]:
     """Yield ``(bag time ns, deserialised message)`` of one topic in bag order."""
     path = Path(path)
-    with _open(path) as reader:
+    with open_bag(path) as reader:
         conns = _connections(reader, path, msgtype, topic)
         total = sum(c.msgcount for c in conns)
         for k, (conn, t_ns, raw) in enumerate(reader.messages(connections=conns)):
@@ -165,17 +116,6 @@ def _messages(path: str | Path, msgtype: str, topic: str | None,
 
 
 # ------------------------------------------------------------------------- LaserScan
-
-
-def laser_scan_from_msg(msg: Any, bag_time_ns: int = 0) -> LaserScan:
-    """A ``sensor_msgs/LaserScan`` message as a :class:`LaserScan`."""
-    intensities = np.asarray(msg.intensities, dtype=np.float64)
-    ranges = np.asarray(msg.ranges, dtype=np.float64)
-    has_intensities = intensities.size == ranges.size and intensities.size > 0
-    return LaserScan(ranges=ranges, angle_min=float(msg.angle_min),
-                     angle_increment=float(msg.angle_increment), time=_stamp(msg, bag_time_ns),
-                     range_min=float(msg.range_min), range_max=float(msg.range_max),
-                     intensities=intensities if has_intensities else None)
 
 
 def iter_laser_scans(path: str | Path, *, topic: str | None = None,
@@ -203,7 +143,7 @@ def imu_sample_from_msg(msg: Any, bag_time_ns: int = 0) -> ImuSample:
     w = msg.angular_velocity
     a = msg.linear_acceleration
     return ImuSample(
-        time=_stamp(msg, bag_time_ns),
+        time=stamp_of(msg, bag_time_ns),
         angular_velocity=np.array([w.x, w.y, w.z]) if has_w else np.full(3, np.nan),
         linear_acceleration=np.array([a.x, a.y, a.z]) if has_a else np.full(3, np.nan),
         orientation_quat_xyzw=np.array([q.x, q.y, q.z, q.w]) if has_q else None,
@@ -287,7 +227,7 @@ def iter_point_clouds(path: str | Path, *, topic: str | None = None,
             cloud = point_cloud_from_msg(msg)
         except DataError as exc:
             raise FormatError(path, f"PointCloud2 message {k}: {exc}") from None
-        yield _stamp(msg, t_ns), cloud
+        yield stamp_of(msg, t_ns), cloud
 
 
 # -------------------------------------------------------------------------- Odometry
@@ -305,7 +245,7 @@ def read_odometry(path: str | Path, *, topic: str | None = None,
     times, positions, quats = [], [], []
     for t_ns, msg in _messages(path, ODOMETRY, topic, progress):
         p, q = msg.pose.pose.position, msg.pose.pose.orientation
-        times.append(_stamp(msg, t_ns))
+        times.append(stamp_of(msg, t_ns))
         positions.append((p.x, p.y, p.z))
         quats.append((q.x, q.y, q.z, q.w))
     if not times:
@@ -390,7 +330,7 @@ def write_odometry(trajectory: Trajectory, path: str | Path, *, topic: str = "/o
 
 def summarize(path: Path, progress: Progress | None = None) -> dict[str, Any]:
     """``posekit info``: topics with type and count, and the time span."""
-    with _open(path) as reader:
+    with open_bag(path) as reader:
         summary: dict[str, Any] = {"version": "ROS 2" if reader.is2 else "ROS 1",
                                    "messages": int(sum(i.msgcount for i in reader.topics.values()))}
         if summary["messages"]:
@@ -427,8 +367,8 @@ FORMATS = [
         suffixes=(".bag", ".db3", ".mcap", "metadata.yaml"),
         summarize=summarize,
         sniff=_sniff,
-        readers={"trajectory": read_odometry},
-        writers={"trajectory": write_odometry},
+        readers={"trajectory": read_odometry, "laserlog": read_laserlog},
+        writers={"trajectory": write_odometry, "laserlog": write_laserlog},
         priority=2,
     ),
     FormatSpec(
@@ -437,8 +377,8 @@ FORMATS = [
         suffixes=(),
         summarize=summarize,
         sniff=_sniff_folder,
-        readers={"trajectory": read_odometry},
-        writers={"trajectory": write_odometry},
+        readers={"trajectory": read_odometry, "laserlog": read_laserlog},
+        writers={"trajectory": write_odometry, "laserlog": write_laserlog},
         folder=True,
     ),
 ]

@@ -164,6 +164,11 @@ class ImuSeries:
             orientation_covariance=stack("orientation_covariance", (3, 3)),
         )
 
+    def __repr__(self) -> str:  # one line, not the samples
+        if len(self) == 0:
+            return "ImuSeries(0 samples)"
+        return f"ImuSeries({len(self)} samples, t=[{float(self.timestamps[0])!r}, {float(self.timestamps[-1])!r}] s)"
+
     def __len__(self) -> int:
         return len(self.timestamps)
 

@@ -102,6 +102,10 @@ class ScanRecord:
         object.__setattr__(self, "odom_pose_xytheta", _pose(self.odom_pose_xytheta, "odom_pose_xytheta"))
         object.__setattr__(self, "extra", MappingProxyType(dict(self.extra)) if self.extra else _NO_EXTRA)
 
+    def __repr__(self) -> str:
+        pose = None if self.laser_pose_xytheta is None else self.laser_pose_xytheta.round(4).tolist()
+        return f"ScanRecord({self.message}, t={self.ipc_ts!r}, {self.scan.beam_count} beams, laser pose {pose})"
+
     @property
     def time(self) -> float:
         return self.ipc_ts
@@ -228,6 +232,12 @@ class LaserLog:
 
     def __iter__(self) -> Iterator[Record]:
         return iter(self.records)
+
+    def __repr__(self) -> str:  # one line: the records themselves can be hundreds of MB of text
+        times = [r.ipc_ts for r in self.scans if np.isfinite(r.ipc_ts)]
+        span = f", t=[{min(times):.3f}, {max(times):.3f}] s" if times else ""
+        return (f"LaserLog(source={self.source!r}, {len(self.scans)} scans, {len(self.odometry)} odometry, "
+                f"{len(self.wheel_ticks)} wheel ticks, {len(self.params)} params{span})")
 
     # -- record selections -------------------------------------------------------------
     @cached_property

@@ -116,6 +116,11 @@ class PoseGraph:
             raise DataError("node ids are not unique")
 
     # ------------------------------------------------------------------ basic views
+    def __repr__(self) -> str:  # one line, not the matrices
+        missing = ", poses missing" if self.poses_missing else ""
+        return (f"PoseGraph(SE({self.dim}), {len(self.ids)} nodes, {len(self.edges)} edges of which "
+                f"{int(np.count_nonzero(self.is_loop))} loops, {len(self.prior_nodes)} priors{missing})")
+
     @property
     def num_nodes(self) -> int:
         return len(self.ids)

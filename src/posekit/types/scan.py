@@ -109,6 +109,12 @@ class LaserScan:
                 raise DataError(f"intensities have shape {intensities.shape}, ranges {ranges.shape}")
             object.__setattr__(self, "intensities", intensities)
 
+    def __repr__(self) -> str:  # one line, not the ranges
+        fov = np.degrees(self.angle_increment * max(self.beam_count - 1, 0))
+        return (f"LaserScan(t={float(self.time)!r}, {self.beam_count} beams over {fov:.1f} deg from "
+                f"{np.degrees(self.angle_min):.1f} deg, {int(self.valid_mask().sum())} valid, "
+                f"range [{self.range_min:g}, {self.range_max:g}] m)")
+
     @property
     def beam_count(self) -> int:
         """Number of beams ``N``."""

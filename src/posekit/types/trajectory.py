@@ -153,6 +153,13 @@ class Trajectory:
 
     # --------------------------------------------------------------------- accessors
 
+    def __repr__(self) -> str:  # one line, not the poses
+        kind = "SE(2)" if self.is_se2 else "SE(3)"
+        if len(self) == 0:
+            return f"Trajectory(0 {kind} poses)"
+        return (f"Trajectory({len(self)} {kind} poses, t=[{float(self.timestamps[0])!r}, {float(self.timestamps[-1])!r}] s, "
+                f"path {self.path_length():.3f} m)")
+
     def __len__(self) -> int:
         return len(self.timestamps)
 
