@@ -3,9 +3,17 @@
     python -m bench.uav                 # everything (≈ 20 runs of a 6-minute flight)
     python -m bench.uav --quick         # seed 0 of both worlds only
     python -m bench.uav --part seeds|worlds|faults|ablation
+    python -m bench.uav --part scorecard [--worlds intel fr079 csail] [--seeds 5] [--faults none imu_bias]
 
 Accuracy goals (issue 6): horizontal ATE ≤ 5 cm, yaw error ≤ 1°, altitude RMS ≤ 3 cm, one map
-level per storey; speed ≥ 10× real time.  Rows are written to ``bench/out/uav.json``.
+level per storey; speed ≥ 10× real time.  Rows are written to ``bench/out/uav.json``
+(``bench/out/uav_scorecard.json`` for the scorecard).
+
+The scorecard (issue 24) flies every world × seed × fault with the default settings: the
+worlds built from real floor plans (``intel``, ``fr079``, ``csail``; ``infinite_corridor`` on
+request) with people walking and the Hokuyo/IMU/barometer artefacts on, beside the built-in
+ones; besides the errors it scores the maps against the true walls (share of map points within
+5 / 10 cm of a wall, share farther than 30 cm: ghosts) and gives CPU time (the machine is shared).
 """
 
 from __future__ import annotations
@@ -15,7 +23,8 @@ import time
 from dataclasses import replace
 
 from bench.harness import BenchTable
-from posekit.apps.uav_mission import MissionSettings, run_mission
+from posekit.apps.uav_mission import MissionSettings, mission_world, run_mission
+from posekit.uav.evaluate import map_quality
 from posekit.uav.pipeline import EstimatorConfig
 
 
@@ -37,11 +46,50 @@ def _row(table: BenchTable, case: str, impl: str, config: MissionSettings,
                           and e.storeys_detected == e.storeys_true == e.map_levels))
 
 
+def _scorecard_row(table: BenchTable, config: MissionSettings) -> None:
+    t0, c0 = time.perf_counter(), time.process_time()
+    out = run_mission(config)
+    e, tm = out.errors, out.result.timings
+    assert out.log.ground_truth is not None
+    mq = map_quality(out.result, out.log.ground_truth, mission_world(config.world)[0])
+    fell_back = int((~out.result.diagnostics["ekf_icp_used"]).sum())
+    table.add(f"{config.world} seed {config.seed} {config.fault}", "posekit", {"median_s": tm["estimator_s"], "runs": 1},
+              world=config.world, seed=config.seed, fault=config.fault,
+              people=config.people and config.world not in ("office", "warehouse"),
+              ate_cm=round(100 * e.horizontal_ate_rmse, 2), ate_max_cm=round(100 * e.horizontal_ate_max, 2),
+              yaw_max_deg=round(e.yaw_max_deg, 3), alt_rms_cm=round(100 * e.altitude_rmse, 2),
+              storeys=f"{e.storeys_detected}/{e.storeys_true}", levels=e.map_levels,
+              map_5cm=round(mq.within_5cm, 3), map_10cm=round(mq.within_10cm, 3), map_ghost=round(mq.outliers_30cm, 4),
+              scans_without_laser_update=fell_back, flight_s=round(tm["flight_s"], 1),
+              est_cpu_s=round(tm["estimator_cpu_s"], 1), realtime_x_cpu=round(tm["real_time_factor_cpu"], 1),
+              sim_s=round(out.sim_seconds, 1), total_s=round(time.perf_counter() - t0, 1),
+              total_cpu_s=round(time.process_time() - c0, 1),
+              passed=bool(e.horizontal_ate_rmse <= 0.05 and e.yaw_max_deg <= 1.0 and e.altitude_rmse <= 0.03
+                          and e.storeys_detected == e.storeys_true == e.map_levels))
+
+
+def scorecard(worlds: list[str], seeds: int, faults: list[str]) -> None:
+    """Every world × seed × fault, one table (``bench/out/uav_scorecard.json``)."""
+    table = BenchTable("uav_scorecard", description="UAV estimator: worlds from real floor plans with people, glass "
+                       "and sensor artefacts, and the built-in worlds (issue 24)")
+    for world in worlds:
+        for fault in faults:
+            for seed in range(seeds):
+                _scorecard_row(table, MissionSettings(world=world, seed=seed, fault=fault))  # type: ignore[arg-type]
+    table.finish()
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--quick", action="store_true")
-    parser.add_argument("--part", choices=["seeds", "worlds", "faults", "ablation", "all"], default="all")
+    parser.add_argument("--part", choices=["seeds", "worlds", "faults", "ablation", "scorecard", "all"], default="all")
+    parser.add_argument("--worlds", nargs="+", default=["intel", "fr079", "csail", "office", "warehouse"])
+    parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--faults", nargs="+", default=["none"])
     args = parser.parse_args()
+    if args.part == "scorecard":
+        scorecard(args.worlds, args.seeds, args.faults)
+        return
     table = BenchTable("uav", description="UAV estimator on the built-in missions (issue 6)")
     parts = {"worlds"} if args.quick else ({"seeds", "worlds", "faults", "ablation"} if args.part == "all" else {args.part})
     if "worlds" in parts:

@@ -22,7 +22,10 @@ from numpy.typing import NDArray
 from posekit.geometry.quaternion import quaternion_xyzw_from_matrix
 from posekit.geometry.se3 import se3_from_rotation_translation
 from posekit.sim.flight import FlightPath
-from posekit.sim.raycast import cast_rays
+from posekit.sim.imu_artefacts import BaroEffects, ImuVibration, baro_effects, imu_vibration
+from posekit.sim.laser_artefacts import LaserArtefacts, apply_laser_artefacts
+from posekit.sim.pedestrians import PedestrianTracks, cylinder_hits
+from posekit.sim.raycast import HIT_PERSON, cast_rays, cast_rays_detailed
 from posekit.sim.world import World
 from posekit.types.constants import GRAVITY
 from posekit.types.laser_geometry import LaserGeometry
@@ -60,6 +63,10 @@ class SensorConfig:
     baro_sigma: float = 0.3  # m of apparent altitude
     baro_drift: float = 0.02  # m/sqrt(s)
     faults: Faults = field(default_factory=Faults)
+    # real-sensor artefacts (None: off, as in the built-in worlds; worlds from floor plans turn them on)
+    laser_artefacts: LaserArtefacts | None = None  # replaces laser_sigma's noise when set
+    imu_vibration: ImuVibration | None = None
+    baro_effects: BaroEffects | None = None
 
 
 def _random_walk(rng: np.random.Generator, n: int, dt: float, sigma0: float, walk: float, dim: int) -> NDArray:
@@ -69,10 +76,35 @@ def _random_walk(rng: np.random.Generator, n: int, dt: float, sigma0: float, wal
     return start + np.cumsum(steps, axis=0)
 
 
+def _scan_batch(world: World, o: NDArray, d: NDArray, laser: LaserGeometry, cfg: SensorConfig,
+                people: NDArray | None, tracks: PedestrianTracks | None, rng: np.random.Generator) -> NDArray:
+    """Ranges ``(K, B)`` of a batch of scans with people and the laser artefacts."""
+    hits = cast_rays_detailed(world, o, d, max_range=laser.max_range)
+    ranges, material, cos_inc = hits.ranges, hits.material, hits.cos_incidence
+    if people is not None and tracks is not None:
+        centres = np.repeat(people, laser.n_beams, axis=0)
+        t_p = cylinder_hits(o, d, centres, tracks.z_floor, tracks.radius, tracks.height)
+        closer = t_p < ranges
+        ranges = np.where(closer, t_p, ranges)
+        material = np.where(closer, HIT_PERSON, material).astype(np.int8)
+        cos_inc = np.where(closer, 1.0, cos_inc)
+    shape = (-1, laser.n_beams)
+    ranges, material, cos_inc = ranges.reshape(shape), material.reshape(shape), cos_inc.reshape(shape)
+    if cfg.laser_artefacts is not None:
+        horizontal = np.zeros(laser.n_beams, dtype=bool)
+        horizontal[laser.horizontal_indices()] = True
+        ranges = apply_laser_artefacts(ranges, material, cos_inc, cfg.laser_artefacts, rng, horizontal=horizontal)
+    return ranges
+
+
 def simulate_sensors(world: World, flight: FlightPath, laser: LaserGeometry | None = None,
                      config: SensorConfig | None = None, *, seed: int = 0,
-                     progress: Progress | None = None) -> UavLog:
-    """Fly ``flight`` through ``world`` and record the sensors (deterministic for a seed)."""
+                     progress: Progress | None = None, pedestrians: PedestrianTracks | None = None) -> UavLog:
+    """Fly ``flight`` through ``world`` and record the sensors (deterministic for a seed).
+
+    ``pedestrians``: people walking through the world, seen by the laser (ground truth in
+    ``meta["pedestrians"]``: how many).
+    """
     laser = laser or LaserGeometry()
     cfg = config or SensorConfig()
     faults = cfg.faults
@@ -93,6 +125,11 @@ def simulate_sensors(world: World, flight: FlightPath, laser: LaserGeometry | No
     f_body = np.einsum("nji,nj->ni", R, f_world)
     gyro = states.omega_body + b_g + rng.normal(0.0, cfg.gyro_sigma, size=(len(t_imu), 3))
     accel = f_body + b_a + rng.normal(0.0, cfg.accel_sigma, size=(len(t_imu), 3))
+    art_rng = np.random.default_rng([seed, 24])  # artefacts draw from their own stream
+    if cfg.imu_vibration is not None:
+        g_vib, a_vib = imu_vibration(t_imu, states.position[:, 2] - states.position[0, 2], cfg.imu_vibration,
+                                     art_rng)
+        gyro, accel = gyro + g_vib, accel + a_vib
     imu = np.column_stack([t_imu, gyro, accel])
 
     # barometer
@@ -100,12 +137,17 @@ def simulate_sensors(world: World, flight: FlightPath, laser: LaserGeometry | No
     z_baro = flight.sample(t_baro).position[:, 2]
     drift = _random_walk(rng, len(t_baro), 1.0 / cfg.baro_rate, 0.0, cfg.baro_drift, 1)[:, 0]
     apparent = z_baro + drift + rng.normal(0.0, cfg.baro_sigma, size=len(t_baro))
+    if cfg.baro_effects is not None:
+        p_baro = flight.sample(t_baro).position
+        above = p_baro[:, 2] - np.array([world.floor_height_at(x, y, z) for x, y, z in p_baro])
+        apparent = apparent + baro_effects(t_baro, above, cfg.baro_effects, art_rng)
     if faults.baro_step is not None:
         apparent[t_baro >= faults.baro_step[0]] += faults.baro_step[1]
     baro = np.column_stack([t_baro, pressure_from_altitude(apparent)])
 
     # laser
     t_scan = np.arange(0.5 / cfg.laser_rate, duration, 1.0 / cfg.laser_rate)
+    t_scan = t_scan[t_scan <= t_imu[-1]]  # within the ground truth (sampled at the IMU times)
     scan_states = flight.sample(t_scan)
     origins_b, dirs_b = laser.rays_body()
     n_beams = laser.n_beams
@@ -117,11 +159,15 @@ def simulate_sensors(world: World, flight: FlightPath, laser: LaserGeometry | No
         pb = scan_states.position[sl]
         o = (np.einsum("kij,bj->kbi", Rb, origins_b) + pb[:, None, :]).reshape(-1, 3)
         d = np.einsum("kij,bj->kbi", Rb, dirs_b).reshape(-1, 3)
-        r = cast_rays(world, o, d, max_range=laser.max_range).reshape(-1, n_beams)
-        ranges[sl] = r
+        if cfg.laser_artefacts is None and pedestrians is None:
+            ranges[sl] = cast_rays(world, o, d, max_range=laser.max_range).reshape(-1, n_beams)
+        else:
+            people = pedestrians.at(t_scan[sl]) if pedestrians is not None else None
+            ranges[sl] = _scan_batch(world, o, d, laser, cfg, people, pedestrians, art_rng)
         report(progress, sl.stop, len(t_scan))
     finite = np.isfinite(ranges)
-    ranges[finite] += rng.normal(0.0, cfg.laser_sigma, size=int(finite.sum())).astype(np.float32)
+    sigma = cfg.laser_sigma if cfg.laser_artefacts is None else 0.0  # the artefact model has its own noise
+    ranges[finite] += rng.normal(0.0, sigma, size=int(finite.sum())).astype(np.float32)
     ranges[rng.random(ranges.shape) < cfg.laser_dropout] = np.nan
     if faults.laser_dropout is not None:
         a, b = faults.laser_dropout
@@ -139,6 +185,8 @@ def simulate_sensors(world: World, flight: FlightPath, laser: LaserGeometry | No
     T = se3_from_rotation_translation(R, states.position)
     truth = Trajectory(t_imu, T)
     meta = {"world": world.name, "seed": seed, "simulated": True,
+            "pedestrians": 0 if pedestrians is None else int(pedestrians.xy.shape[1]),
+            "artefacts": cfg.laser_artefacts is not None,
             "levels": [level.z_floor for level in world.levels],
             "faults": {k: v for k, v in vars(faults).items()
                        if v is not None and not (k == "occluded_mirror" and faults.mirror_occluded is None)}}

@@ -5,6 +5,8 @@ A :class:`World` is two arrays, which is all the ray caster needs:
 - ``walls`` ``(W, 6)``: ``x1 y1 x2 y2 z_lo z_hi`` — a vertical rectangle above the segment
   (x1, y1)–(x2, y2) between heights ``z_lo`` and ``z_hi``.  Room walls span floor to ceiling,
   windows are gaps between a lower and an upper piece, furniture sides are short walls.
+- ``grid`` (optional, :class:`WallGrid`): walls as occupied cells of a floor plan, extruded
+  over a height span (:mod:`posekit.sim.world_from_floor_plan`).
 - ``surfaces`` ``(S, 5)``: ``x_min y_min x_max y_max z`` — horizontal rectangles: floors,
   ceilings (the underside of the slab above), furniture tops.  A stairwell or shaft is a
   hole: the slab is built from rectangles around it.
@@ -24,7 +26,7 @@ from numpy.typing import NDArray
 
 from posekit.errors import ConfigError
 
-__all__ = ["WORLD_NAMES", "Level", "World", "world_by_name"]
+__all__ = ["WORLD_NAMES", "Level", "WallGrid", "World", "WorldBuilder", "world_by_name"]
 
 
 @dataclass(frozen=True)
@@ -33,6 +35,41 @@ class Level:
 
     z_floor: float
     z_ceiling: float
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class WallGrid:
+    """Walls as grid cells, extruded over ``z_lo..z_hi``.
+
+    Attributes
+    ----------
+    occupied
+        ``(ny, nx)`` bool, row ``i`` is y, column ``j`` is x.
+    glass
+        ``(ny, nx)`` bool: occupied cells that are glass.
+    normal_angle
+        ``(ny, nx)`` rad: direction of the wall normal in the world frame (from the smoothed
+        occupancy gradient), for the incidence angle of a beam.
+    origin_xy
+        ``(2,)`` world coordinates (m) of the corner of cell ``(0, 0)``.
+    resolution
+        Cell side (m).
+    z_lo, z_hi
+        Height span of every wall cell (m).
+    """
+
+    occupied: NDArray[np.bool_]
+    glass: NDArray[np.bool_]
+    normal_angle: NDArray[np.float64]
+    origin_xy: NDArray[np.float64]
+    resolution: float
+    z_lo: float
+    z_hi: float
+
+    def cells_of(self, xy: NDArray[np.float64]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        """Row and column ``(K,)`` of world points ``xy`` ``(K, 2)`` (may fall outside the grid)."""
+        ij = np.floor((np.asarray(xy, dtype=np.float64) - self.origin_xy) / self.resolution).astype(np.int64)
+        return ij[:, 1], ij[:, 0]
 
 
 @dataclass(frozen=True)
@@ -46,6 +83,7 @@ class World:
     bounds: tuple[float, float, float, float]  # x_min, y_min, x_max, y_max
     shaft: tuple[float, float, float, float]  # the opening joining the floors
     notes: dict = field(default_factory=dict)
+    grid: WallGrid | None = None  # walls as grid cells (worlds from floor plans), besides ``walls``
 
     def floor_height_at(self, x: float, y: float, z: float) -> float:
         """Height of the first horizontal surface below (x, y, z) (floor, furniture top...)."""
@@ -64,7 +102,10 @@ class World:
         return int(np.argmin([abs(level.z_floor - z_floor) for level in self.levels]))
 
 
-class _Builder:
+class WorldBuilder:
+    """Collects a world's wall segments and horizontal surfaces (the built-in worlds and
+    :mod:`posekit.sim.world_from_floor_plan` are made with it)."""
+
     def __init__(self) -> None:
         self.walls: list[tuple[float, ...]] = []
         self.surfaces: list[tuple[float, ...]] = []
@@ -128,7 +169,7 @@ class _Builder:
 
 def _office() -> World:
     """Two storeys, 24 m × 14 m, a corridor with rooms, a 3 m × 3 m shaft in the north-east."""
-    b = _Builder()
+    b = WorldBuilder()
     bounds = (0.0, 0.0, 24.0, 14.0)
     shaft = (19.5, 9.5, 22.5, 12.5)
     levels = [Level(0.0, 2.8), Level(3.0, 5.8)]
@@ -171,7 +212,7 @@ def _office() -> World:
 
 def _warehouse() -> World:
     """Three storeys of 30 m × 18 m with a 4 m × 4 m shaft in the middle; other rooms and racks."""
-    b = _Builder()
+    b = WorldBuilder()
     bounds = (0.0, 0.0, 30.0, 18.0)
     shaft = (13.0, 7.0, 17.0, 11.0)
     levels = [Level(0.0, 3.2), Level(3.5, 6.5), Level(6.8, 9.8)]

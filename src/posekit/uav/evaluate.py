@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import ndimage
 
 from posekit.geometry.euler import euler_zyx_from_matrix
 from posekit.geometry.so2 import wrap_angle
@@ -18,7 +19,7 @@ from posekit.sim.world import World
 from posekit.types.trajectory import Trajectory
 from posekit.uav.pipeline import EstimatorResult
 
-__all__ = ["EvaluationConfig", "FlightErrors", "aligned_estimate", "evaluate_flight"]
+__all__ = ["EvaluationConfig", "FlightErrors", "MapQuality", "aligned_estimate", "evaluate_flight", "map_quality"]
 
 
 @dataclass(frozen=True)
@@ -137,3 +138,86 @@ def evaluate_flight(result: EstimatorResult, truth: Trajectory, world: World | N
         map_levels=len(result.scan_map.levels),
         seconds_over_furniture=float(over.sum() * dt),
     )
+
+
+@dataclass(frozen=True, kw_only=True)
+class MapQuality:
+    """How well the per-storey maps (keyframe points) lie on the world's true walls.
+
+    Attributes
+    ----------
+    points
+        Map points scored (all levels).
+    within_5cm, within_10cm
+        Share of them within 5 / 10 cm of a true wall.
+    outliers_30cm
+        Share farther than 30 cm from any wall: ghosts (people, mixed pixels) or a map gone wrong.
+    """
+
+    points: int
+    within_5cm: float
+    within_10cm: float
+    outliers_30cm: float
+
+    def as_dict(self) -> dict[str, float | int]:
+        """The scores as a plain mapping."""
+        return dict(vars(self))
+
+
+def _segment_distance(p: np.ndarray, walls: np.ndarray) -> np.ndarray:
+    """Distance (m) of points ``(N, 2)`` to the nearest of the segments ``walls[:, :4]``."""
+    a, b = walls[:, 0:2], walls[:, 2:4]
+    ab = b - a
+    out = np.full(len(p), np.inf)
+    for start in range(0, len(p), 4096):
+        q = p[start:start + 4096, None, :]
+        u = np.clip(((q - a) * ab).sum(axis=2) / np.maximum((ab**2).sum(axis=1), 1e-12), 0.0, 1.0)
+        d = np.linalg.norm(q - (a + u[..., None] * ab), axis=2)
+        out[start:start + 4096] = d.min(axis=1)
+    return out
+
+
+def _wall_distance(world: World, p: np.ndarray, z: float) -> np.ndarray:
+    """Distance (m) of points ``(N, 2)`` to the walls of ``world`` at height ``z``."""
+    out = np.full(len(p), np.inf)
+    w = world.walls
+    if len(w):
+        at = w[(w[:, 4] <= z) & (w[:, 5] >= z)]
+        if len(at):
+            out = _segment_distance(p, at)
+    g = world.grid
+    if g is not None and g.z_lo <= z <= g.z_hi:
+        dist = ndimage.distance_transform_edt(~g.occupied) * g.resolution
+        rows, cols = g.cells_of(p)
+        ok = (rows >= 0) & (rows < dist.shape[0]) & (cols >= 0) & (cols < dist.shape[1])
+        grid_d = np.full(len(p), np.inf)
+        grid_d[ok] = dist[rows[ok], cols[ok]]
+        out = np.minimum(out, grid_d)
+    return out
+
+
+def map_quality(result: EstimatorResult, truth: Trajectory, world: World, flight_height: float = 1.2) -> MapQuality:
+    """Score the keyframe maps of every level against the true walls at flight height.
+
+    The map is put in the ground-truth frame by the take-off transform (as :func:`aligned_estimate`);
+    estimator level ``k`` is the world's storey ``k``.
+    """
+    gt0 = truth.interpolate(result.trajectory.timestamps[:1])
+    x0, y0 = gt0.positions[0, :2]
+    yaw0 = float(euler_zyx_from_matrix(gt0.rotations)[2][0])
+    c, s = np.cos(yaw0), np.sin(yaw0)
+    dists = []
+    for k, level in enumerate(result.scan_map.levels):
+        if k >= len(world.levels) or not level.keyframes:
+            continue
+        pts = []
+        for xyt, p in level.keyframes:
+            ck, sk = np.cos(xyt[2]), np.sin(xyt[2])
+            pts.append(np.column_stack([xyt[0] + ck * p[:, 0] - sk * p[:, 1], xyt[1] + sk * p[:, 0] + ck * p[:, 1]]))
+        q = np.vstack(pts)
+        q = np.column_stack([x0 + c * q[:, 0] - s * q[:, 1], y0 + s * q[:, 0] + c * q[:, 1]])
+        dists.append(_wall_distance(world, q, world.levels[k].z_floor + flight_height))
+    d = np.concatenate(dists) if dists else np.empty(0)
+    n = max(len(d), 1)
+    return MapQuality(points=len(d), within_5cm=float((d <= 0.05).sum() / n), within_10cm=float((d <= 0.10).sum() / n),
+                      outliers_30cm=float((d > 0.30).sum() / n))

@@ -52,7 +52,7 @@ _G = np.array([0.0, 0.0, -GRAVITY])
 class PoseEkfConfig:
     """Noise densities of the IMU model and initial uncertainties."""
 
-    accel_noise: float = 0.05  # m/s^2 per sample (white)
+    accel_noise: float = 0.2  # m/s^2 per sample (white; covers rotor vibration, issue 24: 0.05 trusted a vibrating IMU too much)
     gyro_noise: float = 0.01  # rad/s per sample
     accel_bias_walk: float = 1e-3  # m/s^2/sqrt(s)
     gyro_bias_walk: float = 5e-4  # rad/s/sqrt(s): 5x the simulated walk, so a bias step is learnt in seconds

@@ -6,17 +6,28 @@ grid by default, see :mod:`posekit.registration.search_boxing`).  Every scan is 
 the map of its storey, which closes loops implicitly whenever the UAV comes back to a mapped
 place; a scan becomes a keyframe after enough motion.  A new storey starts an empty level
 anchored at the current pose (the floor transition reported by the altitude module).
+
+Dynamic points (people walking through the scan, mixed pixels floating between surfaces) are
+rejected against the free space of the level: every keyframe's beams are ray-cast into a coarse
+log-odds occupancy grid of the level (:class:`~posekit.mapping.occupancy_grid.OccupancyGrid`);
+a scan point (at the EKF's guess) whose cell and its eight neighbours are confidently free —
+space that keyframe beams have passed through again and again — cannot be a wall and is left out
+of the scan match and of the keyframe.  Map points whose cell later turns free (a person who
+stood still when mapped, then left) are removed from the level map.  In a static world few
+points are rejected: a wall point's cell is hit, not passed.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy import ndimage
 
 from posekit.errors import DataError
 from posekit.geometry.se2 import se2_from_xytheta, transform_points_2d, xytheta_from_se2
+from posekit.mapping.occupancy_grid import OccupancyGrid, OccupancyGridConfig
 from posekit.registration import IcpConfig, build_target, icp_2d
 from posekit.registration.config import (
     ConvergenceConfig,
@@ -55,6 +66,10 @@ class ScanMapConfig:
     inlier_min_fitness: float = 0.1  # the least fitness with which min_inliers matched points still count
     level_tolerance: float = 0.5  # m: floor heights closer than this belong to the same map level
     min_keyframe_points: int = 10  # scans with fewer points do not become keyframes
+    dynamic_rejection: bool = True  # leave out points in the level's confidently free space
+    free_resolution: float = 0.1  # m, cell of the free-space grid
+    free_log_odds: float = -1.5  # a cell with log-odds below this is confidently free
+    free_grow_margin: float = 5.0  # m added on each side when the free-space grid grows (speed only)
 
 
 @dataclass(kw_only=True)
@@ -66,6 +81,8 @@ class LevelMap:
     points: NDArray[np.float64] = field(default_factory=lambda: np.empty((0, 2)))
     keyframes: list[tuple[NDArray[np.float64], NDArray[np.float64]]] = field(default_factory=list)
     target: object | None = None
+    free: OccupancyGrid | None = None
+    free_core: NDArray[np.bool_] | None = None  # free cells whose eight neighbours are free too
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -84,6 +101,8 @@ class MatchResult:
         Fraction of scan points matched.
     reason
         ``"ok"`` or why the match was rejected.
+    dynamic_points
+        Scan points left out as dynamic (in the level's free space).
     """
 
     xytheta: NDArray[np.float64]
@@ -91,6 +110,7 @@ class MatchResult:
     accepted: bool
     fitness: float
     reason: str
+    dynamic_points: int = 0
 
 
 class MultiLevelScanMap:
@@ -120,8 +140,31 @@ class MultiLevelScanMap:
     def active(self) -> LevelMap:
         return self.levels[self.current]
 
+    def dynamic_mask(self, points_level: NDArray[np.float64], xytheta: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """``(M,)`` which points of a scan at pose ``xytheta`` lie in the active level's free space."""
+        level = self.active
+        if not self.cfg.dynamic_rejection or level.free is None or level.free_core is None or not len(points_level):
+            return np.zeros(len(points_level), dtype=bool)
+        cells = level.free.cell_of(transform_points_2d(se2_from_xytheta(xytheta), points_level))
+        ny, nx = level.free_core.shape
+        inside = (cells[:, 0] >= 0) & (cells[:, 0] < nx) & (cells[:, 1] >= 0) & (cells[:, 1] < ny)
+        out = np.zeros(len(points_level), dtype=bool)
+        out[inside] = level.free_core[cells[inside, 1], cells[inside, 0]]
+        return out
+
     def match(self, points_level: NDArray[np.float64], guess_xytheta: NDArray[np.float64]) -> MatchResult:
-        """Register a 2.5D scan (level frame) against the active map, starting at ``guess``."""
+        """Register a 2.5D scan (level frame) against the active map, starting at ``guess``.
+
+        Points in the level's free space (:meth:`dynamic_mask`) are left out first.
+        """
+        dynamic = self.dynamic_mask(points_level, guess_xytheta)
+        n_dynamic = int(dynamic.sum())
+        if n_dynamic:
+            points_level = points_level[~dynamic]
+        result = self._match(points_level, guess_xytheta)
+        return replace(result, dynamic_points=n_dynamic) if n_dynamic else result
+
+    def _match(self, points_level: NDArray[np.float64], guess_xytheta: NDArray[np.float64]) -> MatchResult:
         level = self.active
         if level.target is None or len(points_level) < self.cfg.icp.preprocess.min_points:
             return MatchResult(xytheta=guess_xytheta, covariance=None, accepted=False, fitness=0.0,
@@ -149,15 +192,38 @@ class MultiLevelScanMap:
             a = abs((xytheta[2] - self._last_key[2] + np.pi) % (2 * np.pi) - np.pi)
             if d < self.cfg.keyframe_distance and a < self.cfg.keyframe_angle:
                 return False
+        points_level = points_level[~self.dynamic_mask(points_level, xytheta)]
         if len(points_level) < self.cfg.min_keyframe_points:
             return False
         level = self.active
         world = transform_points_2d(se2_from_xytheta(xytheta), points_level)
         level.keyframes.append((np.asarray(xytheta, dtype=np.float64).copy(), points_level.copy()))
         merged = np.vstack([level.points, world])
+        if self.cfg.dynamic_rejection:
+            merged = self._update_free_space(level, points_level, xytheta, merged)
         keys = np.floor(merged / self.cfg.voxel).astype(np.int64)
         _, first = np.unique(keys, axis=0, return_index=True)
         level.points = merged[np.sort(first)]
         level.target = build_target(level.points, search=self.cfg.search, dim=2, config=self.cfg.icp)
         self._last_key = np.asarray(xytheta, dtype=np.float64).copy()
         return True
+
+    def _update_free_space(self, level: LevelMap, points_level: NDArray[np.float64], xytheta: NDArray[np.float64],
+                           merged: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Ray-cast the keyframe into the level's free-space grid; ``merged`` without points now in free space."""
+        if level.free is None:
+            level.free = OccupancyGrid(OccupancyGridConfig(resolution=self.cfg.free_resolution,
+                                                             grow_margin=self.cfg.free_grow_margin))
+        ranges = np.hypot(points_level[:, 0], points_level[:, 1])
+        angles = np.arctan2(points_level[:, 1], points_level[:, 0])
+        level.free.insert_scan(np.asarray(xytheta, dtype=np.float64), ranges, angles)
+        free = level.free.log_odds < self.cfg.free_log_odds
+        level.free_core = ndimage.binary_erosion(free, structure=np.ones((3, 3), dtype=bool), border_value=0)
+        cells = level.free.cell_of(merged)
+        ny, nx = free.shape
+        inside = (cells[:, 0] >= 0) & (cells[:, 0] < nx) & (cells[:, 1] >= 0) & (cells[:, 1] < ny)
+        stale = np.zeros(len(merged), dtype=bool)
+        # the non-eroded grid on purpose: testing map points against free_core (as scan rejection does)
+        # keeps more grazing wall points but scored worse on csail (horizontal ATE 4.24 -> 7.07 cm)
+        stale[inside] = free[cells[inside, 1], cells[inside, 0]]
+        return merged[~stale]
