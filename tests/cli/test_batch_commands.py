@@ -341,3 +341,20 @@ def test_sweep_file_errors_name_what_is_wrong(tmp_path, shared_data):
         spec.write_text(text)
         with pytest.raises(ConfigError, match=re.escape(message)):
             load_sweep(spec)
+
+
+def test_sweep_runs_the_trajectory_job_over_alignments(shared_data, tmp_path):
+    """``traj`` is a job a sweep can run: SE(3) alignment can only lower the APE of the
+    unaligned estimate, and the ranking says so."""
+    folder = shared_data("images/slambook2_trajectories")
+    spec = tmp_path / "sweep.yaml"
+    spec.write_text(f"command: traj\ninputs: {{truth: {folder / 'groundtruth.txt'}, "
+                    f"estimates: [{folder / 'estimated.txt'}], plot: false}}\n"
+                    "metric: metrics.json:estimates.estimated.rmse\ngoal: minimize\nsearch: grid\n"
+                    "parameters:\n  align: [none, se3]\n  max_diff: [0.02]\n")
+    assert main(["-q", "sweep", str(spec), "-o", str(tmp_path / "o"), "--workers", "1"]) == 0
+    result = json.loads((tmp_path / "o/sweep/latest/sweep.json").read_text())
+    assert result["trials"] == 2 and not result["failed"]
+    ranked = [t["metric"] for t in result["ranked"]]
+    assert ranked[0] == pytest.approx(0.0230900, abs=5e-7)  # SE(3)-aligned, as evo_ape -a
+    assert ranked[1] == pytest.approx(0.0231005, abs=5e-7)  # unaligned

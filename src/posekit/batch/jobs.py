@@ -77,6 +77,9 @@ JOBS: dict[str, JobSpec] = {spec.command: spec for spec in (
             settings="posekit.recognition.pipeline_config:RecognitionConfig"),
     JobSpec(command="eval-recognition", function="posekit.batch.eval_recognition:run_eval_recognition",
             settings="posekit.recognition.pipeline_config:RecognitionConfig"),
+    JobSpec(command="lidar-odometry", function="posekit.apps.lidar_odometry:run_lidar_odometry",
+            settings="posekit.apps.lidar_odometry:LidarOdometrySettings"),
+    JobSpec(command="traj", function="posekit.apps.traj:run_traj", settings="posekit.apps.traj:TrajSettings"),
 )}
 
 
