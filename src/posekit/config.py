@@ -22,6 +22,7 @@ Example
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import types
 import typing
 from collections.abc import Mapping
@@ -33,7 +34,7 @@ import yaml
 
 from posekit.errors import ConfigError
 
-__all__ = ["config_to_dict", "dump_config", "load_config", "override"]
+__all__ = ["commented_config", "config_to_dict", "dump_config", "field_docs", "load_config", "override"]
 
 C = TypeVar("C")
 
@@ -201,3 +202,65 @@ def config_to_dict(config: Any) -> dict[str, Any]:
 def dump_config(config: Any) -> str:
     """YAML text of a config, loadable again by :func:`load_config`."""
     return yaml.safe_dump(config_to_dict(config), sort_keys=False)
+
+
+_DOC_SECTIONS = ("Attributes", "Parameters")
+
+
+def field_docs(cls: type) -> dict[str, str]:
+    """The one-line description of each field of a dataclass, from its numpydoc docstring.
+
+    Reads the ``Attributes`` (or ``Parameters``) section: a line holding a field's name, then its
+    indented description, of which the first sentence is kept.  Fields without one are left out.
+    """
+    lines = inspect.cleandoc(cls.__doc__ or "").splitlines()
+    names = {f.name for f in dataclasses.fields(cls)}
+    docs: dict[str, str] = {}
+    in_section, current, text = False, "", list[str]()
+
+    def flush() -> None:
+        if current and text:
+            sentence = " ".join(text).split(". ")[0].strip()
+            docs[current] = sentence.rstrip(".")
+
+    for i, line in enumerate(lines):
+        stripped = line.strip()
+        underline = i + 1 < len(lines) and set(lines[i + 1].strip()) == {"-"}
+        if underline:
+            flush()
+            in_section, current, text = stripped in _DOC_SECTIONS, "", []
+            continue
+        if not in_section or set(stripped) == {"-"}:
+            continue
+        name = stripped.split(":")[0].strip()
+        if stripped and not line.startswith(" " * 8) and name in names:
+            flush()
+            current, text = name, []
+        elif current and stripped:
+            text.append(stripped)
+    flush()
+    return docs
+
+
+def commented_config(config: Any) -> str:
+    """YAML text of a config with each field's description as a comment above it.
+
+    The text loads back with :func:`load_config` to the same config (comments are ignored).
+    """
+    out: list[str] = []
+
+    def walk(value: Any, indent: str) -> None:
+        docs = field_docs(type(value))
+        for f in dataclasses.fields(value):
+            item = getattr(value, f.name)
+            if f.name in docs:
+                out.append(f"{indent}# {docs[f.name]}")
+            if dataclasses.is_dataclass(item) and not isinstance(item, type):
+                out.append(f"{indent}{f.name}:")
+                walk(item, indent + "  ")
+                continue
+            text = yaml.safe_dump({f.name: config_to_dict(item)}, sort_keys=False, width=10**6).rstrip()
+            out.extend(indent + line for line in text.splitlines())
+
+    walk(config, "")
+    return "\n".join(out) + "\n"

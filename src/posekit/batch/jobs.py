@@ -15,9 +15,10 @@ from dataclasses import dataclass
 from typing import Any
 
 from posekit.batch.executor import resolve_function
+from posekit.config import commented_config
 from posekit.errors import ConfigError
 
-__all__ = ["JOBS", "JobSpec", "job_spec"]
+__all__ = ["JOBS", "JobSpec", "default_settings_text", "job_spec"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -88,3 +89,10 @@ def job_spec(command: str) -> JobSpec:
     if command not in JOBS:
         raise ConfigError(f"command {command!r} has no job to sweep; jobs: {sorted(JOBS)}")
     return JOBS[command]
+
+
+def default_settings_text(command: str) -> str:
+    """The default settings of ``command`` as commented YAML (``posekit config COMMAND``): a valid
+    ``--config`` of that command, each setting under the first sentence of its documentation."""
+    _, settings = job_spec(command).resolve()
+    return f"# posekit {command}: default settings (posekit config {command})\n" + commented_config(settings())
