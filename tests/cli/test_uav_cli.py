@@ -109,3 +109,36 @@ def test_mission_options_are_spelled_as_in_config_files(tmp_path):
     # a bad setting is a posekit error (exit 1), and nothing is written
     assert main(["simulate-uav", str(tmp_path / "x.uavlog"), "--set", "fault=smoke", "-q"]) == 1
     assert not (tmp_path / "x.uavlog").exists()
+
+
+
+def test_ctrl_c_in_fly_writes_the_scans_so_far(flight_log, tmp_path, monkeypatch):
+    """The first Ctrl-C stops the estimator after the current scan: exit 130, the folder marked
+    interrupted, trajectory and ground truth of the scans processed written and scored.  (The
+    signal handling itself is util.interrupt's, tested with real signals on slam and odometry; here a
+    stop request that fires after 150 scans stands in for it.)"""
+    import contextlib
+
+    import posekit.apps.fly as fly_app
+
+    @contextlib.contextmanager
+    def stop_after_150(message):
+        calls = {"n": 0}
+
+        def stop():
+            calls["n"] += 1
+            return calls["n"] >= 150
+
+        yield stop
+
+    monkeypatch.setattr(fly_app, "graceful_interrupt", stop_after_150)
+    assert main(["-q", "fly", str(flight_log), "--no-plot", "-o", str(tmp_path)]) == 130
+    run = (tmp_path / "fly" / "latest").resolve()
+    status = json.loads((run / "status.json").read_text())
+    assert status["state"] == "interrupted" and status["scans_processed"] == 150
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert metrics["interrupted"] is True
+    rows = [line for line in (run / "trajectory.tum").read_text().splitlines() if line and not line.startswith("#")]
+    truth = [line for line in (run / "groundtruth.tum").read_text().splitlines() if line and not line.startswith("#")]
+    assert len(rows) == 150 == len(truth)
+    assert metrics["errors"]["horizontal_ate_rmse"] < 0.05

@@ -10,6 +10,7 @@ the log names a built-in world) and writes the run folder: what
 
 from __future__ import annotations
 
+import contextlib
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,6 +23,7 @@ from posekit.sim.world import WORLD_NAMES, World, world_by_name
 from posekit.types.uav_log import UavLog
 from posekit.uav.evaluate import FlightErrors, evaluate_flight
 from posekit.uav.pipeline import EstimatorConfig, run_estimator
+from posekit.util.interrupt import graceful_interrupt
 
 # EstimatorConfig is listed because it is this job's settings class (what config.yml holds).
 __all__ = ["EstimatorConfig", "FlySummary", "run_fly"]
@@ -47,6 +49,8 @@ class FlySummary:
         Seconds spent and the real-time factors (:attr:`posekit.uav.pipeline.EstimatorResult.timings`).
     metrics
         The contents of ``metrics.json``.
+    interrupted
+        The run was stopped (Ctrl-C, SIGTERM) before the last scan; the folder holds the scans so far.
     """
 
     results: Path
@@ -56,6 +60,10 @@ class FlySummary:
     errors: FlightErrors | None
     timings: dict[str, float]
     metrics: dict[str, Any]
+    interrupted: bool = False
+
+
+STOP_MESSAGE = "Ctrl-C: stopping after the current scan (again to abort at once)"
 
 
 def _built_in_world(log: UavLog) -> World | None:
@@ -66,7 +74,7 @@ def _built_in_world(log: UavLog) -> World | None:
 
 def run_fly(settings: EstimatorConfig | None = None, *, log: str | os.PathLike[str],
             output: str | os.PathLike[str] = Path("results"), bars: ProgressFactory = no_progress,
-            plot: bool = True) -> FlySummary:
+            plot: bool = True, graceful: bool = False) -> FlySummary:
     """Estimate the flight in the log folder ``log`` and write ``output/fly/<time>/``.
 
     Parameters
@@ -77,6 +85,9 @@ def run_fly(settings: EstimatorConfig | None = None, *, log: str | os.PathLike[s
         A posekit UAV log folder (``docs/formats.md``).
     output, bars, plot
         The results root; the progress factory; draw the figures of the report.
+    graceful
+        The first Ctrl-C or SIGTERM stops the estimator after the current scan; the folder then
+        holds the trajectory, maps and errors of the scans so far and is marked ``interrupted``.
 
     Raises
     ------
@@ -87,13 +98,17 @@ def run_fly(settings: EstimatorConfig | None = None, *, log: str | os.PathLike[s
     source = Path(log)
     flight = read_uavlog(source)
     with recorded_run(output, "fly", settings) as results:
-        with bars(f"estimating {source.name}") as bar:
-            result = run_estimator(flight, settings, bar)
+        with (graceful_interrupt(STOP_MESSAGE) if graceful else contextlib.nullcontext(None)) as request, \
+                bars(f"estimating {source.name}") as bar:
+            result = run_estimator(flight, settings, bar, stop=request)
+        scans = len(result.trajectory)
+        interrupted = scans < len(flight.scan_times)
         errors = None
         if flight.ground_truth is not None:
             errors = evaluate_flight(result, flight.ground_truth, _built_in_world(flight))
         metrics = write_flight_results(results, result, truth=flight.ground_truth, errors=errors,
-                                       extra={"log": str(source), **flight.meta}, plot=plot)
-        finish_run(results, metrics)
-    return FlySummary(results=results.path, log=source, scans=len(flight.scan_times), storeys=list(result.storeys),
-                      errors=errors, timings=dict(result.timings), metrics=metrics)
+                                       extra={"log": str(source), **flight.meta, "interrupted": interrupted},
+                                       plot=plot)
+        finish_run(results, metrics, "interrupted" if interrupted else "complete", scans_processed=scans)
+    return FlySummary(results=results.path, log=source, scans=scans, storeys=list(result.storeys),
+                      errors=errors, timings=dict(result.timings), metrics=metrics, interrupted=interrupted)

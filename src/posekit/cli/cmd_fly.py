@@ -51,10 +51,10 @@ def run(args: argparse.Namespace) -> int:
     from posekit.apps import fly as app
 
     settings = load_settings(app.EstimatorConfig, args)
-    s = app.run_fly(settings, log=args.log, output=args.output, bars=bars(args), plot=args.plot)
+    s = app.run_fly(settings, log=args.log, output=args.output, bars=bars(args), plot=args.plot, graceful=True)
     if not args.quiet:
         if s.errors is not None:
             print_summary(s.errors, s.timings, s.results)
         else:
             console().print(f"results: {s.results}")
-    return 0
+    return 130 if s.interrupted else 0  # Ctrl-C / SIGTERM: the scans so far were written

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Protocol
 
@@ -181,8 +182,11 @@ class ScanDiagnostics:
         self.sources[k] = alt.source
 
     def as_dict(self, times: NDArray[np.float64]) -> dict[str, NDArray]:
-        """All columns in their fixed order, then ``altitude_source`` and the scan times ``t``."""
-        return {**self.values, **self.flags, "altitude_source": self.sources, "t": times.copy()}
+        """All columns in their fixed order, then ``altitude_source`` and the scan times ``t``; the
+        columns of the first ``len(times)`` scans (all of them unless the run was stopped)."""
+        n = len(times)
+        return {**{k: v[:n] for k, v in self.values.items()}, **{k: v[:n] for k, v in self.flags.items()},
+                "altitude_source": self.sources[:n], "t": times.copy()}
 
 
 # -- the state ----------------------------------------------------------------------------
@@ -517,11 +521,12 @@ def close_loops(state: EstimatorState) -> tuple[list[LevelGraphOutcome], float]:
     return graphs, time.perf_counter() - t0
 
 
-def _result(state: EstimatorState, elapsed: float, cpu: float) -> EstimatorResult:
-    """Close the loops and collect trajectory, diagnostics and timings."""
+def _result(state: EstimatorState, elapsed: float, cpu: float, scans: int | None = None) -> EstimatorResult:
+    """Close the loops and collect trajectory, diagnostics and timings (of the first ``scans`` scans:
+    all of them unless the run was stopped)."""
     graphs, t_graph = close_loops(state)
-    times = state.log_data.scan_times
-    v = state.diagnostics.values
+    times = state.log_data.scan_times[:scans]
+    v = {k: col[: len(times)] for k, col in state.diagnostics.values.items()}
     R = matrix_from_euler_zyx(v["roll"], v["pitch"], v["yaw"])
     T = se3_from_rotation_translation(R, np.column_stack([v["x"], v["y"], v["z"]]))
     flight_s = float(times[-1] - times[0])
@@ -534,7 +539,7 @@ def _result(state: EstimatorState, elapsed: float, cpu: float) -> EstimatorResul
 
 
 def run_estimator(log_data: UavLog, config: EstimatorConfig | None = None,
-                  progress: Progress | None = None) -> EstimatorResult:
+                  progress: Progress | None = None, stop: Callable[[], bool] | None = None) -> EstimatorResult:
     """Estimate the 6-DoF pose of the UAV at every scan of ``log_data``.
 
     Parameters
@@ -545,6 +550,9 @@ def run_estimator(log_data: UavLog, config: EstimatorConfig | None = None,
         Estimator settings (defaults: :class:`EstimatorConfig`).
     progress
         Told the scans done every 200 scans.
+    stop
+        Asked after every scan; when it answers true the run ends there and the result holds the
+        scans processed so far (Ctrl-C in ``posekit fly``).
 
     Returns
     -------
@@ -556,11 +564,16 @@ def run_estimator(log_data: UavLog, config: EstimatorConfig | None = None,
     n = len(times)
     t_start = time.perf_counter()
     cpu_start = time.process_time()
+    done = 0
     for k, t in enumerate(times):
         process_scan(state, k, t)
+        done = k + 1
         if k % _PROGRESS_EVERY == 0:
             report(progress, k, n)
-    report(progress, n, n)
+        if stop is not None and stop() and done < n:
+            log.warning("stopped after scan %d of %d", done, n)
+            break
+    report(progress, done, n)
     elapsed = time.perf_counter() - t_start
     cpu = time.process_time() - cpu_start
-    return _result(state, elapsed, cpu)
+    return _result(state, elapsed, cpu, done)
