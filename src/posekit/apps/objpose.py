@@ -12,6 +12,7 @@ first, then each candidate gets a pose.  The results folder holds ``objpose.json
 
 from __future__ import annotations
 
+import logging
 import os
 import time
 from dataclasses import dataclass, field
@@ -29,11 +30,12 @@ from posekit.io.rgbd_views import ViewEntry, read_rgbd, read_views
 from posekit.objpose.crf_learning import UnaryWeights
 from posekit.objpose.models import ObjectModel, model_from_spec
 from posekit.objpose.multiview import CandidatePose, MultiViewConfig, View, estimate_poses_multiview
-from posekit.objpose.pipeline import ObjectPose, PoseConfig, estimate_pose
+from posekit.objpose.pipeline import ObjectPose, PoseConfig, estimate_pose, points_from_mask
 from posekit.objpose.segmentation import ColourModel, segment
 
 __all__ = ["ObjposeSettings", "ObjposeSummary", "run_objpose"]
 
+log = logging.getLogger(__name__)
 
 @dataclass(frozen=True, kw_only=True)
 class ObjposeSettings:
@@ -43,6 +45,14 @@ class ObjposeSettings:
     ----------
     crf : graph-cut CRF pairwise weight of the colour segmentation (0: per-pixel only; needs PyMaxflow).
     depth_scale : metres per unit of an integer depth image.
+    units : units of a mesh file given as the model (``m``, ``cm``, ``mm``) or ``auto``: the
+        PLY's ``comment units`` line, else mm when the mesh's bounding-box diagonal exceeds
+        ``auto_mm_above``, else m (the rule of ``posekit train``).
+    auto_mm_above : see ``units``.
+    size_warning_factor : a model whose bounding-box diagonal exceeds this many times the extent of
+        the foreground depth points, or is under ``min_model_size`` (m), is reported as implausible
+        (wrong units?).
+    min_model_size : see ``size_warning_factor``.
     seed : seed of the pose sampling.
     pose : the pose estimate of one view (RGB DEPTH).
     multiview : the ground map, its candidates and the pose of each (with a views file; the
@@ -51,9 +61,18 @@ class ObjposeSettings:
 
     crf: float = 0.0
     depth_scale: float = 0.001
+    units: Literal["auto", "m", "cm", "mm"] = "auto"
+    auto_mm_above: float = 5.0
+    size_warning_factor: float = 5.0
+    min_model_size: float = 0.005
     seed: int = 0
     pose: PoseConfig = field(default_factory=PoseConfig)
     multiview: MultiViewConfig = field(default_factory=MultiViewConfig)
+
+    def __post_init__(self) -> None:
+        for name in ("auto_mm_above", "size_warning_factor", "min_model_size"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"{name} must be > 0, got {getattr(self, name)}")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -143,6 +162,22 @@ class _Segmenter:
         return segment(rgb, self.colours, crf_weight=self.crf)
 
 
+def _depth_extent(points: np.ndarray) -> float:
+    """The diagonal (m) of the 1st–99th percentile box of ``(N, 3)`` points (0 for none)."""
+    if len(points) < 2:
+        return 0.0
+    lo, hi = np.percentile(points, [1, 99], axis=0)
+    return float(np.linalg.norm(hi - lo))
+
+
+def _check_model_size(spec: str, model: ObjectModel, extent: float, settings: ObjposeSettings) -> None:
+    """Warn when the model's size is implausible for depth points of ``extent`` (m)."""
+    size = 2.0 * model.radius
+    if size < settings.min_model_size or (extent > 0 and size > settings.size_warning_factor * extent):
+        log.warning("model %s is %.3g m across (bounding-box diagonal) but the foreground depth points extend "
+                    "%.3g m: wrong units? (see --units)", spec, size, extent)
+
+
 def _run_single(inputs: _Inputs, settings: ObjposeSettings, model: ObjectModel, *,
                 output: str | os.PathLike[str], plot: bool) -> ObjposeSummary:
     """The pose of one view."""
@@ -153,6 +188,8 @@ def _run_single(inputs: _Inputs, settings: ObjposeSettings, model: ObjectModel, 
         t0 = time.perf_counter()
         mask = _Segmenter.load(inputs, settings)(rgb, inputs.mask)
         timings["segmentation"] = time.perf_counter() - t0
+        if mask.shape == depth.shape:
+            _check_model_size(inputs.model, model, _depth_extent(points_from_mask(depth, mask, camera)), settings)
         pose = estimate_pose(model, depth, mask, camera, settings.pose, rng=np.random.default_rng(settings.seed))
         timings.update(pose.timings)
         timings["total"] = time.perf_counter() - t0
@@ -193,6 +230,8 @@ def _run_views(inputs: _Inputs, settings: ObjposeSettings, model: ObjectModel, *
         entries = read_views(inputs.views_file(), allow_outside=inputs.allow_outside)
         views = _views(entries, inputs, settings, segmenter)
         t_seg = time.perf_counter() - t0
+        _check_model_size(inputs.model, model, max((_depth_extent(points_from_mask(v.depth, v.mask, v.camera))
+                                                    for v in views), default=0.0), settings)
         with bars("candidates") as bar:
             result = estimate_poses_multiview(model, views, settings.multiview,
                                               rng=np.random.default_rng(settings.seed), progress=bar)
@@ -229,7 +268,9 @@ def run_objpose(*, camera: str | os.PathLike[str], model: str, rgb: str | os.Pat
     camera
         OpenCV camera calibration.
     model
-        Object model SPEC (see :func:`posekit.objpose.models.model_from_spec`).
+        Object model SPEC (see :func:`posekit.objpose.models.model_from_spec`); a mesh file's
+        units are ``settings.units``. A warning is logged when the model's size is implausible
+        for the foreground depth points.
     rgb, depth
         One registered colour and depth image (see :func:`posekit.io.rgbd_views.read_rgbd`).
     views
@@ -260,7 +301,7 @@ def run_objpose(*, camera: str | os.PathLike[str], model: str, rgb: str | os.Pat
                      class_model=_path(class_model), mask=_path(mask), crf_weights=_path(crf_weights),
                      allow_outside=allow_outside)
     inputs.check()
-    object_model = model_from_spec(inputs.model)
+    object_model = model_from_spec(inputs.model, units=settings.units, auto_mm_above=settings.auto_mm_above)
     if inputs.views is not None:
         return _run_views(inputs, settings, object_model, output=output, bars=bars, plot=plot)
     return _run_single(inputs, settings, object_model, output=output, plot=plot)

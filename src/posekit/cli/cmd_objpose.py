@@ -28,10 +28,14 @@ EXAMPLES = """\
   posekit objpose rgb.png depth.png --camera kinect.yaml --model box:0.19x0.26x0.075 --class-model yellow.npz
   posekit objpose rgb.png depth.npy --camera cam.yaml --model cup:0.04,0.1 --mask cup_mask.png
   posekit objpose rgb.png depth.png --camera cam.yaml --model part.ply --class-model red.npz -o results
+  posekit objpose rgb.png depth.png --camera cam.yaml --model part_cm.stl --units cm --class-model red.npz
   posekit objpose --views views.txt --camera kinect.yaml --model box:0.19x0.26x0.075 --class-model yellow.npz
   posekit objpose rgb.png depth.png --camera cam.yaml --model cup:0.04,0.1 --mask m.png --set pose.icp=false
 DEPTH: 16-bit PNG in millimetres (--depth-scale 0.001) or .npy float metres; 0 = no return.
-SPEC: box:SXxSYxSZ | cylinder:R,H (closed) | cup:R,H (open top) | MESH (.ply/.stl/.obj), metres.
+SPEC: box:SXxSYxSZ | cylinder:R,H (closed) | cup:R,H (open top), metres | MESH (.ply/.stl/.obj/.off)
+  in --units (auto: a PLY's 'comment units' line, else mm when its bounding-box diagonal exceeds 5,
+  else m, as posekit train decides). A model far larger than the foreground depth points, or under
+  5 mm, is reported with a warning.
 COLOURS: a colour model .npz written by posekit.objpose.segmentation.ColourModel.save.
 WEIGHTS: CRF weights .npz written by posekit.objpose.crf_learning.UnaryWeights.save (learned by
   UnaryWeights.fit: structured SVM by default); they replace --crf.
@@ -64,6 +68,9 @@ def register(subparsers) -> None:
     add_allow_outside_argument(parser, what="the --views file")
     parser.add_argument("--camera", type=Path, required=True, metavar="CAM", help="OpenCV camera YAML")
     parser.add_argument("--model", required=True, metavar="SPEC", help="object model (see below)")
+    parser.add_argument("--units", choices=["auto", "m", "cm", "mm"], default=None,
+                        help="units of a MESH model, scaled to metres (setting units; default auto: the PLY's "
+                             "note, else mm when larger than 5 units, else m)")
     group = parser.add_mutually_exclusive_group()
     group.add_argument("--class-model", type=Path, metavar="COLOURS", help="colour model .npz")
     group.add_argument("--mask", type=Path, metavar="MASK", help="foreground mask image (nonzero = object)")
@@ -115,7 +122,7 @@ def run(args: argparse.Namespace) -> int:
 
     settings = load_settings(app.ObjposeSettings, args, {
         "multiview.resolution": args.map_resolution, "crf": args.crf, "depth_scale": args.depth_scale,
-        "seed": args.seed})
+        "units": args.units, "seed": args.seed})
     summary = app.run_objpose(camera=args.camera, model=args.model, rgb=args.rgb, depth=args.depth, views=args.views,
                               class_model=args.class_model, mask=args.mask, crf_weights=args.crf_weights,
                               settings=settings, output=args.output, bars=bars(args), plot=args.plot,

@@ -9,6 +9,7 @@ measurements that a camera could actually see on that face (see :mod:`.likelihoo
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import cast
@@ -17,9 +18,13 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from posekit.errors import ConfigError, DataError, FormatError
+from posekit.io.ply import read_ply_mesh
 from posekit.objpose.distance_field import DistanceField
+from posekit.types.cloud import model_units
 
 __all__ = ["BoxModel", "CylinderModel", "DistanceFieldConfig", "ObjectModel", "PointModel", "model_from_spec"]
+
+log = logging.getLogger(__name__)
 
 
 class ObjectModel:
@@ -394,11 +399,46 @@ def _spec_numbers(spec: str, parts: list[str], n: int) -> list[float]:
     return values
 
 
-def model_from_spec(spec: str) -> ObjectModel:
-    """Parse ``box:SXxSYxSZ``, ``cylinder:R,H``, ``cup:R,H`` (open top) or a mesh/cloud path.
+def _read_mesh(path: Path) -> tuple[np.ndarray, np.ndarray, str | None]:
+    """Vertices, faces and the noted units (a PLY's ``comment units ...``; else ``None``) of a mesh file."""
+    if path.suffix.lower() == ".ply":
+        mesh = read_ply_mesh(path)
+        return mesh.vertices, mesh.faces, (mesh.units if mesh.units != "m" else None)
+    import trimesh
 
-    Sizes in metres. Mesh files (.ply/.stl/.obj/.off) are read with trimesh; .pcd clouds need
-    normals in the file.
+    try:
+        tm = cast("trimesh.Trimesh", trimesh.load(path, force="mesh"))
+    except (ValueError, OSError) as exc:
+        raise FormatError(path, f"expected a triangle mesh (.ply/.stl/.obj/.off): {exc}") from exc
+    return np.asarray(tm.vertices), np.asarray(tm.faces), None
+
+
+def model_from_spec(spec: str, *, units: str = "auto", auto_mm_above: float = 5.0) -> ObjectModel:
+    """Parse ``box:SXxSYxSZ``, ``cylinder:R,H``, ``cup:R,H`` (open top) or a mesh path.
+
+    Parameters
+    ----------
+    spec
+        The model: shape sizes in metres, or a mesh file (.ply/.stl/.obj/.off; PLY read by
+        posekit, the others by trimesh).
+    units
+        A mesh file's units (``m``, ``cm``, ``mm``), or ``auto``: the PLY's ``comment units``
+        line, else the rule of ``posekit train`` (mm when the bounding-box diagonal exceeds
+        ``auto_mm_above``, else m). The mesh is scaled to metres. Ignored for shapes.
+    auto_mm_above
+        See ``units``.
+
+    Returns
+    -------
+    ObjectModel
+        The model, in metres.
+
+    Raises
+    ------
+    ConfigError
+        A malformed shape, or a path that does not exist.
+    FormatError
+        A mesh file that cannot be read.
     """
     kind, _, rest = spec.partition(":")
     kind = kind.lower()
@@ -411,10 +451,8 @@ def model_from_spec(spec: str) -> ObjectModel:
     path = Path(spec)
     if not path.exists():
         raise ConfigError(f"model {spec!r} is neither box:..., cylinder:R,H, cup:R,H nor an existing mesh file")
-    import trimesh
-
-    try:
-        mesh = cast("trimesh.Trimesh", trimesh.load(path, force="mesh"))
-    except (ValueError, OSError) as exc:
-        raise FormatError(path, f"expected a triangle mesh (.ply/.stl/.obj/.off): {exc}") from exc
-    return PointModel.from_mesh(np.asarray(mesh.vertices), np.asarray(mesh.faces), name=path.name)
+    vertices, faces, noted = _read_mesh(path)
+    scale, found = model_units(vertices, [units, noted], auto_mm_above=auto_mm_above, what=path.name)
+    if found != "m":
+        log.info("%s: mesh in %s, scaled by %g to metres", path, found, scale)
+    return PointModel.from_mesh(np.asarray(vertices, dtype=np.float64) * scale, np.asarray(faces), name=path.name)

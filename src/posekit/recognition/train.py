@@ -30,7 +30,7 @@ from posekit.recognition.views import (
     render_points,
     sample_mesh_surface,
 )
-from posekit.types.cloud import UNIT_SCALE_TO_M, PointCloud, TriangleMesh
+from posekit.types.cloud import PointCloud, TriangleMesh, model_units
 from posekit.util.progress import Progress, report
 
 __all__ = ["ModelSource", "ModelSurface", "ViewRows", "assemble_database", "fuse_model", "model_surface",
@@ -50,17 +50,9 @@ class ModelSource:
 
 
 def _scale(model: ModelSource, cfg: TrainingConfig, pts: np.ndarray) -> tuple[float, str]:
-    units = model.units
-    if units is None and isinstance(model.geometry, TriangleMesh) and model.geometry.units != "m":
-        units = model.geometry.units
-    if units is None and cfg.units != "auto":
-        units = cfg.units
-    if units is None:
-        diag = float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)))
-        units = "mm" if diag > cfg.auto_mm_above else "m"
-    if units not in UNIT_SCALE_TO_M:
-        raise DataError(f"model {model.name}: unknown units {units!r}; use m, cm or mm")
-    return UNIT_SCALE_TO_M[units], units
+    g = model.geometry
+    noted = g.units if isinstance(g, TriangleMesh) and g.units != "m" else None
+    return model_units(pts, [model.units, noted, cfg.units], auto_mm_above=cfg.auto_mm_above, what=model.name)
 
 
 def _surface(model: ModelSource, cfg: TrainingConfig, rng: np.random.Generator) -> tuple[np.ndarray, str, float]:

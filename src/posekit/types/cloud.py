@@ -13,18 +13,54 @@ colours and extra fields, with a ``units`` note ("m" or "mm"; BOP models are in 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
-from posekit.errors import ArgumentError, ArgumentTypeError
+from posekit.errors import ArgumentError, ArgumentTypeError, DataError
 from posekit.geometry.quaternion import matrix_from_quaternion_wxyz, quaternion_wxyz_from_matrix
 
-__all__ = ["UNIT_SCALE_TO_M", "PointCloud", "TriangleMesh", "Viewpoint"]
+__all__ = ["UNIT_SCALE_TO_M", "PointCloud", "TriangleMesh", "Viewpoint", "model_units"]
 
 UNIT_SCALE_TO_M = {"m": 1.0, "cm": 0.01, "mm": 0.001}
+
+
+def model_units(points: np.ndarray, choices: Sequence[str | None], *, auto_mm_above: float = 5.0,
+                what: str = "model") -> tuple[float, str]:
+    """The units of a model's coordinates and their scale to metres (the rule of ``posekit train``).
+
+    Parameters
+    ----------
+    points
+        (N, 3) model points or mesh vertices, in the file's units.
+    choices
+        Units in order of precedence (an override, the file's note, a setting); the first that
+        is neither ``None`` nor ``"auto"`` wins.
+    auto_mm_above
+        With no choice: ``"mm"`` when the bounding-box diagonal exceeds this, else ``"m"``.
+    what
+        The model's name in error messages.
+
+    Returns
+    -------
+    tuple of (float, str)
+        Metres per unit, and the units.
+
+    Raises
+    ------
+    DataError
+        A chosen unit other than ``m``, ``cm`` or ``mm``.
+    """
+    units = next((u for u in choices if u is not None and u != "auto"), None)
+    if units is None:
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        diag = float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0))) if len(pts) else 0.0
+        units = "mm" if diag > auto_mm_above else "m"
+    if units not in UNIT_SCALE_TO_M:
+        raise DataError(f"model {what}: unknown units {units!r}; use m, cm or mm")
+    return UNIT_SCALE_TO_M[units], units
 
 
 def _as_points(name: str, value: Any, n: int | None) -> np.ndarray:
