@@ -1,4 +1,5 @@
-"""Hostile input for every reader (issue 22): a seeded fuzz run, its regression files, and the
+"""Hostile input for every reader (issue 22): a seeded fuzz run, hand-written reproducers of
+what it found, and the
 named crashes of the issue, each with the message a user now gets.
 
 The fuzz run (``tests/fuzz_readers_engine.py``) mutates small synthetic seeds of every format and
@@ -15,7 +16,6 @@ import gzip
 import json
 import os
 import re
-import shutil
 import subprocess
 import sys
 import tracemalloc
@@ -29,7 +29,6 @@ from posekit.errors import FormatError
 from posekit.io.registry import detect, get_format
 
 ROOT = Path(__file__).resolve().parents[2]
-REGRESSIONS = ROOT / "tests" / "fuzz_regressions"
 FORMATS = ["bop", "carmen", "dpslam", "g2o", "isam", "kitti", "mines", "opencv-xml", "opencv-yaml", "pcd", "ply",
            "relations", "tum", "uavlog", "vtk"]
 EXAMPLES = int(os.environ.get("POSEKIT_FUZZ_EXAMPLES", "40"))
@@ -78,29 +77,172 @@ def test_a_mutant_that_crashes_is_reported_with_its_exception(tmp_path):
     assert found is not None and found["error"] == "ValueError"
 
 
-# ----------------------------------------------------------------------- regression files
-def _regression_cases() -> list[Path]:
-    return sorted(p for p in REGRESSIONS.glob("*/*") if "__" in p.name)
+# ------------------------------------------------------------------ regression cases
+def _corrupt_gzip(text: bytes) -> bytes:
+    data = bytearray(gzip.compress(text, mtime=0))
+    data[len(data) // 2] ^= 0xFF  # a flipped byte in the deflate stream
+    return bytes(data)
 
 
-@pytest.mark.parametrize("case", _regression_cases(), ids=lambda p: f"{p.parent.name}/{p.name}")
-def test_regression_file_gives_a_clean_error_or_a_valid_object(case, tmp_path):
-    name = case.name.split("__", 1)[1]
+def _uavlog_files(**replace: bytes) -> dict[str, bytes]:
+    return {**engine.uavlog_seed(), **replace}
+
+
+_NPY_TIMES = engine.uavlog_seed()["laser_times.npy"]
+_G2O = b"VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\nEDGE_SE2 0 1 1 0 0 1 0 0 1 0 1\n" * 20
+
+_PCD_4GB = (b"# .PCD v0.7\nVERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 357913941\n"
+            b"HEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS 357913941\nDATA binary_compressed\n"
+            + (256 * 170).to_bytes(4, "little") + (0xFFFFFFFC).to_bytes(4, "little")  # 43 KB said to expand to 4 GiB
+            + bytes(range(256)) * 170)
+
+#: The files of the issue's named crashes, hand-written: (format, kind) -> (file name, content).
+ISSUE_FILES: dict[tuple[str, str], tuple[str, bytes]] = {
+    ("bop", "depth_scale_list"): ("scene_camera.json", b'{"0": {"cam_K": [572.4, 0, 325.3, 0, 573.6, 242.0, 0, 0, 1], "depth_scale": [0.1], "cam_R_w2c": [1, 0, 0, 0, 1, 0, 0, 0, 1], "cam_t_w2c": [0, 0, 0]}}'),
+    ("bop", "invalid_utf8"): ("scene_gt.json", b'{"0": [{"cam_R_m2c": [1, 0, 0, 0, 1, 0, 0, 0, 1], "cam_t_m2c": [10, 20, 500], "obj_\xff": 1}], "1": [{"cam_R_m2c": [0, -1, 0, 1, 0, 0, 0, 0, 1], "cam_t_m2c": [0, 0, 700], "obj_id": 5}]}'),
+    ("bop", "obj_id_fraction"): ("scene_gt.json", b'{"0": [{"cam_R_m2c": [1, 0, 0, 0, 1, 0, 0, 0, 1], "cam_t_m2c": [10, 20, 500], "obj_id": 1.5}], "1": [{"cam_R_m2c": [0, -1, 0, 1, 0, 0, 0, 0, 1], "cam_t_m2c": [0, 0, 700], "obj_id": 5}]}'),
+    ("bop", "obj_id_string"): ("scene_gt.json", b'{"0": [{"cam_R_m2c": [1, 0, 0, 0, 1, 0, 0, 0, 1], "cam_t_m2c": [10, 20, 500], "obj_id": "one"}], "1": [{"cam_R_m2c": [0, -1, 0, 1, 0, 0, 0, 0, 1], "cam_t_m2c": [0, 0, 700], "obj_id": 5}]}'),
+    ("bop", "symmetry_axis_missing"): ("models_info.json", b'{"1": {"diameter": 102.1, "min_x": -37.9, "min_y": -38.8, "min_z": -45.9, "size_x": 75.9, "size_y": 77.6, "size_z": 91.8, "symmetries_discrete": [[-1, 0, 0, 0, 0, -1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1]], "symmetries_continuous": [{"offset": [0, 0, 0]}]}}'),
+    ("bop", "symmetry_not_list"): ("models_info.json", b'{"1": {"diameter": 102.1, "min_x": -37.9, "min_y": -38.8, "min_z": -45.9, "size_x": 75.9, "size_y": 77.6, "size_z": 91.8, "symmetries_discrete": [[-1, 0, 0, 0, 0, -1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1]], "symmetries_continuous": [7]}}'),
+    ("bop", "symmetry_wrong_size"): ("models_info.json", b'{"1": {"diameter": 102.1, "min_x": -37.9, "min_y": -38.8, "min_z": -45.9, "size_x": 75.9, "size_y": 77.6, "size_z": 91.8, "symmetries_discrete": [[-1, 0, 0, 0, 0, -1, 0, 0, 0, 0, 1, 0, 0, 1]], "symmetries_continuous": [{"axis": [0, 0, 1], "offset": [0, 0, 0]}]}}'),
+    ("carmen", "huge_timestamps"): ("log.clf", (
+        b'# CARMEN log\n'
+        b'PARAM robot_front_laser_max 81.9 nohost 1e300\n'
+        b'ODOM 0.0 0.0 0.0 0.0 0.0 0.0 1e300 host 1e300\n'
+        b'FLASER 8 1.00 1.10 1.20 1.30 1.40 1.50 1.60 1.70 0.1 0.0 0.0 0.1 0.0 0.0 2e300 host 1e300\n'
+        b'ODOM 0.2 0.0 0.01 0.0 0.0 0.0 3e300 host 1e300\n'
+        b'FLASER 8 1.00 1.10 1.20 1.30 1.40 1.50 1.60 1.70 0.3 0.0 0.02 0.3 0.0 0.02 4e300 host 1e300\n'
+        b'ROBOTLASER1 0 -1.57 3.14 0.39 81.9 0.01 0 8 1.00 1.10 1.20 1.30 1.40 1.50 1.60 1.70 0 0.3 0.0 0.02 0.3 0.0 0.02 0 0 0 0 0 5e300 host 1e300\n'
+    )),
+    ("g2o", "fractional_node_id"): ("graph.g2o", (
+        b'VERTEX_SE2 0 0 0 0\n'
+        b'VERTEX_SE2 1 1 0 0.1\n'
+        b'VERTEX_SE2 2 2 0.1 0.2\n'
+        b'EDGE_SE2 0 1 1 0 0.1 500 0 0 500 0 5000\n'
+        b'EDGE_SE2 1.5 2 1 0.1 0.1 500 0 0 500 0 5000\n'
+        b'EDGE_SE2 0 2 2 0.1 0.2 500 0 0 500 0 5000\n'
+    )),
+    ("g2o", "node_id_beyond_int64"): ("graph.g2o", (
+        b'VERTEX_SE2 0 0 0 0\n'
+        b'VERTEX_SE2 1 1 0 0.1\n'
+        b'VERTEX_SE2 99999999999999999999999 2 0.1 0.2\n'
+        b'EDGE_SE2 0 1 1 0 0.1 500 0 0 500 0 5000\n'
+        b'EDGE_SE2 1 2 1 0.1 0.1 500 0 0 500 0 5000\n'
+        b'EDGE_SE2 0 2 2 0.1 0.2 500 0 0 500 0 5000\n'
+    )),
+    ("isam", "fractional_node_id"): ("graph.isam", (
+        b'ODOMETRY 0 1 1 0 0.1 10 0 0 10 0 30\n'
+        b'EDGE2 1.5 2 1 0 0.1 10 0 0 10 0 30\n'
+        b'EDGE2 0 2 2 0.1 0.2 10 0 0 10 0 30\n'
+    )),
+    ("isam", "huge_information"): ("graph.isam", (
+        b'ODOMETRY 0 1 1 0 0.1 1e200 0 0 10 0 30\n'
+        b'EDGE2 1 2 1 0 0.1 10 0 0 10 0 30\n'
+        b'EDGE2 0 2 2 0.1 0.2 10 0 0 10 0 30\n'
+    )),
+    ("opencv-yaml", "nested_aliases"): ("calib.yml", (
+        b'%YAML:1.0\n'
+        b'---\n'
+        b'a0: &a0 [x, x, x, x, x, x, x, x, x, x]\n'
+        b'a1: &a1 [*a0, *a0, *a0, *a0, *a0, *a0, *a0, *a0, *a0]\n'
+        b'a2: &a2 [*a1, *a1, *a1, *a1, *a1, *a1, *a1, *a1, *a1]\n'
+        b'a3: &a3 [*a2, *a2, *a2, *a2, *a2, *a2, *a2, *a2, *a2]\n'
+        b'a4: &a4 [*a3, *a3, *a3, *a3, *a3, *a3, *a3, *a3, *a3]\n'
+        b'a5: &a5 [*a4, *a4, *a4, *a4, *a4, *a4, *a4, *a4, *a4]\n'
+        b'a6: &a6 [*a5, *a5, *a5, *a5, *a5, *a5, *a5, *a5, *a5]\n'
+        b'a7: &a7 [*a6, *a6, *a6, *a6, *a6, *a6, *a6, *a6, *a6]\n'
+        b'a8: &a8 [*a7, *a7, *a7, *a7, *a7, *a7, *a7, *a7, *a7]\n'
+        b'a9: &a9 [*a8, *a8, *a8, *a8, *a8, *a8, *a8, *a8, *a8]\n'
+    )),
+    ("pcd", "rgb_wrong_size"): ("cloud.pcd", (
+        b'# .PCD v0.7\n'
+        b'VERSION 0.7\n'
+        b'FIELDS x y z rgb\n'
+        b'SIZE 4 4 4 2\n'
+        b'TYPE F F F U\n'
+        b'COUNT 1 1 1 2\n'
+        b'WIDTH 2\n'
+        b'HEIGHT 1\n'
+        b'VIEWPOINT 0 0 0 1 0 0 0\n'
+        b'POINTS 2\n'
+        b'DATA ascii\n'
+        b'1 2 3 7 8\n'
+        b'4 5 6 9 10\n'
+    )),
+    ("tum", "huge_quaternion"): ("traj.tum", (
+        b'# t x y z qx qy qz qw\n'
+        b'1.0 0 0 0 0 0 0 1\n'
+        b'1.1 0.1 0 0 0 0 1e200 1e200\n'
+        b'1.2 0.2 0.01 0 0 0 0.0998334 0.9950042\n'
+    )),
+    ("vtk", "negative_cell_count"): ("mesh.vtk", (
+        b'# vtk DataFile Version 3.0\n'
+        b't\n'
+        b'ASCII\n'
+        b'DATASET POLYDATA\n'
+        b'POINTS 3 float\n'
+        b'0 0 0 1 0 0 0 1 0\n'
+        b'POLYGONS 2 8\n'
+        b'3 0 1 2\n'
+        b'-3 0 1 2\n'
+    )),
+    ("vtk", "negative_polygon_count"): ("mesh.vtk", (
+        b'# vtk DataFile Version 3.0\n'
+        b't\n'
+        b'ASCII\n'
+        b'DATASET POLYDATA\n'
+        b'POINTS 3 float\n'
+        b'0 0 0 1 0 0 0 1 0\n'
+        b'POLYGONS -1 4\n'
+        b'3 0 1 2\n'
+    )),
+    ("g2o", "corrupt_gzip"): ("graph.g2o.gz", _corrupt_gzip(_G2O)),
+    ("pcd", "header_claims_4gb"): ("cloud.pcd", _PCD_4GB),
+}
+
+#: Tiny hand-written reproducers of the crash kinds the fuzzer found (one per kind): format,
+#: file name, content (bytes, or the files of a UAV log folder).
+REGRESSIONS: list[tuple[str, str, bytes | dict[str, bytes]]] = [
+    ("bop", "scene_camera.json", b'{"0": {"cam_K": "one", "depth_scale": 1.0}}'),  # TypeError
+    ("bop", "models_info.json", b'{"1": {"diameter": 10, "symmetries_discrete": [[1, 2]]}}'),
+    ("bop", "scene_gt.json", b'{"0": [{"obj_id": 1, "cam_R_m2c": "\xff\xfe"}]}'),  # UnicodeDecodeError
+    ("bop", "scene_camera.json", b"[" * 100_000),  # RecursionError
+    ("opencv-xml", "calib.xml", b"<?xml version='1.0'?><opencv_storage>" + b"<a>" * 100_000),
+    ("g2o", "graph.g2o.gz", gzip.compress(_G2O)[:-12]),  # EOFError: a truncated gzip stream
+    ("g2o", "graph.g2o.gz", _corrupt_gzip(_G2O)),  # zlib.error
+    ("relations", "log.relations.gz", _corrupt_gzip(b"1.0 2.0 0.1 0 0 0 0 0.01\n" * 40)),
+    ("isam", "graph.isam", (b"Pose2d_Node 0\nPose2d_Node 1\n"
+                            b"Pose2d_Pose2d_Factor 0 1 (1, 0, 0) {1e300, 0, 0, 1, 0, 1}\n")),  # LinAlgError
+    ("carmen", "log.clf.bz2", bz2.compress(b"ODOM 0 0 0 0 0 0 1e300 h 1e300\n" * 3)),
+    ("uavlog", "flight.uavlog", _uavlog_files(  # a bit-flipped .npy header: TokenError
+        **{"laser_times.npy": _NPY_TIMES.replace(b"'shape': (", b"'shape': \x00(", 1)})),
+    ("uavlog", "flight.uavlog", _uavlog_files(  # a header longer than the file: a 4 GB read
+        **{"laser_times.npy": _NPY_TIMES[:8] + b"\xff\xff\xff\x7f" + _NPY_TIMES[12:]})),
+]
+
+
+@pytest.mark.parametrize("fmt, name, content", REGRESSIONS,
+                         ids=[f"{fmt}/{name}#{k}" for k, (fmt, name, _) in enumerate(REGRESSIONS)])
+def test_regression_case_gives_a_clean_error_or_a_valid_object(fmt, name, content, tmp_path):
     target = tmp_path / name
-    if case.is_dir():
-        shutil.copytree(case, target)
+    if isinstance(content, dict):
+        target.mkdir()
+        for file, data in content.items():
+            (target / file).write_bytes(data)
     else:
-        shutil.copyfile(case, target)
-    found = engine.run_one(get_format(case.parent.name), target, name)
+        target.write_bytes(content)
+    found = engine.run_one(get_format(fmt), target, name)
     assert found is None, found
 
 
-def test_there_is_a_regression_file_for_every_crash_kind_of_the_issue():
-    names = " ".join(p.name for p in _regression_cases())
+def test_there_is_a_reproducer_for_every_crash_kind_of_the_issue():
+    kinds = " ".join(kind for _, kind in ISSUE_FILES)
     for kind in ("huge_timestamps", "huge_quaternion", "fractional_node_id", "huge_information", "rgb_wrong_size",
                  "header_claims_4gb", "negative_cell_count", "nested_aliases", "obj_id_string", "depth_scale_list",
-                 "symmetry_wrong_size", "invalid_utf8", "corrupt_gzip", "recursionerror"):
-        assert kind in names
+                 "symmetry_wrong_size", "invalid_utf8", "corrupt_gzip"):
+        assert kind in kinds
+    assert any(content[:1] == b"[" and len(content) >= 100_000 for _, _, content in REGRESSIONS
+               if isinstance(content, bytes))  # the recursion bomb
 
 
 # -------------------------------------------------------------------- the issue's crashes
@@ -112,9 +254,9 @@ def _error(read, path) -> FormatError:
 
 
 def _case(tmp_path: Path, fmt: str, kind: str) -> Path:
-    case = next(p for p in (REGRESSIONS / fmt).iterdir() if kind in p.name)
-    target = tmp_path / case.name.split("__", 1)[1]
-    shutil.copyfile(case, target)
+    name, content = ISSUE_FILES[(fmt, kind)]
+    target = tmp_path / name
+    target.write_bytes(content)
     return target
 
 
@@ -157,7 +299,7 @@ def test_fractional_node_ids_are_errors_naming_the_line(tmp_path, fmt, read_name
 def test_node_id_beyond_64_bits_is_refused(tmp_path):
     from posekit.io.g2o import read_g2o
 
-    err = _error(read_g2o, _case(tmp_path, "g2o", "beyond_int64"))
+    err = _error(read_g2o, _case(tmp_path, "g2o", "node_id_beyond_int64"))
     assert err.line == 3 and "64-bit" in err.detail
 
 
