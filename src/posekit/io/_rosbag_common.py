@@ -13,7 +13,8 @@ from posekit.errors import FormatError
 from posekit.types.scan import LaserScan
 from posekit.util.optional import require
 
-__all__ = ["IMU", "LASER_SCAN", "ODOMETRY", "POINT_CLOUD2", "laser_scan_from_msg", "open_bag", "stamp_of"]
+__all__ = ["IMU", "LASER_SCAN", "ODOMETRY", "POINT_CLOUD2", "laser_scan_from_msg", "new_bag_writer", "open_bag",
+           "stamp_of"]
 
 LASER_SCAN = "sensor_msgs/msg/LaserScan"
 IMU = "sensor_msgs/msg/Imu"
@@ -92,3 +93,35 @@ def laser_scan_from_msg(msg: Any, bag_time_ns: int = 0) -> LaserScan:
                      angle_increment=float(msg.angle_increment), time=stamp_of(msg, bag_time_ns),
                      range_min=float(msg.range_min), range_max=float(msg.range_max),
                      intensities=intensities if has_intensities else None)
+
+
+@contextlib.contextmanager
+def new_bag_writer(path: Path) -> Iterator[Any]:
+    """An open rosbags writer of a new bag at ``path`` (``.bag``: ROS 1, else a ROS 2 folder).
+
+    The bag is written beside the target and renamed into place when the block ends without an
+    error, so a failure leaves nothing behind; an existing ``path`` is refused.
+    """
+    import os
+    import shutil
+    import tempfile
+
+    if path.exists():
+        raise FormatError(path, "exists already; rosbags writers only create new bags")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp_dir = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
+    try:
+        tmp = tmp_dir / path.name
+        if path.suffix.lower() == ".bag":
+            from rosbags.rosbag1 import Writer as Writer1
+
+            writer: Any = Writer1(tmp)
+        else:
+            from rosbags.rosbag2 import Writer as Writer2
+
+            writer = Writer2(tmp, version=9)
+        with writer:
+            yield writer
+        os.replace(tmp, path)
+    finally:
+        shutil.rmtree(tmp_dir, ignore_errors=True)

@@ -29,7 +29,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Iterator
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -40,6 +40,7 @@ from posekit.io._rosbag_common import (
     ODOMETRY,
     POINT_CLOUD2,
     laser_scan_from_msg,
+    new_bag_writer,
     open_bag,
     stamp_of,
 )
@@ -51,10 +52,6 @@ from posekit.types.scan import LaserScan
 from posekit.types.trajectory import Trajectory
 from posekit.util.optional import require
 from posekit.util.progress import Progress, report
-
-if TYPE_CHECKING:  # rosbags is optional: imported where it is used
-    from rosbags.rosbag1 import Writer as Rosbag1Writer
-    from rosbags.rosbag2 import Writer as Rosbag2Writer
 
 __all__ = [
     "FORMATS",
@@ -270,10 +267,6 @@ def write_odometry(trajectory: Trajectory, path: str | Path, *, topic: str = "/o
     Message stamps and bag times are the trajectory's timestamps (which must be >= 0).
     """
     require("rosbags", extra="ros", purpose="writing ROS bags")
-    import os
-    import shutil
-    import tempfile
-
     from rosbags.typesys import Stores, get_typestore
 
     if len(trajectory) == 0:
@@ -282,47 +275,29 @@ def write_odometry(trajectory: Trajectory, path: str | Path, *, topic: str = "/o
         raise DataError("ROS times cannot be negative")
     path = Path(path)
     ros1 = path.suffix.lower() == ".bag"
-    if path.exists():
-        raise FormatError(path, "exists already; rosbags writers only create new bags")
     ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
     types = ts.types
     traj = trajectory.as_se3()
     pos, quat = traj.positions, traj.quat_xyzw()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp_dir = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
-    try:
-        tmp = tmp_dir / path.name
-        writer: Rosbag1Writer | Rosbag2Writer
-        if ros1:
-            from rosbags.rosbag1 import Writer as Writer1
-
-            writer = Writer1(tmp)
-        else:
-            from rosbags.rosbag2 import Writer as Writer2
-
-            writer = Writer2(tmp, version=9)
-        zero3 = types["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)
-        twist = types["geometry_msgs/msg/TwistWithCovariance"](
-            twist=types["geometry_msgs/msg/Twist"](linear=zero3, angular=zero3), covariance=np.zeros(36))
-        with writer:
-            conn = writer.add_connection(topic, ODOMETRY, typestore=ts)
-            for t, p, q in zip(traj.timestamps.tolist(), pos.tolist(), quat.tolist()):
-                t_ns = round(t * 1e9)
-                stamp = types["builtin_interfaces/msg/Time"](sec=t_ns // 10**9, nanosec=t_ns % 10**9)
-                header = (types["std_msgs/msg/Header"](seq=0, stamp=stamp, frame_id=frame_id) if ros1
-                          else types["std_msgs/msg/Header"](stamp=stamp, frame_id=frame_id))
-                pose = types["geometry_msgs/msg/Pose"](
-                    position=types["geometry_msgs/msg/Point"](x=p[0], y=p[1], z=p[2]),
-                    orientation=types["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3]))
-                msg = types["nav_msgs/msg/Odometry"](
-                    header=header, child_frame_id=child_frame_id,
-                    pose=types["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=np.zeros(36)),
-                    twist=twist)
-                raw = ts.serialize_ros1(msg, ODOMETRY) if ros1 else ts.serialize_cdr(msg, ODOMETRY)
-                writer.write(conn, t_ns, raw)
-        os.replace(tmp, path)
-    finally:
-        shutil.rmtree(tmp_dir, ignore_errors=True)
+    zero3 = types["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)
+    twist = types["geometry_msgs/msg/TwistWithCovariance"](
+        twist=types["geometry_msgs/msg/Twist"](linear=zero3, angular=zero3), covariance=np.zeros(36))
+    with new_bag_writer(path) as writer:
+        conn = writer.add_connection(topic, ODOMETRY, typestore=ts)
+        for t, p, q in zip(traj.timestamps.tolist(), pos.tolist(), quat.tolist()):
+            t_ns = round(t * 1e9)
+            stamp = types["builtin_interfaces/msg/Time"](sec=t_ns // 10**9, nanosec=t_ns % 10**9)
+            header = (types["std_msgs/msg/Header"](seq=0, stamp=stamp, frame_id=frame_id) if ros1
+                      else types["std_msgs/msg/Header"](stamp=stamp, frame_id=frame_id))
+            pose = types["geometry_msgs/msg/Pose"](
+                position=types["geometry_msgs/msg/Point"](x=p[0], y=p[1], z=p[2]),
+                orientation=types["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3]))
+            msg = types["nav_msgs/msg/Odometry"](
+                header=header, child_frame_id=child_frame_id,
+                pose=types["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=np.zeros(36)),
+                twist=twist)
+            raw = ts.serialize_ros1(msg, ODOMETRY) if ros1 else ts.serialize_cdr(msg, ODOMETRY)
+            writer.write(conn, t_ns, raw)
 
 
 # -------------------------------------------------------------------------- registry

@@ -31,8 +31,6 @@ from __future__ import annotations
 
 import logging
 import os
-import shutil
-import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -41,7 +39,14 @@ import numpy as np
 
 from posekit.errors import DataError, FormatError
 from posekit.geometry.se2 import xytheta_between, xytheta_compose
-from posekit.io._rosbag_common import LASER_SCAN, ODOMETRY, laser_scan_from_msg, open_bag, stamp_of
+from posekit.io._rosbag_common import (
+    LASER_SCAN,
+    ODOMETRY,
+    laser_scan_from_msg,
+    new_bag_writer,
+    open_bag,
+    stamp_of,
+)
 from posekit.io._rosbag_messages import MessageFactory
 from posekit.types.laserlog import LaserLog, OdometryRecord, Record, ScanRecord
 from posekit.util.optional import require
@@ -280,28 +285,11 @@ def write_laserlog(laserlog: LaserLog, path: str | os.PathLike[str]) -> None:
         raise DataError(f"{laserlog.source or 'the log'}: every scan and odometry record needs a time >= 0 "
                         "for a bag (this log has missing or negative stamps)")
     p = Path(path)
-    if p.exists():
-        raise FormatError(p, "exists already; rosbags writers only create new bags")
     ros1 = p.suffix.lower() == ".bag"
     ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
     if TF not in ts.types:  # tf2_msgs is not among the stores' built-in types
         from rosbags.typesys import get_types_from_msg
 
         ts.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms", TF))
-    p.parent.mkdir(parents=True, exist_ok=True)
-    tmp_dir = Path(tempfile.mkdtemp(prefix=f".{p.name}.", dir=p.parent))
-    try:
-        tmp = tmp_dir / p.name
-        if ros1:
-            from rosbags.rosbag1 import Writer as Writer1
-
-            writer: Any = Writer1(tmp)
-        else:
-            from rosbags.rosbag2 import Writer as Writer2
-
-            writer = Writer2(tmp, version=9)
-        with writer:
-            _write_messages(writer, ts, ros1, laserlog, _mount_of(laserlog))
-        os.replace(tmp, p)
-    finally:
-        shutil.rmtree(tmp_dir, ignore_errors=True)
+    with new_bag_writer(p) as writer:
+        _write_messages(writer, ts, ros1, laserlog, _mount_of(laserlog))

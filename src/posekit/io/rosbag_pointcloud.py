@@ -12,15 +12,13 @@ such a bag (tests, simulated runs).
 
 from __future__ import annotations
 
-import os
-import shutil
-import tempfile
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
 
-from posekit.errors import DataError, FormatError
+from posekit.errors import DataError
+from posekit.io._rosbag_common import new_bag_writer
 from posekit.io.rosbag import POINT_CLOUD2, bag_topics, iter_point_clouds
 from posekit.io.scan_folder import LidarFrame, sweep_times_from_fields
 from posekit.util.optional import require
@@ -93,30 +91,15 @@ def write_point_cloud_bag(path: str | Path, times: Sequence[float], scans: Seque
     from rosbags.typesys import Stores, get_typestore
 
     path = Path(path)
-    if path.exists():
-        raise FormatError(path, "exists already; rosbags writers only create new bags")
     if len(times) != len(scans) or (point_times is not None and len(point_times) != len(scans)):
         raise DataError(f"{len(times)} times for {len(scans)} scans")
     ros1 = path.suffix.lower() == ".bag"
     ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp_dir = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
-    try:
-        tmp = tmp_dir / path.name
-        if ros1:
-            from rosbags.rosbag1 import Writer as Writer1
-            writer: object = Writer1(tmp)
-        else:
-            from rosbags.rosbag2 import Writer as Writer2
-            writer = Writer2(tmp, version=9)
-        with writer:  # type: ignore[attr-defined]
-            conn = writer.add_connection(topic, POINT_CLOUD2, typestore=ts)  # type: ignore[attr-defined]
-            for k, (t, pts) in enumerate(zip(times, scans)):
-                t_ns = round(float(t) * 1e9)
-                msg = _cloud_msg(ts.types, ts, ros1, t_ns, np.asarray(pts),
-                                 None if point_times is None else point_times[k], frame_id)
-                raw = ts.serialize_ros1(msg, POINT_CLOUD2) if ros1 else ts.serialize_cdr(msg, POINT_CLOUD2)
-                writer.write(conn, t_ns, raw)  # type: ignore[attr-defined]
-        os.replace(tmp, path)
-    finally:
-        shutil.rmtree(tmp_dir, ignore_errors=True)
+    with new_bag_writer(path) as writer:
+        conn = writer.add_connection(topic, POINT_CLOUD2, typestore=ts)
+        for k, (t, pts) in enumerate(zip(times, scans)):
+            t_ns = round(float(t) * 1e9)
+            msg = _cloud_msg(ts.types, ts, ros1, t_ns, np.asarray(pts),
+                             None if point_times is None else point_times[k], frame_id)
+            raw = ts.serialize_ros1(msg, POINT_CLOUD2) if ros1 else ts.serialize_cdr(msg, POINT_CLOUD2)
+            writer.write(conn, t_ns, raw)
