@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import math
 import time
-from collections import deque
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -34,6 +33,7 @@ from posekit.errors import DataError
 from posekit.geometry.se3 import se3_exp, se3_inverse, se3_log, transform_points
 from posekit.geometry.so3 import project_to_so3
 from posekit.odometry.lidar3d_config import Lidar3dOdometryConfig
+from posekit.odometry.scan_buffer import ScanBuffer
 from posekit.registration import (
     ConvergenceConfig,
     CovarianceConfig,
@@ -141,48 +141,27 @@ class Lidar3dStep:
     seconds: float
 
 
-class LidarLocalMap:
+class LidarLocalMap(ScanBuffer):
     """A circular buffer of world-frame scans with a target rebuilt only when the buffer changes."""
 
     def __init__(self, config: Lidar3dOdometryConfig, icp: IcpConfig) -> None:
+        super().__init__(config.buffer_scans)
         self.config = config
         self._icp = icp
-        self._scans: deque[np.ndarray] = deque(maxlen=config.buffer_scans)
-        self._target: Target | None = None
-        self.last_inserted: np.ndarray | None = None
-        self.rebuilds = 0
 
-    def __len__(self) -> int:
-        return len(self._scans)
+    def to_world(self, points_sensor: np.ndarray, pose: np.ndarray) -> np.ndarray:
+        """``(M, 3)`` sensor-frame points (already map-voxel downsampled) seen from ``T_world_sensor``."""
+        return transform_points(pose, points_sensor)
 
-    @property
-    def n_points(self) -> int:
-        return len(self._target) if self._target is not None else sum(len(s) for s in self._scans)
-
-    def clear(self) -> None:
-        self._scans.clear()
-        self._target = None
-        self.last_inserted = None
-
-    def insert(self, points_map_voxel: np.ndarray, T_world_sensor: np.ndarray) -> None:
-        """Append ``(M, 3)`` sensor-frame points (already map-voxel downsampled) seen from the pose."""
-        self._scans.append(transform_points(T_world_sensor, points_map_voxel))
-        self._target = None
-        self.last_inserted = np.array(T_world_sensor, dtype=np.float64)
-
-    def target(self) -> Target:
-        if self._target is None:
-            cfg = self.config
-            self._target = build_target(np.concatenate(list(self._scans)), "kdtree", dim=3, config=self._icp,
-                                        voxel_size=cfg.map_voxel, max_distance=3.0 * cfg.initial_sigma,
-                                        normals=cfg.metric == "point_to_plane")
-            self.rebuilds += 1
-        return self._target
+    def build_target(self, points_world: np.ndarray) -> Target:
+        cfg = self.config
+        return build_target(points_world, "kdtree", dim=3, config=self._icp, voxel_size=cfg.map_voxel,
+                            max_distance=3.0 * cfg.initial_sigma, normals=cfg.metric == "point_to_plane")
 
     def needs_insertion(self, T_world_sensor: np.ndarray) -> bool:
-        if self.last_inserted is None:
+        if self.last_inserted_pose is None:
             return True
-        rel = se3_inverse(self.last_inserted) @ T_world_sensor
+        rel = se3_inverse(self.last_inserted_pose) @ T_world_sensor
         angle = math.acos(min(1.0, max(-1.0, (float(np.trace(rel[:3, :3])) - 1.0) / 2.0)))
         return bool(np.linalg.norm(rel[:3, 3]) > self.config.insert_translation
                     or angle > self.config.insert_rotation)

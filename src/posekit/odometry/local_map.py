@@ -21,7 +21,6 @@ costs one registration per scan and nothing else.
 from __future__ import annotations
 
 import time
-from collections import deque
 
 import numpy as np
 
@@ -29,45 +28,27 @@ from posekit.errors import DataError
 from posekit.geometry.se2 import se2_from_xytheta, transform_points_2d, xytheta_between
 from posekit.odometry.config import OdometryConfig
 from posekit.odometry.result import StepDiagnostics
+from posekit.odometry.scan_buffer import ScanBuffer
 from posekit.odometry.step import ConstantVelocity, match_with_fallbacks, register
 from posekit.registration import Target, build_target
 
 __all__ = ["LocalMap", "LocalMapOdometry"]
 
 
-class LocalMap:
+class LocalMap(ScanBuffer):
     """A circular buffer of scans (world-frame points) with a lazily rebuilt search target."""
 
     def __init__(self, config: OdometryConfig) -> None:
+        super().__init__(config.local_map.buffer_scans)
         self.config = config
-        self._scans: deque[np.ndarray] = deque(maxlen=config.local_map.buffer_scans)
-        self._target: Target | None = None
-        self.last_inserted_pose: np.ndarray | None = None
 
-    def __len__(self) -> int:
-        return len(self._scans)
+    def to_world(self, points_sensor: np.ndarray, pose: np.ndarray) -> np.ndarray:
+        """``(M, 2)`` sensor-frame points seen from world ``pose`` ``(3,)``, in the world frame."""
+        return transform_points_2d(se2_from_xytheta(pose), points_sensor)
 
-    @property
-    def n_points(self) -> int:
-        return len(self._target) if self._target is not None else sum(len(s) for s in self._scans)
-
-    def clear(self) -> None:
-        self._scans.clear()
-        self._target = None
-        self.last_inserted_pose = None
-
-    def insert(self, points_sensor: np.ndarray, pose: np.ndarray) -> None:
-        """Append a scan's ``(M, 2)`` sensor-frame points seen from world ``pose`` ``(3,)``."""
-        self._scans.append(transform_points_2d(se2_from_xytheta(pose), points_sensor))
-        self._target = None
-        self.last_inserted_pose = np.array(pose, dtype=np.float64)
-
-    def target(self) -> Target:
-        if self._target is None:
-            cfg = self.config
-            self._target = build_target(np.concatenate(list(self._scans)), dim=2, config=cfg.icp,
-                                        voxel_size=cfg.local_map.voxel_size)
-        return self._target
+    def build_target(self, points_world: np.ndarray) -> Target:
+        cfg = self.config
+        return build_target(points_world, dim=2, config=cfg.icp, voxel_size=cfg.local_map.voxel_size)
 
     def needs_insertion(self, pose: np.ndarray) -> bool:
         if self.last_inserted_pose is None:
