@@ -211,7 +211,9 @@ def field_docs(cls: type) -> dict[str, str]:
     """The one-line description of each field of a dataclass, from its numpydoc docstring.
 
     Reads the ``Attributes`` (or ``Parameters``) section: a line holding a field's name, then its
-    indented description, of which the first sentence is kept.  Fields without one are left out.
+    indented description, of which the first sentence is kept.  A field the docstring leaves out
+    takes the comment on its line in the source (``radius: float = 0.5  # m, search radius``);
+    fields with neither are left out.
     """
     lines = inspect.cleandoc(cls.__doc__ or "").splitlines()
     names = {f.name for f in dataclasses.fields(cls)}
@@ -239,7 +241,27 @@ def field_docs(cls: type) -> dict[str, str]:
         elif current and stripped:
             text.append(stripped)
     flush()
+    for name, comment in _field_comments(cls).items():
+        docs.setdefault(name, comment)
     return docs
+
+
+def _field_comments(cls: type) -> dict[str, str]:
+    """The comment on each field's line in the class's source (``name: type = value  # text``),
+    for fields the docstring does not describe; empty when the source cannot be read."""
+    try:
+        source = inspect.getsource(cls)
+    except (OSError, TypeError):
+        return {}
+    names = {f.name for f in dataclasses.fields(cls)}
+    comments: dict[str, str] = {}
+    for line in source.splitlines():
+        head, sep, comment = line.partition("#")
+        name = head.strip().split(":")[0].strip()
+        text = comment.lstrip(":").strip()
+        if sep and name in names and ":" in head and text and '"' not in head and "'" not in head:
+            comments.setdefault(name, text.rstrip(". "))
+    return comments
 
 
 def commented_config(config: Any) -> str:

@@ -13,7 +13,7 @@ import datetime as _dt
 import json
 import os
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -50,9 +50,10 @@ def to_jsonable(value: Any) -> Any:
 
 @dataclass
 class ResultsDir:
-    """A run's output folder."""
+    """A run's output folder (``settings``: the run's resolved settings, for its report)."""
 
     path: Path
+    settings: Any = field(default=None, repr=False, compare=False)
 
     @classmethod
     def create(cls, root: str | os.PathLike[str], command: str, *, stamp: str | None = None) -> ResultsDir:
@@ -123,6 +124,7 @@ class ResultsDir:
         return self.write_text(name, json.dumps(to_jsonable(data), indent=2, sort_keys=False) + "\n")
 
     def write_config(self, config: Any) -> Path:
+        self.settings = config
         return self.write_text("config.yml", dump_config(config))
 
     def finish(self, state: str = "complete", **extra: Any) -> None:

@@ -22,7 +22,7 @@ SUBCOMMANDS: dict[str, argparse.ArgumentParser] = next(
 #: Commands that draw matplotlib figures into their results folder.
 PLOTTING = {"slam", "odometry", "optimize", "places", "recognize", "objpose", "fly", "demo"}
 #: Commands without settings: they read or write files and nothing is tuned.
-NO_SETTINGS = {"info", "convert", "sweep", "config"}
+NO_SETTINGS = {"info", "convert", "sweep", "config", "view"}
 #: Spellings of ground truth that are gone.
 OLD_TRUTH = {"--gt", "--reference", "--relations", "--ground-truth", "--scene-truth"}
 

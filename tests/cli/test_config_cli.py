@@ -62,6 +62,17 @@ def test_each_setting_is_under_its_documented_meaning():
     assert yaml.safe_load(text) == {"iterations": 30, "inner": {"radius": 0.5}, "names": ["a", "b"]}
 
 
+def test_a_field_without_a_docstring_line_takes_its_source_comment():
+    @dataclasses.dataclass(frozen=True)
+    class Plain:
+        voxel: float = 0.05  # m, map resolution.
+        iterations: int = 30  #: at most this many steps
+        label: str = "a # not a comment"
+        bare: int = 1
+
+    assert field_docs(Plain) == {"voxel": "m, map resolution", "iterations": "at most this many steps"}
+
+
 def test_the_slam_defaults_carry_their_meanings(capsys):
     assert main(["config", "slam"]) == 0
     lines = capsys.readouterr().out.splitlines()

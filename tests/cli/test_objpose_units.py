@@ -116,3 +116,23 @@ def test_cli_units_choices(scene_files, tmp_path):
     d, _ = scene_files
     with pytest.raises(SystemExit):
         _objpose(d, "box:0.19x0.26x0.075", tmp_path, "--units", "inch")
+
+
+def test_implausible_size_names_the_likely_unit_and_is_in_metrics(scene_files, cm_files, tmp_path, caplog):
+    """Issue 23: the warning says which unit the file's numbers look like, and metrics.json keeps it."""
+    import json
+
+    from posekit.apps.objpose import ObjposeSettings, run_objpose
+
+    d, _ = scene_files
+    _, plain = cm_files
+    kw = {"camera": d / "cam.yaml", "rgb": d / "rgb.png", "depth": d / "depth.png", "mask": d / "mask.png",
+          "plot": False}
+    with caplog.at_level(logging.WARNING, logger="posekit"):
+        run_objpose(model=str(plain), settings=ObjposeSettings(units="m"), output=tmp_path / "m", **kw)
+        run_objpose(model=str(plain), output=tmp_path / "auto", **kw)  # auto, no note: mm (> 5 units), 10x small
+    as_m, as_mm = (r.getMessage() for r in caplog.records if "wrong units" in r.getMessage())
+    assert "box_cm.ply" in as_m and "look like cm, read as m: try --units cm" in as_m
+    assert "box_cm.ply" in as_mm and "look like cm, read as mm: try --units cm" in as_mm
+    metrics = json.loads(next((tmp_path / "m").rglob("metrics.json")).read_text())
+    assert metrics["warnings"] == [as_m]

@@ -57,3 +57,11 @@ def test_odometry_cli_no_plot_skips_the_figure(tmp_path, shared_data):
     names = {p.name for p in run.iterdir()}
     assert "trajectory.png" not in names
     assert {"trajectory.tum", "diagnostics.csv", "config.yml", "metrics.json", "status.json"} <= names
+
+
+def test_odometry_cli_records_the_log_path_resolved(tmp_path, shared_data, monkeypatch):
+    (tmp_path / "loop5.log").write_bytes(shared_data("laser/loop5.log").read_bytes())
+    monkeypatch.chdir(tmp_path)
+    assert main(["-q", "odometry", "loop5.log", "--limit", "10", "-o", "out", "--no-plot"]) == 0
+    metrics = json.loads((tmp_path / "out" / "odometry" / "latest" / "metrics.json").read_text())
+    assert metrics["log"] == str((tmp_path / "loop5.log").resolve())

@@ -125,3 +125,11 @@ def test_missing_truth_fails_before_the_run(shared_data, tmp_path):
     rc, _ = _run([shared_data("laser/loop5.log"), "--truth", tmp_path / "nope.relations"], tmp_path)
     assert rc == 1
     assert not (tmp_path / "slam").exists()
+
+
+def test_slam_records_the_log_path_resolved(shared_data, tmp_path, monkeypatch):
+    (tmp_path / "loop5.log").write_bytes(shared_data("laser/loop5.log").read_bytes())
+    monkeypatch.chdir(tmp_path)
+    assert main(["-q", "slam", "loop5.log", "--limit", "20", "-o", "out", "--no-plot"]) == 0
+    metrics = json.loads((tmp_path / "out" / "slam" / "latest" / "metrics.json").read_text())
+    assert metrics["log"] == str((tmp_path / "loop5.log").resolve())

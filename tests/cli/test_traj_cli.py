@@ -76,3 +76,17 @@ def test_usage_errors(tmp_path, shared_data):
         main(["traj", str(est), "-o", str(tmp_path)])
     assert exc.value.code == 2  # --truth is required
     assert main(["-q", "traj", str(est), "--truth", str(est), "--set", "align=affine", "-o", str(tmp_path)]) != 0
+
+
+def test_metrics_record_absolute_input_paths(tmp_path, shared_data, monkeypatch):
+    """Paths typed relative to the working folder are stored resolved, so the folder reads from anywhere."""
+    data = tmp_path / "data"
+    data.mkdir()
+    for name in ("groundtruth.txt", "estimated.txt"):
+        (data / name).write_bytes(shared_data(f"{TRAJ}/{name}").read_bytes())
+    monkeypatch.chdir(tmp_path)
+    assert main(["-q", "traj", "data/estimated.txt", "--truth", "data/groundtruth.txt", "--max-diff", "0.02",
+                 "-o", "out", "--no-plot"]) == 0
+    m = _metrics(tmp_path / "out")
+    assert m["truth"] == str((data / "groundtruth.txt").resolve())
+    assert m["estimates"]["estimated"]["file"] == str((data / "estimated.txt").resolve())

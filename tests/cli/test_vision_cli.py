@@ -65,6 +65,27 @@ def test_obstacles_cli(obstacle_files, tmp_path, method):
     assert (run / "config.yml").exists() and len((run / "path.txt").read_text().splitlines()) == 50
 
 
+def test_obstacles_cli_rerun_save_holds_the_points_path_and_image(obstacle_files, tmp_path):
+    pytest.importorskip("rerun", reason="the viewer test needs rerun-sdk (the viz / test extras)")
+    from rerun_readback import positions, read_rrd
+
+    d = obstacle_files
+    rrd = tmp_path / "obstacles.rrd"
+    assert main(["-q", "obstacles", str(d / "img1.png"), str(d / "img2.png"), "--poses", str(d / "poses.tum"),
+                 "--camera", str(d / "cam.yml"), "-o", str(tmp_path), "--rerun-save", str(rrd)]) == 0
+    run = tmp_path / "obstacles" / "latest"
+    report = json.loads((run / "obstacles.json").read_text())
+    ents = read_rrd(rrd)
+    points = positions(ents["world/obstacles/points"].static["Points3D:positions"])
+    valid = np.array([p["point_world"] for p in report["points"] if p["valid"]])
+    np.testing.assert_allclose(points, valid, atol=1e-5)  # float32 in the recording
+    path = positions(ents["world/obstacles/path"].static["LineStrips3D:strips"])
+    np.testing.assert_allclose(path, np.loadtxt(run / "path.txt"), atol=1e-5)
+    np.testing.assert_allclose(positions(ents["world/obstacles/waypoint"].static["Points3D:positions"])[0],
+                               report["waypoint"]["waypoint_world"], atol=1e-5)
+    assert "images/obstacles" in ents and "report" in ents
+
+
 def test_obstacles_cli_zero_baseline_is_an_error(obstacle_files, tmp_path, caplog):
     d = obstacle_files
     argv = ["obstacles", str(d / "img1.png"), str(d / "img2.png"), "--poses", str(d / "same.tum"),

@@ -147,6 +147,7 @@ LAZY_IMPORTS = {
     "posekit/slam/correlative.py:_kernels": "numba kernels, imported once numba imports",
     "posekit/recognition/esf.py:_kernel": "numba kernels, imported once numba imports",
     "posekit/objpose/distance_field.py:_kernel": "numba kernels, imported once numba imports",
+    "posekit/uav/pose_ekf.py:_kernels": "numba kernels, imported once numba imports",
     "posekit/io/registry.py:all_formats": "plugin discovery: the io package finds its format modules",
 }
 

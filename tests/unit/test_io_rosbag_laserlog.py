@@ -158,3 +158,18 @@ def test_static_transforms_are_no_odometry():
     content.tf.extend((0.1 * k, "odom", "base_link", np.array([0.1 * k, 0.0, 0.0])) for k in range(3))
     odom = _tf_odometry(content, "base_link")
     assert [t for t, _ in odom] == [0.0, 0.1, 0.2] and all(p[0] < 1.0 for _, p in odom)
+
+
+def test_scan_odometry_is_the_last_sample_by_header_stamp_whatever_the_bag_order():
+    from posekit.io.rosbag_laserlog import _BagContent, _records
+
+    content = _BagContent()
+    for t in (0.25, 1.05):
+        content.scans.append((round(t * 1e9), LaserScan(ranges=np.ones(3), angle_min=-0.1, angle_increment=0.1,
+                                                       time=t)))
+    # the bag holds the samples out of stamp order (as received): 0.0, 1.0, 0.2, 0.5
+    odom = [(t, np.array([x, 0.0, 0.0])) for t, x in ((0.0, 0.0), (1.0, 10.0), (0.2, 2.0), (0.5, 5.0))]
+    records = _records(content, odom, np.zeros(3))
+    scans = [r for r in records if isinstance(r, ScanRecord)]
+    assert [r.odom_pose_xytheta[0] for r in scans] == [2.0, 10.0]  # a search of the bag order gives 5.0 for the second
+    assert [r.ipc_ts for r in records] == [0.0, 0.2, 0.25, 0.5, 1.0, 1.05]

@@ -37,6 +37,7 @@ def test_kitti_bin_folder_in_natural_order_with_times(tmp_path):
     assert [f.time for f in frames] == [0.0, 0.1, 0.25]
     np.testing.assert_allclose(frames[2].points, scans[10].astype(np.float32), atol=0)
     assert frames[1].point_times is None and frames[1].source == "2.bin"
+    assert repr(folder) == f"ScanFolder({str(velo)!r}, 3 scans, times from times.txt)"
 
 
 def test_pcd_and_ply_with_point_times_and_default_period(tmp_path):
@@ -162,3 +163,13 @@ def test_height_map_files_round_trip(tmp_path):
     np.testing.assert_allclose(back.confidence, est.confidence, atol=est.confidence.max() / 255)
     np.testing.assert_array_equal(back.classes, est.classes)
     np.testing.assert_allclose(back.origin_xy, est.origin_xy)
+
+
+def test_info_formats_list_scan_folders_and_point_cloud_bags():
+    from posekit.apps.info import formats
+
+    specs = {s.name: s for s in formats()}
+    for name in ("scan_folder", "rosbag", "rosbag2"):
+        assert "lidar_scans" in specs[name].readers, name
+    assert "odometry.tum" in specs["scan_folder"].description
+    assert "PointCloud2" in specs["rosbag"].description

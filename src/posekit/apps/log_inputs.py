@@ -1,5 +1,5 @@
-"""Odometry inputs straight from a laser-log file: the boundary between :mod:`posekit.io` (any
-registered laser-log format) and :func:`posekit.odometry.odometry_inputs`.  Used by the jobs of
+"""Odometry inputs straight from a laser-log file or scan folder: the boundary between :mod:`posekit.io`
+(any registered laser-log format) and :func:`posekit.odometry.odometry_inputs`.  Used by the jobs of
 ``posekit odometry`` and ``posekit slam`` and by the ``eval-slam`` batch tasks."""
 
 from __future__ import annotations
@@ -25,7 +25,9 @@ def read_odometry_inputs(path: str | os.PathLike[str], *, fmt: str | None = None
     Parameters
     ----------
     path
-        The log, of any registered laser-log format (a ROS 2 bag is a folder).
+        The log, of any registered laser-log format (a ROS 2 bag is a folder), or a folder of planar
+        scans with ``times.txt`` and an optional ``odometry.tum`` (format ``laser_scan_folder``,
+        :mod:`posekit.io.laser_scan_folder`).
     fmt
         A format name (``posekit info --formats``) to skip detection.
     odometry
@@ -57,7 +59,8 @@ def read_odometry_inputs(path: str | os.PathLike[str], *, fmt: str | None = None
         raise DataError(f"{p}: log file not found")
     spec = get_format(fmt) if fmt else detect(p, kind="laserlog")
     if "laserlog" not in spec.readers:
-        raise DataError(f"{p}: format {spec.name} holds no laser scans")
+        hint = ": its scans are 3D (posekit lidar-odometry reads them)" if spec.name == "scan_folder" else ""
+        raise DataError(f"{p}: format {spec.name} holds no laser scans{hint}")
     topics = {k: v for k, v in (("scan_topic", scan_topic), ("odom_topic", odom_topic)) if v is not None}
     if topics and spec.name not in ("rosbag", "rosbag2"):
         raise DataError(f"{p}: --{next(iter(topics)).replace('_', '-')} applies to ROS bags, not {spec.name} files")

@@ -21,9 +21,11 @@ from typing import Literal
 
 import numpy as np
 
+from posekit.apps.model_files import read_model
 from posekit.apps.objpose_report import draw_candidate_map, draw_overlay
 from posekit.apps.run_folder import ProgressFactory, finish_run, no_progress, recorded_run
-from posekit.errors import ConfigError
+from posekit.apps.unit_checks import points_extent, size_warning
+from posekit.errors import ConfigError, PosekitError
 from posekit.io.image_files import read_image_array
 from posekit.io.opencv_calibration import read_camera_calibration
 from posekit.io.rgbd_views import ViewEntry, read_rgbd, read_views
@@ -32,6 +34,7 @@ from posekit.objpose.models import ObjectModel, model_from_spec
 from posekit.objpose.multiview import CandidatePose, MultiViewConfig, View, estimate_poses_multiview
 from posekit.objpose.pipeline import ObjectPose, PoseConfig, estimate_pose, points_from_mask
 from posekit.objpose.segmentation import ColourModel, segment
+from posekit.types.cloud import TriangleMesh, model_units
 
 __all__ = ["ObjposeSettings", "ObjposeSummary", "run_objpose"]
 
@@ -162,20 +165,33 @@ class _Segmenter:
         return segment(rgb, self.colours, crf_weight=self.crf)
 
 
-def _depth_extent(points: np.ndarray) -> float:
-    """The diagonal (m) of the 1st–99th percentile box of ``(N, 3)`` points (0 for none)."""
-    if len(points) < 2:
-        return 0.0
-    lo, hi = np.percentile(points, [1, 99], axis=0)
-    return float(np.linalg.norm(hi - lo))
+def _units_read(spec: str, settings: ObjposeSettings) -> str | None:
+    """The unit a mesh file's numbers were read in (``None`` for a box/cylinder SPEC or an unreadable file)."""
+    path = Path(spec)
+    if not path.is_file():
+        return None
+    if settings.units != "auto":
+        return settings.units
+    try:
+        source = read_model(path)
+    except PosekitError:
+        return None
+    geometry = source.geometry
+    vertices = geometry.vertices if isinstance(geometry, TriangleMesh) else geometry.xyz
+    noted = geometry.units if isinstance(geometry, TriangleMesh) and geometry.units != "m" else None
+    return model_units(vertices, [noted], auto_mm_above=settings.auto_mm_above, what=path.name)[1]
 
 
-def _check_model_size(spec: str, model: ObjectModel, extent: float, settings: ObjposeSettings) -> None:
-    """Warn when the model's size is implausible for depth points of ``extent`` (m)."""
+def _check_model_size(spec: str, model: ObjectModel, extent: float, settings: ObjposeSettings) -> list[str]:
+    """Warn (and return the warning) when the model's size is implausible for depth points of ``extent`` (m)."""
     size = 2.0 * model.radius
-    if size < settings.min_model_size or (extent > 0 and size > settings.size_warning_factor * extent):
-        log.warning("model %s is %.3g m across (bounding-box diagonal) but the foreground depth points extend "
-                    "%.3g m: wrong units? (see --units)", spec, size, extent)
+    factor, min_size = settings.size_warning_factor, settings.min_model_size
+    if size_warning(spec, size, extent, read_as=None, factor=factor, min_size=min_size) is None:
+        return []
+    message = size_warning(spec, size, extent, read_as=_units_read(spec, settings), factor=factor,
+                           min_size=min_size) or ""
+    log.warning("%s", message)
+    return [message]
 
 
 def _run_single(inputs: _Inputs, settings: ObjposeSettings, model: ObjectModel, *,
@@ -188,19 +204,19 @@ def _run_single(inputs: _Inputs, settings: ObjposeSettings, model: ObjectModel, 
         t0 = time.perf_counter()
         mask = _Segmenter.load(inputs, settings)(rgb, inputs.mask)
         timings["segmentation"] = time.perf_counter() - t0
-        if mask.shape == depth.shape:
-            _check_model_size(inputs.model, model, _depth_extent(points_from_mask(depth, mask, camera)), settings)
+        warnings = (_check_model_size(inputs.model, model, points_extent(points_from_mask(depth, mask, camera)),
+                                      settings) if mask.shape == depth.shape else [])
         pose = estimate_pose(model, depth, mask, camera, settings.pose, rng=np.random.default_rng(settings.seed))
         timings.update(pose.timings)
         timings["total"] = time.perf_counter() - t0
         results.write_json("objpose.json", {"rgb": str(inputs.rgb), "depth": str(inputs.depth),
                                             "model": model.describe(), "foreground_pixels": int(mask.sum()),
-                                            **pose.to_dict(), "timings_s": timings})
+                                            **pose.to_dict(), "timings_s": timings, "warnings": warnings})
         if plot:
             draw_overlay(results.file("overlay.png"), rgb, mask, model, pose, camera)
         finish_run(results, {"mode": "single", "valid": pose.valid, "inlier_fraction": pose.inlier_fraction,
                              "foreground_pixels": int(mask.sum()), "T_camera_model": pose.T_camera_model,
-                             "seconds": timings["total"]})
+                             "seconds": timings["total"], "warnings": warnings})
     return ObjposeSummary(mode="single", pose=pose, candidates=(), views=1, valid=pose.valid,
                           seconds=timings["total"], results=results.path)
 
@@ -230,8 +246,8 @@ def _run_views(inputs: _Inputs, settings: ObjposeSettings, model: ObjectModel, *
         entries = read_views(inputs.views_file(), allow_outside=inputs.allow_outside)
         views = _views(entries, inputs, settings, segmenter)
         t_seg = time.perf_counter() - t0
-        _check_model_size(inputs.model, model, max((_depth_extent(points_from_mask(v.depth, v.mask, v.camera))
-                                                    for v in views), default=0.0), settings)
+        extent = max((points_extent(points_from_mask(v.depth, v.mask, v.camera)) for v in views), default=0.0)
+        warnings = _check_model_size(inputs.model, model, extent, settings)
         with bars("candidates") as bar:
             result = estimate_poses_multiview(model, views, settings.multiview,
                                               rng=np.random.default_rng(settings.seed), progress=bar)
@@ -240,11 +256,12 @@ def _run_views(inputs: _Inputs, settings: ObjposeSettings, model: ObjectModel, *
         results.write_json("objpose.json", {"mode": "multiview", "views": [str(e.rgb) for e in entries],
                                             "model": model.describe(),
                                             "candidates": [p.to_dict() for p in result.poses],
-                                            "valid": valid, "timings_s": timings})
+                                            "valid": valid, "timings_s": timings, "warnings": warnings})
         if plot:
             draw_candidate_map(results.file("candidates.png"), result)
         finish_run(results, {"mode": "multiview", "views": len(views), "candidates": len(result.poses),
-                             "valid_candidates": len(result.valid_poses), "seconds": timings["total"]})
+                             "valid_candidates": len(result.valid_poses), "seconds": timings["total"],
+                             "warnings": warnings})
     return ObjposeSummary(mode="multiview", pose=None, candidates=tuple(result.poses), views=len(views),
                           valid=valid, seconds=timings["total"], results=results.path)
 

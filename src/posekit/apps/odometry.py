@@ -100,7 +100,7 @@ def run_odometry(settings: OdometryConfig | None = None, *, log: str | os.PathLi
                              else inputs.odometry_xytheta[: len(result.times)])
         metrics = write_results(results, result, inputs, settings, seconds, plot_scans=plot_scans, plot=plot,
                                 title=f"{path.name}: {len(inputs)} scans, {mode}",
-                                extra_metrics={"log": str(path), "format": spec.name, "interrupted": interrupted})
+                                extra_metrics={"log": str(Path(path).resolve()), "format": spec.name, "interrupted": interrupted})
         finish_run(results, metrics, "interrupted" if interrupted else "complete", scans_processed=len(inputs))
     return OdometrySummary(results=results.path, scans=len(inputs), seconds=seconds, interrupted=interrupted,
                            scans_per_second=metrics["scans_per_second"], status_counts=metrics["status_counts"],

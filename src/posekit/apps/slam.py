@@ -172,7 +172,7 @@ def run_slam(settings: SlamConfig | None = None, *, log: str | os.PathLike[str],
         result = run.result
         if run.interrupted:
             logger.warning("interrupted: writing the results of the scans processed so far")
-        extra = {"log": str(path), "format": spec.name, "odometry_source": inputs.odometry_source,
+        extra = {"log": str(Path(path).resolve()), "format": spec.name, "odometry_source": inputs.odometry_source,
                  "reader_skipped": skipped, "slam_wall_s": run.seconds, "slam_cpu_s": run.cpu_seconds}
         if "truncated last line" in skipped:
             result.messages.append(f"{path} ends inside its last line: that line was dropped")

@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import logging
 import time
 from pathlib import Path
@@ -42,13 +41,15 @@ import matplotlib
 import matplotlib.pyplot as plt
 import numpy as np
 
+from posekit.apps.map_figure import plot_map_figure
+from posekit.apps.report_md import metrics_tables
 from posekit.errors import DataError
 from posekit.io.g2o import write_g2o
 from posekit.io.kitti import write_kitti
 from posekit.io.tum import write_tum
-from posekit.mapping.map_io import write_map_png, write_map_server
+from posekit.mapping.map_io import write_map_server
 from posekit.mapping.occupancy_grid import OccupancyGrid, OccupancyGridConfig
-from posekit.results import ResultsDir, to_jsonable
+from posekit.results import ResultsDir
 from posekit.slam.config import SlamConfig
 from posekit.slam.evaluate import score_kummerle
 from posekit.slam.pipeline import SlamResult
@@ -193,7 +194,8 @@ def write_results(results: ResultsDir, result: SlamResult, scans, config: SlamCo
     t_map = time.perf_counter()
     grid = render_map(result, scans, config.grid, every_scan=config.map_every_scan, progress=progress)
     if plot:
-        write_map_png(grid, results.file("map.png"))
+        keyframes = np.array([result.poses_xytheta[k.scan_index, :2] for k in result.keyframes]).reshape(-1, 2)
+        plot_map_figure(grid, result.poses_xytheta[:, :2], results.file("map.png"), title, keyframes_xy=keyframes)
     write_map_server(grid, results.file("map.yaml"))
     metrics["timings_s"] = {**metrics["timings_s"], "map_render": time.perf_counter() - t_map}
     if relations is not None:
@@ -207,30 +209,30 @@ def write_results(results: ResultsDir, result: SlamResult, scans, config: SlamCo
     if plot:
         _plot_trajectory(results.file("trajectory.png"), result, title)
     metrics["timings_s"]["write_results"] = time.perf_counter() - t0
-    results.write_text("report.md", _report(result, metrics, title, plot=plot))
+    results.write_text("report.md", _report(result, metrics, title, plot=plot, results_path=results.path))
     return metrics
 
 
-def _report(result: SlamResult, m: dict, title: str, *, plot: bool = True) -> str:
+def _report(result: SlamResult, m: dict, title: str, *, plot: bool = True, results_path: Path = Path(".")) -> str:
     t = m["timings_s"]
     lines = [f"# SLAM: {title}", "",
              f"- status: {'**interrupted** (results cover the scans processed so far)' if result.interrupted else 'complete'}",
              f"- scans processed: {m['scans']}, keyframes: {m['keyframes']}, path {m['path_length_m']:.1f} m",
              (f"- loop closures: {m['candidates_tried']} candidates verified by correlative search, "
               f"{m['closures_verified']} passed verification, {m['closures_in_graph']} kept by the robust back-end"),
-             (f"- odometry status: {m['counts'].get('odometry_status')} ({m['scans_unmatched']} scans the front end "
+             (f"- odometry status: {_counts(m['counts'].get('odometry_status'))} ({m['scans_unmatched']} scans the front end "
               "could not match: their poses come from the odometry prediction)"),
-             "", "## Timings (s)", "", "| stage | seconds |", "|---|---|"]
+             "", "## Timings (s)", "", "| stage | seconds |", "|---|---:|"]
     lines += [f"| {k} | {v:.2f} |" for k, v in t.items()]
     if "kummerle" in m:
         lines += _kummerle_section(m["kummerle"], float(np.min(result.times)) if len(result.times) else 0.0)
     if "evaluation" in m:
-        e = m["evaluation"]
-        lines += ["", "## Evaluation against the GMapping-corrected log (diagnostic)", "", "```", _json(e), "```"]
+        lines += _evaluation_section(m["evaluation"], plot=plot and (results_path / "closures_off_reference.png").is_file())
     if result.messages:
         lines += ["", "## Input notes", ""] + [f"- {msg}" for msg in result.messages[:20]]
     if plot:
-        lines += ["", "## Figures", "", "![map](map.png)", "", "![trajectory](trajectory.png)", ""]
+        lines += ["", "## Figures", "", "![map: occupancy grid, path and keyframes (m)](map.png)", "",
+                  "![trajectory: odometry and optimised path, loop closures](trajectory.png)", ""]
         if "kummerle" in m:
             lines += ["![worst relations](relations_worst.png)", ""]
     else:
@@ -238,9 +240,16 @@ def _report(result: SlamResult, m: dict, title: str, *, plot: bool = True) -> st
     return "\n".join(lines)
 
 
+def _counts(counts: Any) -> str:
+    """``first 1, matched 1499`` of a dict of counts."""
+    if isinstance(counts, dict):
+        return ", ".join(f"{k} {v}" for k, v in counts.items()) or "none"
+    return str(counts)
+
+
 def _kummerle_section(k: dict, t0: float) -> list[str]:
     lines = ["", f"## Kümmerle relations ({Path(k['relations_file']).name}, robot frame)", "",
-             "| relations | count | translation (m) | rotation (°) | above 0.5 m |", "|---|---|---|---|---|"]
+             "| relations | count | translation (m) | rotation (°) | above 0.5 m |", "|---|---:|---:|---:|---:|"]
     for name in ("all", "local", "revisit"):
         g = k[name]
         if g is None:
@@ -255,5 +264,23 @@ def _kummerle_section(k: dict, t0: float) -> list[str]:
     return lines
 
 
-def _json(d: Any) -> str:
-    return json.dumps(to_jsonable(d), indent=2)
+#: Units of the evaluation's keys that name none.
+_EVALUATION_UNITS = {"trans_mean": "m", "trans_std": "m", "verified_trans_mean": "m", "verified_trans_std": "m",
+                     "reference_shift_xy_mean": "m", "reference_shift_xy_rms": "m", "reference_shift_theta_mean": "rad"}
+
+
+def _evaluation_section(e: dict[str, Any], *, plot: bool) -> list[str]:
+    """The GMapping-corrected-log diagnostic as tables (its closures' lists summarised), and the
+    figure of the closures that disagree with the reference."""
+    lines = ["", "## Evaluation against the GMapping-corrected log (diagnostic)", "",
+             (f"Reference `{Path(str(e.get('reference', ''))).name}`: {e.get('relations')} relations drawn from "
+              f"its keyframes at most {e.get('window_s')} s apart (not ground truth: GMapping's own estimate).")]
+    scalars = {k: v for k, v in e.items() if k not in ("reference", "closures", "verified_relations")}
+    lines += metrics_tables(scalars, level=3, title="Relation error", units=_EVALUATION_UNITS)
+    if isinstance(e.get("verified_relations"), dict):
+        lines += metrics_tables(e["verified_relations"], level=3, title="ICP-verified relations", units=_EVALUATION_UNITS)
+    if isinstance(e.get("closures"), dict):
+        lines += metrics_tables(e["closures"], level=3, title="Loop closures against the reference", units=_EVALUATION_UNITS)
+    if plot:
+        lines += ["", "![closures that disagree with the reference: the raw scans around each](closures_off_reference.png)"]
+    return lines

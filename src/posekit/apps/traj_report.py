@@ -59,12 +59,12 @@ def traj_metrics(settings: Any, truth: Path, reference: Trajectory, paths: Mappi
     error statistics (in ``unit``), the alignment and the path lengths (m)."""
     first = next(iter(errors.values()))
     out: dict[str, Any] = {"metric": settings.metric, "pose_relation": settings.pose_relation, "unit": first.unit,
-                           "align": settings.align, "truth": str(truth), "truth_poses": len(reference),
+                           "align": settings.align, "truth": str(Path(truth).resolve()), "truth_poses": len(reference),
                            "truth_path_length_m": reference.path_length(), "estimates": {}}
     for name, e in errors.items():
         a = e.alignment
         out["estimates"][name] = {
-            "file": str(paths[name]), "poses": len(estimates[name]), "matched_poses": len(e.aligned),
+            "file": str(Path(paths[name]).resolve()), "poses": len(estimates[name]), "matched_poses": len(e.aligned),
             "compared": int(e.stats.n), **{k: getattr(e.stats, k) for k in (*_STATS, "sse")},
             "path_length_m": estimates[name].path_length(),
             "alignment": {"method": a.method, "scale": float(a.scale), "rotation": np.asarray(a.rotation).tolist(),

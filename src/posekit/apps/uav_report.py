@@ -20,11 +20,12 @@ import matplotlib
 import matplotlib.pyplot as plt
 import numpy as np
 
+from posekit.apps.map_figure import plot_map_figure, storey_path_xy
 from posekit.geometry.euler import euler_zyx_from_matrix
 from posekit.geometry.se3 import se3_inverse
 from posekit.io.kitti import write_kitti
 from posekit.io.tum import write_tum
-from posekit.mapping.map_io import map_image, write_map_server
+from posekit.mapping.map_io import write_map_server
 from posekit.mapping.multilevel import MultiLevelConfig, MultiLevelGrid
 from posekit.mapping.occupancy_grid import OccupancyGridConfig
 from posekit.results import ResultsDir
@@ -160,22 +161,15 @@ def _plot_altitude_and_errors(d: Mapping[str, np.ndarray], pos: np.ndarray, gt_p
 
 def _plot_level_maps(result: EstimatorResult, grids: MultiLevelGrid, results: ResultsDir) -> list[str]:
     """``map_level<k>.png``: each storey's map with the estimated path flown in it."""
-    d = result.diagnostics
-    est_xy = result.trajectory.positions
+    est_xy = result.trajectory.positions[:, :2]
     names = []
     for level in grids.levels:
-        img = map_image(level.grid)
-        x0, y0, x1, y1 = level.grid.extent
-        fig, ax = plt.subplots(figsize=(9, 6))
-        ax.imshow(img, cmap="gray", extent=(x0, x1, y0, y1), origin="upper", vmin=0, vmax=255)
-        sel = d["level"] == level.index
-        ax.plot(est_xy[sel, 0], est_xy[sel, 1], ",", color="tab:red", alpha=0.6)
-        ax.set_title(f"map level {level.index} (floor at z = {level.z_floor:.2f} m), estimated path in red")
-        ax.set_xlabel("x [m] (estimator frame)")
-        ax.set_ylabel("y [m]")
-        fig.tight_layout()
+        if 0 in level.grid.shape:
+            continue
         name = f"map_level{level.index}.png"
-        save_figure(fig, results.file(name), dpi=_DPI)
+        plot_map_figure(level.grid, storey_path_xy(est_xy, result.diagnostics["level"] == level.index),
+                        results.file(name), f"map level {level.index} (floor at z = {level.z_floor:.2f} m)",
+                        path_label="estimated path on this storey", frame="estimator frame")
         names.append(name)
     return names
 

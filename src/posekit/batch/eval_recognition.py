@@ -24,6 +24,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from posekit.apps.report_md import format_value
 from posekit.apps.run_folder import ProgressFactory, finish_run, no_progress, recorded_run
 from posekit.batch.executor import BatchStatus, Executor, Task
 from posekit.batch.history import TaskHistory
@@ -94,6 +97,24 @@ def _recorded(scenes: Sequence[str | os.PathLike[str]],
     for t in truth:
         read_truth(t)
     return [(Path(c).absolute(), Path(t).absolute()) for c, t in zip(scenes, truth)]
+
+
+def report_tables(names: list[str], ev: EvaluationResult) -> list[str]:
+    """``report.md``'s confusion matrix (rows truth, columns prediction) and the pose errors of the
+    correct detections (ADD / ADI mean in mm, MSE in m²)."""
+    cols = [*names, "missed"]
+    lines = ["", "## Confusion (rows: truth, columns: prediction)", "",
+             "| truth | " + " | ".join(cols) + " |", "|---|" + "---:|" * len(cols)]
+    lines += [f"| {n} | " + " | ".join(str(ev.confusion[n].get(c, 0)) for c in cols) + " |" for n in names]
+    lines += ["", "## Pose errors of the correct detections", "",
+              "| object | correct | ADD mean (mm) | ADD < 0.1 d | ADI mean (mm) | ADI < 0.1 d | MSE mean (m²) |",
+              "|---|---:|---:|---:|---:|---:|---:|"]
+    for n in names:
+        add = format_value(1e3 * float(np.mean(ev.add[n]))) if ev.add[n] else "—"
+        adi = format_value(1e3 * float(np.mean(ev.adi[n]))) if ev.adi[n] else "—"
+        mse = format_value(float(np.mean(ev.mse[n]))) if ev.mse[n] else "—"
+        lines.append(f"| {n} | {ev.confusion[n].get(n, 0)} | {add} | {ev.add_ok[n]} | {adi} | {ev.adi_ok[n]} | {mse} |")
+    return lines
 
 
 def _tasks(tilts: list[float], repeats: int, recorded: list[tuple[Path, Path]], shared: dict[str, Any],
@@ -191,7 +212,7 @@ def run_eval_recognition(settings: RecognitionConfig | None = None, *, models: S
                    "objects_scored": ev.n_scenes_objects, "correct": ev.n_correct, "add_ok": ev.n_add_ok,
                    "adi_ok": ev.n_adi_ok, "correct_fraction": ev.n_correct / n, "add_ok_fraction": ev.n_add_ok / n,
                    "adi_ok_fraction": ev.n_adi_ok / n}
-        finish_run(res, metrics)
+        finish_run(res, metrics, report_sections=report_tables(names, ev))
     shutil.rmtree(work, ignore_errors=True)
     return EvalRecognitionSummary(results=res.path, executor=where, scenes=len(tasks), resumed=report.resumed,
                                   names=names, evaluation=ev, metrics=metrics)

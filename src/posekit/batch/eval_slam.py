@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from posekit.apps.report_md import format_value
 from posekit.apps.run_folder import ProgressFactory, finish_run, no_progress, recorded_run
 from posekit.batch.executor import BatchStatus, Executor, Task
 from posekit.batch.history import TaskHistory
@@ -149,6 +150,29 @@ def _write_folder(res: ResultsDir, pairs: list[tuple[Path, Path | None]], values
         ",".join("" if r.get(c) is None else str(r.get(c)) for c in cols) + "\n" for r in summary["logs"]))
 
 
+#: Units of the summary's keys that name none.
+REPORT_UNITS = {"trans_mean": "m", "trans_std": "m", "local_trans_mean": "m", "revisit_trans_mean": "m"}
+#: The report's per-log columns: (heading, key).
+_REPORT_COLUMNS = (("scans", "scans"), ("keyframes", "keyframes"), ("closures", "closures_in_graph"),
+                   ("relations", "relations"), ("error (m)", "trans_mean"), ("± (m)", "trans_std"),
+                   ("local (m)", "local_trans_mean"), ("revisit (m)", "revisit_trans_mean"),
+                   ("> 0.5 m", "over_0_5_m"), ("rotation (°)", "rot_mean_deg"), ("closure precision", "closure_precision"),
+                   ("closure recall", "closure_recall"), ("CPU (s)", "slam_cpu_s"))
+
+
+def report_table(summary: dict[str, Any]) -> list[str]:
+    """``report.md``'s table of the logs: one row each (file name, counts, relation error in m,
+    rotation in °, closures, CPU s) and their mean; only the columns some log has."""
+    rows, mean = summary["logs"], summary["mean"]
+    cols = [(h, k) for h, k in _REPORT_COLUMNS if any(r.get(k) is not None for r in rows)]
+    lines = ["", "## Logs", "", ("Relation error: Kümmerle et al. (2009) relations for a `.relations` truth file, "
+             "relations drawn from GMapping's poses for a corrected log (a diagnostic)."), "",
+             "| log | " + " | ".join(h for h, _ in cols) + " |", "|---|" + "---:|" * len(cols)]
+    for r in [*rows, {**mean, "log": "**mean**"}]:
+        lines.append(f"| {Path(str(r['log'])).name} | " + " | ".join(format_value(r.get(k)) for _, k in cols) + " |")
+    return lines
+
+
 def run_eval_slam(settings: SlamConfig | None = None, *, logs: Sequence[str | os.PathLike[str]],
                   truth: Sequence[str | os.PathLike[str]] = (), odometry: str = "auto", first: int = 0,
                   limit: int | None = None, window: float = 20.0, output: str | os.PathLike[str] = Path("results"),
@@ -203,7 +227,7 @@ def run_eval_slam(settings: SlamConfig | None = None, *, logs: Sequence[str | os
         _write_folder(res, pairs, values, summary, {"executor": where, "resumed": report.resumed})
         metrics = {"executor": where, "logs": len(tasks), "resumed": report.resumed, "mean": summary["mean"],
                    "total_slam_cpu_s": summary["total_slam_cpu_s"]}
-        finish_run(res, metrics)
+        finish_run(res, metrics, report_sections=report_table(summary), report_units=REPORT_UNITS)
     shutil.rmtree(work, ignore_errors=True)
     return EvalSlamSummary(results=res.path, executor=where, logs=len(tasks), resumed=report.resumed,
                            summary=summary, metrics=metrics)

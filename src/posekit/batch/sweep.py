@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from posekit.apps.report_md import format_value
 from posekit.apps.run_folder import ProgressFactory, finish_run, no_progress, recorded_run
 from posekit.batch.executor import BatchStatus, Executor, Task
 from posekit.batch.history import TaskHistory
@@ -299,6 +300,25 @@ def _write_sweep(res: ResultsDir, spec: SweepSpec, trials: int, ranked: list[dic
         for r, t in enumerate(ranked)))
 
 
+def sweep_report_table(spec: SweepSpec, ranked: list[dict[str, Any]], failures: list[dict[str, Any]],
+                       *, max_rows: int = 30) -> list[str]:
+    """``report.md``'s ranking: one row per finished trial (its parameters, the metric, a link to
+    the trial's own report), best first."""
+    names = list(spec.parameters)
+    lines = ["", f"## Trials of `posekit {spec.command}`, ranked ({spec.goal} `{spec.metric_file}:{spec.metric_key}`)",
+             "", "| rank | trial | " + " | ".join(f"`{n}`" for n in names) + " | metric | report |",
+             "|---:|---:|" + "---|" * len(names) + "---:|---|"]
+    for r, t in enumerate(ranked[:max_rows]):
+        link = f"[report](trials/{t['results']}/report.html)" if t.get("results") else ""
+        lines.append(f"| {r + 1} | {t['trial']} | " + " | ".join(format_value(t["params"][n]) for n in names)
+                     + f" | {format_value(t['metric'])} | {link} |")
+    if len(ranked) > max_rows:
+        lines += ["", f"… {len(ranked) - max_rows} more trials in sweep.csv."]
+    if failures:
+        lines += ["", f"{len(failures)} trial(s) failed (sweep.json lists them)."]
+    return lines
+
+
 def run_sweep(spec_path: str | os.PathLike[str], *, output: str | os.PathLike[str] = Path("results"),
               bars: ProgressFactory = no_progress, executor: Executor | None = None, workers: int | None = None,
               retries: int = 2, resume: bool = False,
@@ -334,6 +354,7 @@ def run_sweep(spec_path: str | os.PathLike[str], *, output: str | os.PathLike[st
         finish_run(res, {"trials": len(trials), "failed": len(failures),
                          "best_metric": ranked[0]["metric"] if ranked else None,
                          "best_params": ranked[0]["params"] if ranked else None},
-                   "complete" if report.complete else "incomplete", failed=len(failures))
+                   "complete" if report.complete else "incomplete", failed=len(failures),
+                   report_sections=sweep_report_table(spec, ranked, failures))
     return SweepSummary(results=res.path, spec=spec, trials=len(trials), ranked=ranked, failures=failures,
                         work=None if report.complete else work)

@@ -25,6 +25,7 @@ from posekit.cli.common import (
     non_negative_int,
     positive_int,
 )
+from posekit.cli.table_fit import short_names
 from posekit.errors import UsageError
 
 if TYPE_CHECKING:
@@ -102,21 +103,32 @@ def run(args: argparse.Namespace) -> int:
 def _print_tables(out: Console, names: list[str], ev: EvaluationResult) -> None:
     """The confusion matrix (rows: truth) and the pose errors of the correct detections."""
     import numpy as np
+    from rich import box
     from rich.table import Table
 
+    # short unique names (the common head and tail dropped, then head…tail) so that the matrix
+    # fits the terminal (80 columns and up); the full names are in evaluation.json and report.md
+    k = len(names)
+    # columns: truth + k names + missed, 3 characters between two (SIMPLE_HEAD), 2 at the edges
+    short = short_names(names, max(4, min(24, (out.width - 3 * (k + 1) - 2 - len("missed")) // (k + 1))))
     cols = [*names, "missed"]
-    table = Table(title="confusion (rows: truth)")
-    table.add_column("truth")
-    for c in cols:
-        table.add_column(c)
-    for n in names:
-        table.add_row(n, *[str(ev.confusion[n].get(c, 0)) for c in cols])
+    table = Table(title="confusion (rows: truth, columns: prediction)", box=box.SIMPLE_HEAD, padding=(0, 1),
+                  pad_edge=False)
+    table.add_column("truth", no_wrap=True, overflow="ellipsis")
+    for c in [*short, "missed"]:
+        table.add_column(c, justify="right", no_wrap=True)
+    for n, s in zip(names, short):
+        table.add_row(s, *[str(ev.confusion[n].get(c, 0)) for c in cols])
     out.print(table)
-    pose = Table(title="pose errors of correct detections")
-    for c in ("object", "correct", "ADD mean (mm)", "ADD<0.1d", "ADI mean (mm)", "ADI<0.1d", "MSE mean (m²)"):
-        pose.add_column(c)
-    for n in names:
-        pose.add_row(n, str(ev.confusion[n].get(n, 0)),
+    if short != names:
+        out.print("objects: " + ", ".join(f"{s} = {n}" for s, n in zip(short, names)))
+    pose = Table(title="pose errors of correct detections (mean ADD, ADI in mm; MSE in m²)", box=box.SIMPLE_HEAD,
+                 padding=(0, 1), pad_edge=False)
+    pose.add_column("object", no_wrap=True, overflow="ellipsis")
+    for c in ("correct", "ADD", "ADD<0.1d", "ADI", "ADI<0.1d", "MSE"):
+        pose.add_column(c, justify="right", no_wrap=True)
+    for n, s in zip(names, short):
+        pose.add_row(s, str(ev.confusion[n].get(n, 0)),
                      f"{1e3 * np.mean(ev.add[n]):.2f}" if ev.add[n] else "-", str(ev.add_ok[n]),
                      f"{1e3 * np.mean(ev.adi[n]):.2f}" if ev.adi[n] else "-", str(ev.adi_ok[n]),
                      f"{np.mean(ev.mse[n]):.2e}" if ev.mse[n] else "-")

@@ -23,6 +23,7 @@ from posekit.cli.common import (
     positive_float,
     positive_int,
 )
+from posekit.cli.table_fit import short_names
 from posekit.errors import UsageError
 
 EXAMPLES = """\
@@ -110,12 +111,17 @@ def _print_table(out, summary: dict) -> None:
         return str(v)
 
     m = summary["mean"]
-    rows = [[Path(r["log"]).name, *[fmt(r.get(k)) for _, k in cols]] for r in summary["logs"]]
+    rows = [["", *[fmt(r.get(k)) for _, k in cols]] for r in summary["logs"]]
     rows.append(["mean", *[fmt(m.get(k)) for _, k in cols]])
-    # every number whole: the log names give way first (truncated with …) on a narrow terminal
+    # every number whole; the log names give way: short and unique (extensions and the common
+    # tail dropped, then head…tail), so that the table fits the terminal (80 columns and up)
+    widths = [max(len(title), *(len(row[i]) for row in rows)) for i, (title, _) in enumerate(cols, start=1)]
+    room = out.width - sum(widths) - 3 * len(cols) - 2  # SIMPLE_HEAD: 1 + 2 padding between columns, 2 edges
+    names = short_names([str(r["log"]) for r in summary["logs"]], max(room, 8))
+    for row, name in zip(rows, names):
+        row[0] = name
     table.add_column("log", no_wrap=True, overflow="ellipsis")
-    for i, (title, _) in enumerate(cols, start=1):
-        width = max(len(title), *(len(row[i]) for row in rows))
+    for (title, _), width in zip(cols, widths):
         table.add_column(title, justify="right", no_wrap=True, min_width=width)
     for row in rows:
         table.add_row(*row)

@@ -13,6 +13,7 @@ from posekit.cli.common import (
     add_allow_outside_argument,
     add_output_argument,
     add_plot_argument,
+    add_rerun_arguments,
     add_settings_arguments,
     add_subcommand,
     bars,
@@ -21,6 +22,7 @@ from posekit.cli.common import (
     non_negative_float,
     non_negative_int,
     positive_float,
+    show_in_rerun,
 )
 from posekit.cli.main import EXIT_OK, EXIT_REJECTED
 
@@ -88,6 +90,7 @@ def register(subparsers) -> None:
     add_plot_argument(parser, what="overlay.png / candidates.png")
     add_output_argument(parser)
     parser.set_defaults(func=run)
+    add_rerun_arguments(parser)
 
 
 def _print_single(con, summary) -> None:
@@ -130,4 +133,5 @@ def run(args: argparse.Namespace) -> int:
     con = console()
     (_print_single if summary.mode == "single" else _print_candidates)(con, summary)
     con.print(f"{summary.seconds:.2f} s; results in {summary.results}")
+    show_in_rerun(args, summary.results)
     return EXIT_OK if summary.valid else EXIT_REJECTED

@@ -7,10 +7,12 @@ from pathlib import Path
 
 from posekit.cli.common import (
     add_output_argument,
+    add_rerun_arguments,
     add_settings_arguments,
     add_subcommand,
     console,
     load_settings,
+    show_in_rerun,
 )
 from posekit.cli.main import EXIT_OK, EXIT_REJECTED
 
@@ -19,6 +21,7 @@ EXAMPLES = """\
   posekit obstacles a.jpg b.jpg --poses poses.tum --camera camera.yml --detector orb --method dlt
   posekit obstacles a.jpg b.jpg --poses poses.tum --camera camera.yml --method design_full
   posekit obstacles a.jpg b.jpg --poses poses.tum --camera camera.yml --set path.delta=0.2 -o runs
+  posekit obstacles a.jpg b.jpg --poses poses.tum --camera camera.yml --rerun-save obstacles.rrd
 poses.tum holds two lines 'time tx ty tz qx qy qz qw': the body pose (REP-103, x forward) at
 IMG1 and at IMG2; the camera looks along the body's x axis (use --pose-frame camera when the
 file holds OpenCV camera poses instead).  The annotated obstacles.png and depth.png are the
@@ -58,6 +61,7 @@ def register(subparsers) -> None:
     add_settings_arguments(parser, set_example="two_view.max_reprojection_px=1.5")
     add_output_argument(parser)
     parser.set_defaults(func=run)
+    add_rerun_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -78,4 +82,5 @@ def run(args: argparse.Namespace) -> int:
     if plan is not None:
         con.print(f"waypoint: {plan.waypoint_world.round(3).tolist()}" if plan.choice.valid
                   else f"waypoint: {plan.choice.reason}")
+    show_in_rerun(args, summary.results)
     return EXIT_OK if summary.valid_points else EXIT_REJECTED

@@ -10,12 +10,14 @@ from posekit.cli.common import (
     add_log_arguments,
     add_output_argument,
     add_plot_argument,
+    add_rerun_arguments,
     add_settings_arguments,
     add_subcommand,
     bars,
     console,
     load_settings,
     non_negative_int,
+    show_in_rerun,
 )
 
 EXAMPLES = """\
@@ -24,6 +26,7 @@ EXAMPLES = """\
   posekit odometry fr079.clf.bz2 --fusion ci --set local_map.buffer_scans=30 -o runs
   posekit odometry exp1.dat --config odometry.yml --limit 500 --no-plot
   posekit odometry mit-csail.bag --odom-topic /tf                 # a ROS bag, odometry from TF
+  posekit odometry scans/ --limit 300     # a folder of planar scans + times.txt [+ odometry.tum]
 """
 
 
@@ -37,7 +40,7 @@ def register(subparsers) -> None:
                      "frame), config.yml and metrics.json."),
         examples=EXAMPLES,
     )
-    parser.add_argument("log", type=Path, metavar="LOG", help="laser log (any format posekit reads as a laserlog)")
+    parser.add_argument("log", type=Path, metavar="LOG", help="laser log (any format posekit reads as a laserlog), a ROS bag, or a folder of planar scans")
     parser.add_argument("--mode", choices=["scan_to_map", "scan_to_scan"], default=None,
                         help="match against the local map (default) or the previous scan")
     parser.add_argument("--matcher", choices=["point_to_line", "point_to_point"], default=None,
@@ -59,6 +62,7 @@ def register(subparsers) -> None:
                         help="draw at most N scans in the PNG (0: trajectory only)")
     add_plot_argument(parser, what="trajectory.png")
     parser.set_defaults(func=run)
+    add_rerun_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -77,4 +81,5 @@ def run(args: argparse.Namespace) -> int:
     if s.failure_reasons:
         out.print("failures: " + ", ".join(f"{k} ({v})" for k, v in s.failure_reasons.items()))
     out.print(f"results: {s.results}")
+    show_in_rerun(args, s.results)
     return 130 if s.interrupted else 0  # Ctrl-C / SIGTERM: the scans so far were written

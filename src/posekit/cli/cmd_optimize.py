@@ -10,6 +10,7 @@ from posekit.cli.common import (
     add_from_argument,
     add_output_argument,
     add_plot_argument,
+    add_rerun_arguments,
     add_settings_arguments,
     add_subcommand,
     add_write_argument,
@@ -18,6 +19,7 @@ from posekit.cli.common import (
     load_settings,
     positive_float,
     positive_int,
+    show_in_rerun,
 )
 
 EXAMPLES = """\
@@ -72,6 +74,7 @@ def register(subparsers) -> None:
     add_from_argument(parser, what="GRAPH")
     add_settings_arguments(parser, set_example="method=lm")
     parser.set_defaults(func=run)
+    add_rerun_arguments(parser)
 
 
 def _settings(args: argparse.Namespace, settings_class: type):
@@ -89,6 +92,7 @@ def run(args: argparse.Namespace) -> int:
                          plot=args.plot, bars=bars(args))
     if not args.quiet:
         console().print(_table(args.graph.name, s, settings))
+    show_in_rerun(args, s.results)
     return 0
 
 

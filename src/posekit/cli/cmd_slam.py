@@ -10,6 +10,7 @@ from posekit.cli.common import (
     add_log_arguments,
     add_output_argument,
     add_plot_argument,
+    add_rerun_arguments,
     add_settings_arguments,
     add_subcommand,
     add_truth_argument,
@@ -17,6 +18,7 @@ from posekit.cli.common import (
     console,
     load_settings,
     positive_float,
+    show_in_rerun,
 )
 
 EXAMPLES = """\
@@ -26,6 +28,7 @@ EXAMPLES = """\
   posekit slam intel.clf.bz2 --limit 2000 --set loop.min_score=0.65 -o runs
   posekit slam exp1.dat --odometry none --no-plot        # scan matching only, no figures
   posekit slam run.bag --scan-topic /scan --odom-topic /odom   # a ROS 1 bag (ROS 2: the bag folder)
+  posekit slam scans/ --no-plot        # a folder of planar scans (.pcd/.ply/.bin/.csv) + times.txt [+ odometry.tum]
 """
 
 
@@ -42,7 +45,7 @@ def register(subparsers) -> None:
                      "so far (status.json: interrupted)."),
         examples=EXAMPLES,
     )
-    parser.add_argument("log", type=Path, metavar="LOG", help="laser log (any format posekit reads as a laserlog)")
+    parser.add_argument("log", type=Path, metavar="LOG", help="laser log (any format posekit reads as a laserlog), a ROS bag, or a folder of planar scans")
     add_log_arguments(parser, odometry_help="odometry source (default auto; none: scan matching only)")
     parser.add_argument("--scan-topic", metavar="TOPIC", default=None,
                         help="ROS bag: the sensor_msgs/LaserScan topic (default: the only one)")
@@ -63,6 +66,7 @@ def register(subparsers) -> None:
                            set_example="loop.min_score=0.65")
     add_output_argument(parser)
     parser.set_defaults(func=run)
+    add_rerun_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -74,6 +78,7 @@ def run(args: argparse.Namespace) -> int:
                      plot=args.plot, graceful=True,
                      scan_topic=args.scan_topic, odom_topic=args.odom_topic)
     _print_summary(s)
+    show_in_rerun(args, s.results)
     return 130 if s.interrupted else 0
 
 

@@ -10,6 +10,7 @@ from posekit.cli.common import (
     add_from_argument,
     add_output_argument,
     add_plot_argument,
+    add_rerun_arguments,
     add_settings_arguments,
     add_subcommand,
     add_truth_argument,
@@ -20,6 +21,7 @@ from posekit.cli.common import (
     non_negative_float,
     positive_float,
     positive_int,
+    show_in_rerun,
 )
 from posekit.eval.trajectory_options import ALIGN_METHODS, DELTA_UNIT_NAMES, POSE_RELATIONS
 
@@ -72,6 +74,7 @@ def register(subparsers) -> None:
     add_output_argument(parser)
     add_plot_argument(parser, what="trajectories.png and errors.png")
     parser.set_defaults(func=run)
+    add_rerun_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -91,4 +94,5 @@ def run(args: argparse.Namespace) -> int:
         out.print(f"  {name}: rmse {st['rmse']:.6g}  mean {st['mean']:.6g}  median {st['median']:.6g}  "
                   f"max {st['max']:.6g}  ({st['n']} compared)")
     out.print(f"results: {s.results}")
+    show_in_rerun(args, s.results)
     return 0

@@ -36,6 +36,7 @@ __all__ = [
     "add_log_arguments",
     "add_output_argument",
     "add_plot_argument",
+    "add_rerun_arguments",
     "add_settings_arguments",
     "add_subcommand",
     "add_truth_argument",
@@ -50,6 +51,7 @@ __all__ = [
     "positive_int",
     "probability",
     "progress_bar",
+    "show_in_rerun",
 ]
 
 C = TypeVar("C")
@@ -251,3 +253,51 @@ def load_settings(cls: type[C], args: argparse.Namespace, dotted: dict | None = 
     merged.update(parse_set_items(getattr(args, "set", [])))
     return override(cfg, merged) if merged else cfg
 
+
+def add_rerun_arguments(parser: argparse.ArgumentParser, *, view: bool = False) -> None:
+    """``--rerun``, ``--rerun-save FILE``, ``--rerun-connect URL``: show the run's results folder in the
+    rerun viewer after the job (:func:`show_in_rerun`; extra ``viz``).
+
+    Call it after ``parser.set_defaults(func=run)``: the command then checks that rerun is installed
+    before its job starts, so a long run does not end in "install posekit[viz]".  ``view``: the
+    options of ``posekit view`` itself (the recording is the product; no check wrapped around it).
+    """
+    group = parser.add_argument_group("rerun viewer (extra viz: pip install 'posekit[viz]')")
+    what = "the results folder" if view else "the run's results folder, after the run,"
+    group.add_argument("--rerun", action="store_true",
+                       help=f"stream {what} to a rerun viewer: one spawned here, or the one at --rerun-connect "
+                            "/ $POSEKIT_RERUN_URL")
+    group.add_argument("--rerun-save", type=Path, default=None, metavar="FILE",
+                       help=f"write {what} as a rerun recording FILE (.rrd; open it with: rerun FILE)")
+    group.add_argument("--rerun-connect", default=None, metavar="URL",
+                       help="stream to the rerun viewer at this gRPC URL (e.g. rerun+http://127.0.0.1:9876/relay)")
+    if view:
+        return
+    func = parser.get_default("func")
+    if func is None:
+        raise RuntimeError(f"{parser.prog}: call add_rerun_arguments after parser.set_defaults(func=...)")
+
+    def checked(args: argparse.Namespace) -> int:
+        if _rerun_requested(args):
+            from posekit.apps.rerun_entities import import_rerun
+
+            import_rerun()  # DependencyError (exit 1) before the job, not after it
+        return func(args)
+
+    parser.set_defaults(func=checked)
+
+
+def _rerun_requested(args: argparse.Namespace) -> bool:
+    return bool(getattr(args, "rerun", False) or getattr(args, "rerun_save", None)
+                or getattr(args, "rerun_connect", None))
+
+
+def show_in_rerun(args: argparse.Namespace, results: Path | str | None) -> None:
+    """After a job: send its results folder to what ``--rerun`` / ``--rerun-save`` /
+    ``--rerun-connect`` asked for (nothing when none was given); prints where it went."""
+    if results is None or not _rerun_requested(args):
+        return
+    from posekit.apps.view import run_view
+
+    shown = run_view(results, save=args.rerun_save, spawn=bool(args.rerun), connect=args.rerun_connect)
+    console().print(f"rerun: {len(shown.rows)} entities to {', '.join(shown.sinks)}")

@@ -141,6 +141,8 @@ def detect(path: str | Path, *, kind: str | None = None, for_writing: bool = Fal
             sniffed = [s for s in all_formats() if s.folder and (s.sniff is None or s.sniff(path, b""))]
             if not sniffed:
                 raise FormatError(path, "is a folder, and no format reads folders like it")
+            # a folder format that reads the kind asked for wins (a planar scan folder for a laser log)
+            sniffed = [s for s in sniffed if kind is not None and kind in s.readers] or sniffed
             return max(sniffed, key=lambda s: s.priority)
         if path.stat().st_size == 0:
             raise FormatError(path, "file is empty")

@@ -12,7 +12,8 @@ job takes (``posekit odometry``, ``posekit slam``), as a CARMEN log would:
 - the laser mount ``T_base_laser`` from ``/tf_static`` (or ``/tf``) ``base -> laser frame``
   (zero when the frames coincide or no transform is found, with a warning in the latter case);
 - each scan record carries the robot's odometry pose of the last odometry message stamped at or
-  before the scan (as CARMEN logs record it; the first message for earlier scans) and the laser
+  before the scan (by header stamp, whatever the messages' order in the bag; as CARMEN logs record
+  it; the first message for earlier scans) and the laser
   pose (that pose ⊕ the mount), so the scan-record odometry of CARMEN logs applies unchanged.
   Not interpolated: where odometry and scan stamps jitter (the shared ``intel.bag``: both up to
   0.9 s out of order), interpolating between out-of-order samples puts 1,753 of its 13,631 scans
@@ -166,6 +167,7 @@ def _odometry_at(times: np.ndarray, odom_t: np.ndarray, odom_xyt: np.ndarray) ->
 
 def _records(content: _BagContent, odom: list[tuple[float, np.ndarray]], mount: np.ndarray) -> list[Record]:
     scan_times = np.array([s.time for _, s in content.scans])
+    odom = sorted(odom, key=lambda sample: sample[0])  # header stamps; a bag's order may differ (stable)
     if odom:
         odom_t = np.array([t for t, _ in odom])
         odom_xyt = np.stack([p for _, p in odom])

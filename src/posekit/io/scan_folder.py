@@ -23,6 +23,7 @@ import re
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -30,7 +31,9 @@ from posekit.errors import DataError, FormatError
 from posekit.io.kitti import read_times
 from posekit.io.pcd import read_pcd
 from posekit.io.ply import read_ply_cloud
+from posekit.io.registry import FormatSpec
 from posekit.util.limits import require_regular_file
+from posekit.util.progress import Progress, report
 
 __all__ = ["MAX_SWEEP_OFFSET", "SCAN_SUFFIXES", "LidarFrame", "ScanFolder", "open_scan_folder",
            "point_times_from_fields", "read_kitti_bin", "sweep_times_from_fields"]
@@ -130,8 +133,9 @@ def _natural_key(path: Path) -> list[object]:
     return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", path.name)]
 
 
-def _scan_files(folder: Path) -> list[Path]:
-    return sorted((p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in SCAN_SUFFIXES),
+def _scan_files(folder: Path, suffixes: tuple[str, ...] = SCAN_SUFFIXES) -> list[Path]:
+    """The files of ``folder`` whose lower-case suffix is one of ``suffixes``, in natural name order."""
+    return sorted((p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in suffixes),
                   key=_natural_key)
 
 
@@ -182,6 +186,10 @@ class ScanFolder:
     def __len__(self) -> int:
         return len(self.files)
 
+    def __repr__(self) -> str:
+        times = self.times_path.name if self.times_path is not None else "k * period"
+        return f"ScanFolder({str(self.folder)!r}, {len(self.files)} scans, times from {times})"
+
     def frame(self, k: int) -> LidarFrame:
         """Scan ``k`` (read now)."""
         path = self.files[k]
@@ -209,3 +217,39 @@ class ScanFolder:
 def open_scan_folder(path: str | Path, *, period: float = 0.1) -> ScanFolder:
     """:class:`ScanFolder` of ``path``."""
     return ScanFolder(path, period=period)
+
+
+def _sniff(path: Path, head: bytes) -> bool:
+    """A folder (not a bag, not a UAV log) with scan files in it or in a known sub-folder."""
+    if not path.is_dir() or (path / "metadata.yaml").exists() or (path / "meta.yaml").exists():
+        return False
+    candidates = [path] + [path / name for name in _SUBFOLDERS if (path / name).is_dir()]
+    return any(_scan_files(c) for c in candidates)
+
+
+def summarize(path: Path, progress: Progress | None = None) -> dict[str, Any]:
+    """``posekit info`` of a 3D scan folder: counts, times, the first scan's points and extent."""
+    folder = open_scan_folder(path)
+    first = folder.frame(0)
+    pts = first.points[np.all(np.isfinite(first.points), axis=1)]
+    t = folder.times
+    summary: dict[str, Any] = {
+        "scans": len(folder), "scan folder": str(folder.folder),
+        "file types": sorted({f.suffix.lower() for f in folder.files}),
+        "times from": str(folder.times_path) if folder.times_path else "k * 0.1 s (no times.txt)",
+        "time span s": [float(t.min()), float(t.max())],
+        "scan rate Hz": (len(t) - 1) / max(float(t.max() - t.min()), 1e-9) if len(t) > 1 else None,
+        "first scan points": int(first.points.shape[0]),
+        "first scan per-point times": first.point_times is not None,
+        "first scan bounds min m": pts.min(axis=0).tolist() if pts.size else None,
+        "first scan bounds max m": pts.max(axis=0).tolist() if pts.size else None,
+    }
+    report(progress, 1, 1)
+    return summary
+
+
+FORMATS = [FormatSpec(name="scan_folder",
+                      description="folder of 3D LiDAR scans (.pcd/.ply/KITTI .bin, sensor frame) + optional times.txt "
+                                  "+ optional odometry.tum (posekit lidar-odometry)",
+                      suffixes=(), summarize=summarize, sniff=_sniff,
+                      readers={"lidar_scans": open_scan_folder}, folder=True)]

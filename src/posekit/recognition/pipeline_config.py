@@ -239,7 +239,13 @@ class RecognitionConfig:
     ``voxel_grid`` filter sets one (the training default). ``optical_axis``: the sensor's
     viewing direction in its frame (:mod:`.sensor_frame`): ``plus_z``, ``minus_z`` (OpenGL /
     PCL-visualiser clouds) or ``auto`` (−z when no sensor pose or ``VIEWPOINT`` says otherwise
-    and at least ``min_axis_fraction`` of the points have z < 0)."""
+    and at least ``min_axis_fraction`` of the points have z < 0). ``units``: the scene cloud's units
+    (``m``, ``cm``, ``mm``), or ``auto``: mm when the median range exceeds ``max_median_range``
+    and, read as mm, lies within ``mm_median_range`` (m; else the scene is refused: give
+    ``--units``); the scene is scaled to metres, poses come out in metres. ``size_warning_factor`` /
+    ``min_model_size`` (m): a trained model larger than this × the scene's extent, smaller than
+    ``min_model_size``, or (nothing detected) this × smaller than the clusters is reported as
+    implausible (wrong units?)."""
 
     filters: tuple[FilterStep, ...] = field(default_factory=default_filters)
     normals: NormalConfig = field(default_factory=NormalConfig)
@@ -250,11 +256,15 @@ class RecognitionConfig:
     verification: VerificationConfig = field(default_factory=VerificationConfig)
     seed: int = 0
     max_median_range: float = 50.0
+    mm_median_range: tuple[float, float] = (0.1, 20.0)
     units_check_points: int = 20000
     max_extent_factor: float = 1.5
     default_leaf: float = 0.005
     optical_axis: Literal["auto", "plus_z", "minus_z"] = "auto"
     min_axis_fraction: float = 0.95
+    units: Literal["auto", "m", "cm", "mm"] = "auto"
+    size_warning_factor: float = 5.0
+    min_model_size: float = 0.005
 
 
 @dataclass(frozen=True)
