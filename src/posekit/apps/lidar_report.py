@@ -31,7 +31,8 @@ from posekit.types.cloud import PointCloud
 from posekit.types.trajectory import Trajectory
 from posekit.util.figures import save_figure
 
-__all__ = ["LidarRun", "diagnostics_csv", "lidar_metrics", "write_lidar_results"]
+__all__ = ["LidarRun", "diagnostics_csv", "lidar_metrics", "read_truth", "truth_at_steps", "truth_metrics",
+           "write_lidar_results"]
 
 _COLUMNS = ("index", "time", "status", "x", "y", "z", "n_raw", "n_nonfinite", "n_points", "n_source",
             "iterations", "fitness", "sigma", "map_points", "inserted", "cpu_ms", "reason")
@@ -49,6 +50,7 @@ class LidarRun:
     cpu_seconds: float
     scans_kept: list[np.ndarray] | None
     map_rebuilds: int
+    prior_scans: int = 0
 
     def trajectory(self) -> Trajectory:
         if not self.steps:
@@ -79,7 +81,7 @@ def _first_row_columns(path: Path) -> int:
     return 0
 
 
-def _read_truth(path: Path) -> tuple[Trajectory, bool]:
+def read_truth(path: Path) -> tuple[Trajectory, bool]:
     """The reference file as read, and whether it is KITTI (12 columns, row ``k`` = scan ``k``).
 
     TUM is tried first; a file that is not TUM is read as KITTI only when its rows hold 12
@@ -98,7 +100,7 @@ def _count_lines(path: Path) -> int:
         return sum(1 for line in f if line.strip() and not line.lstrip().startswith(b"#"))
 
 
-def _truth_at_steps(path: Path, ref: Trajectory, kitti: bool, steps: list[Lidar3dStep],
+def truth_at_steps(path: Path, ref: Trajectory, kitti: bool, steps: list[Lidar3dStep],
                     max_gap: float) -> tuple[np.ndarray, Trajectory]:
     """Positions in ``steps`` that have a reference pose, and those poses at the steps' times.
 
@@ -130,10 +132,10 @@ def _truth_at_steps(path: Path, ref: Trajectory, kitti: bool, steps: list[Lidar3
     return sel, ref.interpolate(times[sel])
 
 
-def _truth_metrics(path: Path, ref_file: tuple[Trajectory, bool], traj: Trajectory, run: LidarRun,
+def truth_metrics(path: Path, ref_file: tuple[Trajectory, bool], traj: Trajectory, run: LidarRun,
                    settings: Any) -> tuple[dict[str, Any], Trajectory]:
     """Scores against the reference, and the reference at the matched steps in the run's frame."""
-    sel, ref_m = _truth_at_steps(path, ref_file[0], ref_file[1], run.steps, settings.truth_max_gap)
+    sel, ref_m = truth_at_steps(path, ref_file[0], ref_file[1], run.steps, settings.truth_max_gap)
     est_m = traj[sel]
     # the reference in the estimate's frame at the first matched scan (the plot; ATE aligns anyway)
     ref_m = ref_m.transformed(est_m.poses[0] @ se3_inverse(ref_m.poses[0]))
@@ -166,7 +168,7 @@ def lidar_metrics(run: LidarRun, source: Any, settings: Any) -> dict[str, Any]:
     traj = run.trajectory()
     registered = [s for s in run.steps if s.status in ("ok", "retried", "failed")]
     return {
-        "input": str(source.path), "format": source.kind, "topic": source.topic, "scans": n + run.out_of_order,
+        "input": str(Path(source.path).resolve()) if Path(source.path).exists() else str(source.path), "format": source.kind, "topic": source.topic, "scans": n + run.out_of_order,
         "scans_processed": n, "status_counts": dict(counts), "failure_reasons": dict(reasons),
         "failures": counts["failed"], "skipped": counts["skipped"] + run.out_of_order,
         "nonfinite_points_dropped": int(sum(s.n_nonfinite for s in run.steps)),
@@ -179,6 +181,7 @@ def lidar_metrics(run: LidarRun, source: Any, settings: Any) -> dict[str, Any]:
         "path_length_m": traj.path_length(), "map_rebuilds": run.map_rebuilds,
         "map_points": len(run.map_points),
         "metric": settings.odometry.metric, "map_voxel_odometry_m": settings.odometry.map_voxel,
+        "prior_scans": run.prior_scans,
     }
 
 
@@ -246,7 +249,7 @@ def write_lidar_results(results: ResultsDir, run: LidarRun, source: Any, setting
         metrics["height_map_classes"] = est.class_fractions()
     ref = None
     if truth is not None:
-        extra, ref = _truth_metrics(Path(truth), _read_truth(Path(truth)), traj, run, settings)
+        extra, ref = truth_metrics(Path(truth), read_truth(Path(truth)), traj, run, settings)
         metrics.update(extra)
     if plot:
         _plot_trajectory(results.file("trajectory.png"), traj, run.steps, ref,

@@ -80,6 +80,8 @@ JOBS: dict[str, JobSpec] = {spec.command: spec for spec in (
             settings="posekit.recognition.pipeline_config:RecognitionConfig"),
     JobSpec(command="lidar-odometry", function="posekit.apps.lidar_odometry:run_lidar_odometry",
             settings="posekit.apps.lidar_odometry:LidarOdometrySettings"),
+    JobSpec(command="lidar-map", function="posekit.apps.lidar_map:run_lidar_map",
+            settings="posekit.apps.lidar_map:LidarMapSettings"),
     JobSpec(command="traj", function="posekit.apps.traj:run_traj", settings="posekit.apps.traj:TrajSettings"),
 )}
 

@@ -4,21 +4,19 @@ the job is :func:`posekit.apps.lidar_odometry.run_lidar_odometry`."""
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 from posekit.cli.common import (
-    add_from_argument,
     add_output_argument,
     add_plot_argument,
+    add_rerun_arguments,
     add_settings_arguments,
     add_subcommand,
-    add_truth_argument,
     bars,
     console,
     load_settings,
-    non_negative_int,
-    positive_int,
+    show_in_rerun,
 )
+from posekit.cli.lidar_options import add_lidar_input_arguments
 
 EXAMPLES = """\
   posekit lidar-odometry ../shared/data/lidar3d/mulran_riverside02_keyframes \\
@@ -26,6 +24,8 @@ EXAMPLES = """\
   posekit lidar-odometry kitti/sequences/00 --limit 500 --set odometry.max_range=80
   posekit lidar-odometry drive.bag --topic /velodyne_points --metric point_to_plane -o runs
   posekit lidar-odometry rosbag2_folder --from rosbag --no-plot
+  posekit lidar-odometry drive.bag --odometry wheel_odom.tum    # wheel/gyro odometry as the prior
+  posekit lidar-odometry scans/ --no-prior   # ignore scans/odometry.tum, use the motion model
 """
 
 
@@ -39,30 +39,29 @@ def register(subparsers) -> None:
                      "diagnostics.csv, map.ply/map.pcd, height_map.yaml/.pgm (+ confidence and classes "
                      "layers) and height_map.png (Algorithm 2), trajectory.png, report.md, metrics.json. "
                      "INPUT is a folder of .pcd/.ply/KITTI .bin scans with an optional times.txt, or a "
-                     "ROS 1/2 bag with a sensor_msgs/PointCloud2 topic."),
+                     "ROS 1/2 bag with a sensor_msgs/PointCloud2 topic. Wheel/gyro odometry (odometry.tum "
+                     "inside a scan folder, or --odometry FILE) is the initial guess of each scan and its "
+                     "deskewing motion."),
         examples=EXAMPLES,
     )
-    parser.add_argument("input", type=Path, metavar="INPUT", help="folder of scans, or a ROS bag")
-    add_from_argument(parser, what="INPUT (scan_folder or rosbag)")
-    parser.add_argument("--topic", default=None, help="PointCloud2 topic of a bag (default: the only one)")
+    add_lidar_input_arguments(parser)
     parser.add_argument("--metric", choices=["gicp", "point_to_plane"], default=None,
                         help="registration error (default point_to_plane)")
-    add_truth_argument(parser, help="reference trajectory (TUM, or KITTI with one pose per scan) to score against")
-    parser.add_argument("--first", type=non_negative_int, default=0, metavar="N", help="skip the first N scans")
-    parser.add_argument("--limit", type=positive_int, default=None, metavar="N", help="process at most N scans")
     add_settings_arguments(parser, set_example="odometry.max_range=80")
     add_output_argument(parser)
     add_plot_argument(parser, what="trajectory.png and height_map.png")
     parser.set_defaults(func=run)
+    add_rerun_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
     from posekit.apps import lidar_odometry as app
 
-    settings = load_settings(app.LidarOdometrySettings, args, {"odometry.metric": args.metric})
+    settings = load_settings(app.LidarOdometrySettings, args, {"odometry.metric": args.metric,
+                                                               "use_prior": False if args.no_prior else None})
     s = app.run_lidar_odometry(settings, input=args.input, fmt=args.fmt, topic=args.topic, truth=args.truth,
                                first=args.first, limit=args.limit, output=args.output, bars=bars(args),
-                               plot=args.plot)
+                               plot=args.plot, odometry=args.odometry)
     out = console()
     rate = 1.0 / s.cpu_per_scan if s.cpu_per_scan > 0 else float("inf")
     out.print(f"[bold]{s.scans}[/] scans, {s.cpu_per_scan * 1000:.0f} ms CPU per scan ({rate:.1f} scans/s): "
@@ -75,5 +74,8 @@ def run(args: argparse.Namespace) -> int:
     if "kitti_translation_pct" in m:
         out.print(f"vs --truth: ATE {m['ate_rmse_m']:.3f} m, drift {m['kitti_translation_pct']:.2f} % "
                   f"({m['kitti_rotation_deg_per_m']:.4f} deg/m)")
+    if s.metrics.get("prior"):
+        out.print(f"odometry prior: {s.metrics['prior']} ({s.metrics['prior_scans']} scans)")
     out.print(f"results: {s.results}")
+    show_in_rerun(args, s.results)
     return 0

@@ -33,8 +33,8 @@ the metric, and each trial's own results folder under trials/.
 """
 #: The commands a sweep can run (``posekit.batch.jobs.JOBS``; a test keeps the two equal), named
 #: here so that ``posekit -h`` does not import the batch layer.
-SWEEPABLE = ("calibrate", "demo", "eval-recognition", "eval-slam", "fly", "lidar-odometry", "objpose", "obstacles",
-             "odometry", "optimize", "places", "recognize", "signs", "slam", "traj")
+SWEEPABLE = ("calibrate", "demo", "eval-recognition", "eval-slam", "fly", "lidar-map", "lidar-odometry", "objpose",
+             "obstacles", "odometry", "optimize", "places", "recognize", "signs", "slam", "traj")
 EXAMPLES = EXAMPLES_TEMPLATE.replace("{jobs}", ", ".join(SWEEPABLE))
 
 

@@ -338,21 +338,23 @@ def _sniff_folder(path: Path, head: bytes) -> bool:
 FORMATS = [
     FormatSpec(
         name="rosbag",
-        description="ROS 1 .bag or ROS 2 bag (metadata.yaml + .db3/.mcap), via the optional rosbags",
+        description="ROS 1 .bag or ROS 2 bag (metadata.yaml + .db3/.mcap), via the optional rosbags; "
+                    "sensor_msgs/PointCloud2 3D scans for posekit lidar-odometry",
         suffixes=(".bag", ".db3", ".mcap", "metadata.yaml"),
         summarize=summarize,
         sniff=_sniff,
-        readers={"trajectory": read_odometry, "laserlog": read_laserlog},
+        readers={"trajectory": read_odometry, "laserlog": read_laserlog, "lidar_scans": iter_point_clouds},
         writers={"trajectory": write_odometry, "laserlog": write_laserlog},
         priority=2,
     ),
     FormatSpec(
         name="rosbag2",
-        description="ROS 2 bag folder (metadata.yaml + .db3/.mcap), via the optional rosbags",
+        description="ROS 2 bag folder (metadata.yaml + .db3/.mcap), via the optional rosbags; "
+                    "sensor_msgs/PointCloud2 3D scans for posekit lidar-odometry",
         suffixes=(),
         summarize=summarize,
         sniff=_sniff_folder,
-        readers={"trajectory": read_odometry, "laserlog": read_laserlog},
+        readers={"trajectory": read_odometry, "laserlog": read_laserlog, "lidar_scans": iter_point_clouds},
         writers={"trajectory": write_odometry, "laserlog": write_laserlog},
         folder=True,
     ),

@@ -70,6 +70,20 @@ class Lidar3dOdometryConfig:
         keeps the drift against the shipped poses at 10 % over the first 60 scans where the
         time-scaled model reaches 47 %); ``constant_velocity``: the last motion per second times
         the time step (for a stream with dropped scans).
+    prior_translation_sigma, prior_tilt_sigma, prior_yaw_sigma
+        Standard deviation per scan (m; rad about the sensor's x/y and z axes) of the caller's
+        ``increment`` (wheel odometry / gyro) as a Gaussian prior term in the registration
+        (the MAP of the scan's pairs and the increment); 0 leaves that direction to the pairs
+        alone; all 0: the increment is only the initial guess.
+    prior_pair_sigma
+        Standard deviation of one point-to-plane pair residual (m), the unit that weighs the
+        prior against the pairs.
+    prior_young_scans
+        Use the prior term only while the local map holds fewer scans than this (0: always).
+        Defaults (one setting, chosen on the five simulated rover seeds of ``bench.lidar3d``,
+        ``docs/lidar3d.md``): 2 cm, 0.057° and 0.017° per scan -- about the simulated wheel
+        slip and gyro noise plus bias over 0.1 s -- for the first 20 map scans (10 m at the
+        0.5 m insertion step), where a young map lets a heading error settle in for the run.
     """
 
     min_range: float = 1.0
@@ -91,6 +105,11 @@ class Lidar3dOdometryConfig:
     deskew: bool = True
     reset_after: int = 5
     prediction: Literal["constant_velocity", "constant_step"] = "constant_step"
+    prior_translation_sigma: float = 0.02
+    prior_tilt_sigma: float = 0.001
+    prior_yaw_sigma: float = 0.0003
+    prior_pair_sigma: float = 0.05
+    prior_young_scans: int = 20
 
     def __post_init__(self) -> None:
         if not (0 <= self.min_range < self.max_range):
@@ -102,6 +121,9 @@ class Lidar3dOdometryConfig:
             raise ConfigError("buffer_scans and max_iterations must be >= 1 and min_points >= 10")
         if not (self.initial_sigma > 0 and self.min_sigma > 0 and self.tolerance > 0 and self.max_sigma >= 0):
             raise ConfigError("initial_sigma, min_sigma and tolerance must be > 0, max_sigma >= 0")
+        if (min(self.prior_translation_sigma, self.prior_tilt_sigma, self.prior_yaw_sigma,
+                self.prior_young_scans) < 0 or not self.prior_pair_sigma > 0):
+            raise ConfigError("prior sigmas and prior_young_scans must be >= 0 and prior_pair_sigma > 0")
         if not 0 <= self.min_fitness <= 1:
             raise ConfigError(f"min_fitness must be in [0, 1], got {self.min_fitness}")
 

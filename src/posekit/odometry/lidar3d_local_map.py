@@ -3,11 +3,12 @@
 The structure mirrors the 2D :mod:`posekit.odometry.local_map`; per scan ``S`` at time ``t``:
 
 1. clean ``S`` (non-finite points and the range gate ``[min_range, max_range]``), and, when it has
-   per-point times, *deskew* it: each point is moved to the scan's frame with the
+   per-point times, *deskew* it: each point is moved to the scan's frame with the caller's twist
+   over the sweep (wheel odometry / gyro, :mod:`posekit.odometry.lidar3d_prior`) or else the
    constant-velocity motion of the last two poses (KISS-ICP's motion compensation);
-2. predict the pose ``P`` with the motion model ``prediction``: ``constant_step`` (default, the
-   last relative motion per scan) or ``constant_velocity`` (the last motion per second scaled by
-   the time step), or take the caller's increment (gyro / wheel odometry);
+2. predict the pose ``P``: the caller's increment (wheel odometry / gyro), or else the motion
+   model ``prediction``: ``constant_step`` (default, the last relative motion per scan) or
+   ``constant_velocity`` (the last motion per second scaled by the time step);
 3. downsample (map voxel for the map, 1.5× for the registration) and register the scan against
    the buffer's map from ``P`` (:func:`posekit.registration.icp_3d`, point-to-plane by default, or GICP), with
    KISS-ICP's *adaptive threshold*: pairs beyond 3σ are rejected and the robust kernel's scale is
@@ -40,6 +41,7 @@ from posekit.registration import (
     IcpConfig,
     IcpResult,
     MinimizerConfig,
+    PosePrior,
     PreprocessConfig,
     RejectionConfig,
     SearchConfig,
@@ -210,18 +212,29 @@ class Lidar3dOdometry:
         rel = se3_inverse(self.poses[-2]) @ self.poses[-1]
         return se3_log(rel) / max(dt, 1e-9), dt
 
-    def _register(self, source: np.ndarray, T0: np.ndarray, sigma: float) -> IcpResult:
+    def _pose_prior(self, pred: np.ndarray, increment: np.ndarray | None) -> PosePrior | None:
+        """The increment's Gaussian prior on the registered pose (``prior_*`` settings), or ``None``."""
+        cfg = self.config
+        s_t, s_r, s_y = cfg.prior_translation_sigma, cfg.prior_tilt_sigma, cfg.prior_yaw_sigma
+        if increment is None or not (s_t or s_r or s_y):
+            return None
+        if cfg.prior_young_scans and len(self.map) >= cfg.prior_young_scans:
+            return None
+        return PosePrior.from_sigmas(pred, np.array([s_t, s_t, s_t, s_r, s_r, s_y]), cfg.prior_pair_sigma)
+
+    def _register(self, source: np.ndarray, T0: np.ndarray, sigma: float,
+                  prior: PosePrior | None = None) -> IcpResult:
         icp = replace(self._icp, rejection=replace(self._icp.rejection, initial_sigma=sigma),
                       minimizer=replace(self._icp.minimizer, kernel_scale=sigma / 3.0),
                       convergence=replace(self._icp.convergence, inlier_distance=3.0 * sigma))
-        res = icp_3d(source, self.map.target(), T0, icp, rejection_sigma=sigma)
+        res = icp_3d(source, self.map.target(), T0, icp, rejection_sigma=sigma, prior=prior)
         if not res and res.reason.startswith("max_iterations") and res.fitness >= self.config.min_fitness:
             # KISS-ICP takes the last iterate too: a slow tail of tiny updates is not a failure
             res = replace(res, converged=True, reason=res.reason + " (accepted: fitness ok)")
         return res
 
     def step(self, index: int, time_s: float, points: np.ndarray, point_times: np.ndarray | None = None,
-             increment: np.ndarray | None = None) -> Lidar3dStep:
+             increment: np.ndarray | None = None, twist: np.ndarray | None = None) -> Lidar3dStep:
         """Process one scan.
 
         Parameters
@@ -238,11 +251,15 @@ class Lidar3dOdometry:
         increment
             ``(4, 4)`` predicted motion since the previous scan (previous sensor frame), e.g. from
             a gyro; ``None``: the ``prediction`` motion model (default ``constant_step``).
+        twist
+            ``(6,)`` body velocity ``[v, ω]`` (m/s, rad/s) of the sensor during this sweep, e.g.
+            from wheel odometry and a gyro, for deskewing; ``None``: the constant velocity of the
+            last two poses.
 
         Raises
         ------
         DataError
-            Wrong shapes, or a time stamp not after the previous one.
+            Wrong shapes, a non-finite twist, or a time stamp not after the previous one.
         """
         cfg = self.config
         c0 = time.process_time()
@@ -251,9 +268,13 @@ class Lidar3dOdometry:
                             f"{self.times[-1]!r}; scans must be in increasing time order")
         raw = np.asarray(points, dtype=np.float64)
         pts, ptimes, n_nonfinite = clean_scan(raw, point_times, cfg.min_range, cfg.max_range)
-        twist, _ = self._velocity()
-        if cfg.deskew and ptimes is not None and len(self.poses) >= 2:
-            pts = deskew_points(pts, ptimes, twist)
+        velocity, _ = self._velocity()
+        if twist is not None:
+            twist = np.asarray(twist, dtype=np.float64)
+            if twist.shape != (6,) or not np.all(np.isfinite(twist)):
+                raise DataError(f"scan {index}: the twist must be 6 finite numbers [v, w], got {twist!r}")
+        if cfg.deskew and ptimes is not None and (twist is not None or len(self.poses) >= 2):
+            pts = deskew_points(pts, ptimes, velocity if twist is None else twist)
         if not self.poses:
             pred = np.eye(4)
         elif increment is not None:
@@ -261,7 +282,7 @@ class Lidar3dOdometry:
         elif cfg.prediction == "constant_step" and len(self.poses) >= 2:
             pred = self.poses[-1] @ se3_exp(se3_log(se3_inverse(self.poses[-2]) @ self.poses[-1]))
         else:
-            pred = self.poses[-1] @ se3_exp(twist * (time_s - self.times[-1]))
+            pred = self.poses[-1] @ se3_exp(velocity * (time_s - self.times[-1]))
         common = {"index": index, "time": float(time_s), "points": pts, "n_raw": int(raw.shape[0]),
                       "n_nonfinite": n_nonfinite}
         if len(pts) < cfg.min_points:
@@ -271,16 +292,17 @@ class Lidar3dOdometry:
         if len(self.map) == 0:  # nothing registered yet (or only skipped scans): this one starts the map
             return self._finish(pred, "first", "", None, 0, mapped, c0, common, accepted=True)
         source = voxel_downsample(pts, cfg.source_voxel)
-        status, reason, res = "ok", "", self._register(source, pred, self.sigma)
+        prior = self._pose_prior(pred, increment)
+        status, reason, res = "ok", "", self._register(source, pred, self.sigma, prior)
         if not res:
-            retry = self._retry(source, pred)
+            retry = self._retry(source, pred, prior)
             status, reason, res = ("retried", "", retry) if retry else ("failed", res.reason, retry)
         T = res.T_target_source if res else pred
         if res:
             self._update_sigma(pred, T)
         return self._finish(T, status, reason, res, len(source), mapped, c0, common, accepted=bool(res))
 
-    def _retry(self, source: np.ndarray, pred: np.ndarray) -> IcpResult:
+    def _retry(self, source: np.ndarray, pred: np.ndarray, prior: PosePrior | None = None) -> IcpResult:
         """Register again with the initial (wide) threshold from three guesses -- the prediction,
         the last motion per scan, no motion (a time gap or a stop breaks the velocity model) --
         and keep the converged result with the most inliers (else the first attempt)."""
@@ -288,7 +310,7 @@ class Lidar3dOdometry:
         if len(self.poses) >= 2:
             guesses.append(self.poses[-1] @ se3_exp(se3_log(se3_inverse(self.poses[-2]) @ self.poses[-1])))
         guesses.append(self.poses[-1])
-        results = [self._register(source, g, self.config.initial_sigma) for g in guesses]
+        results = [self._register(source, g, self.config.initial_sigma, prior) for g in guesses]
         good = [r for r in results if r]
         return max(good, key=lambda r: r.fitness) if good else results[0]
 

@@ -13,7 +13,7 @@ Modules: :mod:`.preprocess` (step 1), :mod:`.search_boxing` / :mod:`.search_kdtr
 :mod:`.search_brute` (step 2), :mod:`.weighting` (3), :mod:`.rejection` (4),
 :mod:`.residuals` (5), :mod:`.minimize` (6), :mod:`.metric_steps` (5–6 per metric, the
 strategies of the loop), :mod:`.icp` (7, the loop), :mod:`.covariance`
-(Censi 2007), :mod:`.config` (settings), :mod:`.result`; :mod:`.compiled` the optional
+(Censi 2007), :mod:`.pose_prior` (a Gaussian prior on the pose), :mod:`.config` (settings), :mod:`.result`; :mod:`.compiled` the optional
 numba engine (extra ``fast``, ``IcpConfig.engine``) with its kernels in
 :mod:`.compiled_search` and :mod:`.compiled_kernels`.
 """
@@ -29,6 +29,7 @@ from posekit.registration.config import (
     WeightingConfig,
 )
 from posekit.registration.icp import icp_2d, icp_3d
+from posekit.registration.pose_prior import PosePrior
 from posekit.registration.rejection import AdaptiveThreshold
 from posekit.registration.result import IcpResult
 from posekit.registration.target import Target, build_target
@@ -40,6 +41,7 @@ __all__ = [
     "IcpConfig",
     "IcpResult",
     "MinimizerConfig",
+    "PosePrior",
     "PreprocessConfig",
     "RejectionConfig",
     "SearchConfig",

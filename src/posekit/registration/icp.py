@@ -29,6 +29,7 @@ from posekit.registration.config import ConvergenceConfig, IcpConfig
 from posekit.registration.covariance import censi_covariance, inflate_degenerate
 from posekit.registration.metric_steps import MetricStep, Pairs, StepResult, choose_metric_step
 from posekit.registration.minimize import kernel_weights
+from posekit.registration.pose_prior import PosePrior
 from posekit.registration.preprocess import (
     angular_downsample,
     as_points,
@@ -95,12 +96,18 @@ def icp_2d(points_source: Any, target: Any, T_target_source_init: np.ndarray | N
 
 
 def icp_3d(points_source: Any, target: Any, T_target_source_init: np.ndarray | None = None,
-           config: IcpConfig | None = None, *, rejection_sigma: float | None = None) -> IcpResult:
+           config: IcpConfig | None = None, *, rejection_sigma: float | None = None,
+           prior: PosePrior | None = None) -> IcpResult:
     """Register a 3D cloud to a target cloud; as :func:`icp_2d` with ``(N, 3)`` points and a
     ``(4, 4)`` pose. The default metric is point-to-plane; set
     ``config.preprocess.voxel_size`` (e.g. 0.25 m for outdoor LiDAR) so normals are planar.
+
+    ``prior`` (:class:`~posekit.registration.pose_prior.PosePrior`, Gauss–Newton metrics only)
+    adds a Gaussian term on the pose to every step: the result is the MAP of the pairs and the
+    prior (``None``: the pairs alone, unchanged).  The covariance and fitness remain the pairs'.
     """
-    return register(points_source, target, T_target_source_init, config, dim=3, rejection_sigma=rejection_sigma)
+    return register(points_source, target, T_target_source_init, config, dim=3, rejection_sigma=rejection_sigma,
+                    prior=prior)
 
 
 def _metric(cfg: IcpConfig, dim: int) -> str:
@@ -399,7 +406,8 @@ def _as_target(target: Any, dim: int, cfg: IcpConfig) -> Target:
 
 
 def register(points_source: Any, target: Any, T_target_source_init: np.ndarray | None,
-             config: IcpConfig | None, *, dim: int, rejection_sigma: float | None = None) -> IcpResult:
+             config: IcpConfig | None, *, dim: int, rejection_sigma: float | None = None,
+             prior: PosePrior | None = None) -> IcpResult:
     """The ICP loop for ``dim`` = 2 or 3 (use :func:`icp_2d` / :func:`icp_3d`).
 
     The metric's strategy (:func:`.metric_steps.choose_metric_step`) and the engine of the
@@ -418,8 +426,8 @@ def register(points_source: Any, target: Any, T_target_source_init: np.ndarray |
     prob = _problem(src, target, cfg, metric, dim, src_normals, rejection_sigma)
     metric_step = choose_metric_step(metric, dim, cfg.minimizer, source=src, target=target,
                                      source_covariances=C_src, remap_ratio=cfg.convergence.degeneracy_ratio,
-                                     engine_compiled=engine_compiled)
-    fast = engine_compiled and compiled.covers(cfg, metric, dim, target.backend)
+                                     engine_compiled=engine_compiled, prior=prior)
+    fast = prior is None and engine_compiled and compiled.covers(cfg, metric, dim, target.backend)
     out = (_iterate_compiled if fast else _iterate)(prob, metric_step, T)
     ccfg = cfg.covariance
     if len(out.sel) == 0:

@@ -24,7 +24,7 @@ from typing import Protocol
 
 import numpy as np
 
-from posekit.errors import DataError
+from posekit.errors import ConfigError, DataError
 from posekit.registration import compiled
 from posekit.registration.config import MinimizerConfig
 from posekit.registration.minimize import (
@@ -34,6 +34,7 @@ from posekit.registration.minimize import (
     kernel_weights,
     remap_degenerate,
 )
+from posekit.registration.pose_prior import PosePrior
 from posekit.registration.residuals import gicp_normal_equations, linearize, pair_residuals
 
 __all__ = [
@@ -195,12 +196,14 @@ class GaussNewtonStep:
         ``(dof,)`` scaling of the Hessian to metres, for the degenerate-direction remap.
     remap_ratio
         ``ConvergenceConfig.degeneracy_ratio``; 0 takes the plain Gauss–Newton step.
+    prior
+        A Gaussian prior on the pose (3D) added to the normal equations, or ``None``.
     """
 
     has_covariance = True
 
     def __init__(self, metric: str, dim: int, minimizer: MinimizerConfig, target_normals: np.ndarray | None,
-                 scale: np.ndarray, remap_ratio: float) -> None:
+                 scale: np.ndarray, remap_ratio: float, prior: PosePrior | None = None) -> None:
         self.metric = metric
         self.dim = dim
         self.use_normals = metric != "point_to_point"
@@ -209,6 +212,7 @@ class GaussNewtonStep:
         self.target_normals = target_normals
         self.scale = scale
         self.remap_ratio = remap_ratio
+        self.prior = prior
 
     def kept_weights(self, weights: np.ndarray | None, dist: np.ndarray) -> np.ndarray | None:
         """The step-3 weights (the kernel acts on the residuals, per iteration)."""
@@ -231,14 +235,24 @@ class GaussNewtonStep:
         kw = kernel_weights(self.kernel, on, self.kernel_scale)
         return r, J, _combine(ww, kw)
 
-    def solve_step(self, r: np.ndarray, J: np.ndarray, w: np.ndarray | None) -> tuple[np.ndarray, float]:
-        """The increment ``δ`` and the cost before it.
+    def solve_step(self, r: np.ndarray, J: np.ndarray, w: np.ndarray | None,
+                   T: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+        """The increment ``δ`` and the cost before it (with the prior's terms at ``T`` when set).
 
         Raises
         ------
         numpy.linalg.LinAlgError
             Singular normal equations.
         """
+        if self.prior is not None and T is not None:
+            Jw = J if w is None else J * w[:, None]
+            Hp, gp, cost_p = self.prior.normal_terms(T)
+            H, g = Jw.T @ J + Hp, Jw.T @ r + gp
+            cost = float(r @ r if w is None else r @ (w * r)) + cost_p
+            if self.remap_ratio > 0:
+                delta, _ = remap_degenerate(H, g, self.scale, self.remap_ratio)
+                return delta, cost
+            return -np.linalg.solve(H, g), cost
         delta, H, g, cost = gauss_newton_step(r, J, w)
         if self.remap_ratio > 0:
             delta, _ = remap_degenerate(H, g, self.scale, self.remap_ratio)
@@ -248,7 +262,7 @@ class GaussNewtonStep:
         """Linearise, solve, apply the left increment."""
         r, J, ww = self.linearise(pairs)
         try:
-            delta, cost = self.solve_step(r, J, ww)
+            delta, cost = self.solve_step(r, J, ww, T)
         except np.linalg.LinAlgError:
             return StepResult(T=T, weights=pairs.weights, failure=SINGULAR)
         if not np.isfinite(delta).all():
@@ -277,6 +291,8 @@ class GicpStep:
         ``(M + 1, 3, 3)`` the target's padded covariances.
     target_normals, target_normal_ok
         The target's padded normals and normal flags (for the final errors).
+    prior
+        A Gaussian prior on the pose added to the normal equations, or ``None``.
     """
 
     metric = "gicp"
@@ -284,13 +300,14 @@ class GicpStep:
 
     def __init__(self, minimizer: MinimizerConfig, source_covariances: np.ndarray,
                  target_covariances: np.ndarray, target_normals: np.ndarray,
-                 target_normal_ok: np.ndarray) -> None:
+                 target_normal_ok: np.ndarray, prior: PosePrior | None = None) -> None:
         self.kernel = minimizer.kernel
         self.kernel_scale = minimizer.kernel_scale
         self.C_src = source_covariances
         self.C_tgt = target_covariances
         self.target_normals = target_normals
         self.target_normal_ok = target_normal_ok
+        self.prior = prior
 
     def kept_weights(self, weights: np.ndarray | None, dist: np.ndarray) -> np.ndarray | None:
         """The step-3 weights."""
@@ -311,6 +328,9 @@ class GicpStep:
     def step(self, T: np.ndarray, pairs: Pairs) -> StepResult:
         """Solve the normal equations, apply the left increment."""
         H, g, cost = self.normal_equations(T, pairs)
+        if self.prior is not None:
+            Hp, gp, cost_p = self.prior.normal_terms(T)
+            H, g, cost = H + Hp, g + gp, cost + cost_p
         try:
             delta = -np.linalg.solve(H, g)
         except np.linalg.LinAlgError:
@@ -349,7 +369,7 @@ class CompiledGicpStep(GicpStep):
 
 def choose_metric_step(metric: str, dim: int, minimizer: MinimizerConfig, *, source: np.ndarray, target,
                        source_covariances: np.ndarray | None, remap_ratio: float,
-                       engine_compiled: bool) -> MetricStep:
+                       engine_compiled: bool, prior: PosePrior | None = None) -> MetricStep:
     """The strategy of ``metric`` (resolved, see :func:`.icp.register`) and ``minimizer.method``.
 
     Parameters
@@ -370,11 +390,21 @@ def choose_metric_step(metric: str, dim: int, minimizer: MinimizerConfig, *, sou
         ``ConvergenceConfig.degeneracy_ratio``.
     engine_compiled
         Whether the numba engine runs (GICP normal equations).
+    prior
+        A Gaussian prior on the pose (3D Gauss–Newton and GICP only), or ``None``.
+
+    Raises
+    ------
+    ConfigError
+        A prior with the closed-form point-to-point minimiser or in 2D.
     """
+    if prior is not None and (dim != 3 or (metric == "point_to_point" and minimizer.method in ("auto", "svd"))):
+        raise ConfigError("a pose prior needs a 3D Gauss-Newton metric (point_to_plane, gicp, or "
+                          "point_to_point with minimizer.method=gauss_newton)")
     if metric == "gicp":
         kwargs = {"minimizer": minimizer, "source_covariances": source_covariances,
                   "target_covariances": target.plane_covariances_ext, "target_normals": target.normals_ext,
-                  "target_normal_ok": target.normal_ok_ext}
+                  "target_normal_ok": target.normal_ok_ext, "prior": prior}
         if engine_compiled:
             return CompiledGicpStep(target_points=target.points_ext, **kwargs)
         return GicpStep(**kwargs)
@@ -383,4 +413,4 @@ def choose_metric_step(metric: str, dim: int, minimizer: MinimizerConfig, *, sou
     scale = np.ones(3 if dim == 2 else 6)
     scale[dim:] = 1.0 / max(math.sqrt(float(np.einsum("ij,ij->", source, source)) / len(source)), 1e-9)
     normals = None if metric == "point_to_point" else target.normals_ext
-    return GaussNewtonStep(metric, dim, minimizer, normals, scale, remap_ratio)
+    return GaussNewtonStep(metric, dim, minimizer, normals, scale, remap_ratio, prior)

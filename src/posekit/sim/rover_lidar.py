@@ -9,6 +9,10 @@ has *at that instant*, so a moving rover's scans are skewed exactly as a real se
 every point carries its time relative to the scan's stamp (the middle of the sweep, KISS-ICP's
 convention).  Returns are the first crossing of the surface (ray marching, then bisection) with
 Gaussian range noise; rays that hit nothing within ``max_range`` are absent.
+
+Each run also carries the rover's gyro-corrected wheel odometry with slip
+(:mod:`posekit.sim.rover_odometry`, ``RoverRun.odometry``), sampled at its own rate from its own
+random stream, so the scans of a seed do not depend on it.
 """
 
 from __future__ import annotations
@@ -20,6 +24,8 @@ import numpy as np
 from posekit.errors import ConfigError, DependencyError
 from posekit.geometry.se3 import se3_from_rotation_translation
 from posekit.mapping.terrain_sim import SimulatedTerrain, TerrainConfig
+from posekit.sim.rover_odometry import RoverOdometry, RoverOdometryConfig, simulate_rover_odometry
+from posekit.util.progress import Progress, report
 
 __all__ = ["RoverLidarConfig", "RoverRun", "SpinningLidarConfig", "cast_rays", "rover_pose", "rover_terrain",
            "simulate_rover_run", "simulate_scan"]
@@ -79,6 +85,8 @@ class RoverLidarConfig:
     footprint
         Side of the square the chassis rests on (m): its attitude is the plane fitted to the ground
         there.
+    odometry
+        The wheel odometry, gyro and accelerometer (:class:`RoverOdometryConfig`).
     """
 
     terrain: TerrainConfig = field(default_factory=lambda: TerrainConfig(
@@ -91,6 +99,7 @@ class RoverLidarConfig:
     scans: int = 300
     sensor_height: float = 1.0
     footprint: float = 2.0
+    odometry: RoverOdometryConfig = field(default_factory=RoverOdometryConfig)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -108,6 +117,9 @@ class RoverRun:
         those times relative to the stamp (s).
     terrain
         The terrain (its ``height`` is the exact surface).
+    odometry
+        The gyro-corrected wheel odometry with slip over the run (from half a period before the
+        first stamp to half a period after the last), or ``None``.
     """
 
     times: np.ndarray
@@ -115,6 +127,7 @@ class RoverRun:
     scans: list[np.ndarray]
     point_times: list[np.ndarray]
     terrain: SimulatedTerrain
+    odometry: RoverOdometry | None = None
 
 
 def rover_terrain(config: RoverLidarConfig, seed: int) -> SimulatedTerrain:
@@ -248,8 +261,10 @@ def simulate_scan(terrain: SimulatedTerrain, stamp: float, config: RoverLidarCon
     return d_sensor[found] * r[:, None], rel_t[ray_az[found]]
 
 
-def simulate_rover_run(config: RoverLidarConfig | None = None, seed: int = 0) -> RoverRun:
-    """Simulate ``config.scans`` sweeps of a rover run (terrain and noise from ``seed``)."""
+def simulate_rover_run(config: RoverLidarConfig | None = None, seed: int = 0,
+                       progress: Progress | None = None) -> RoverRun:
+    """Simulate ``config.scans`` sweeps of a rover run (terrain and noise from ``seed``), reporting
+    each sweep to ``progress``."""
     cfg = config or RoverLidarConfig()
     terrain = rover_terrain(cfg, seed)
     rng = np.random.default_rng(seed + 1000)
@@ -259,5 +274,10 @@ def simulate_rover_run(config: RoverLidarConfig | None = None, seed: int = 0) ->
         pts, rel = simulate_scan(terrain, float(stamp), cfg, rng)
         scans.append(pts)
         point_times.append(rel)
+        report(progress, len(scans), cfg.scans)
+    rate = cfg.odometry.rate
+    odo_times = np.arange(int(np.ceil(cfg.scans * cfg.lidar.period * rate - 1e-9)) + 1) / rate
+    odometry = simulate_rover_odometry(odo_times, rover_pose(odo_times, terrain, cfg), cfg.sensor_height,
+                                       cfg.odometry, np.random.default_rng(seed + 2000))
     return RoverRun(times=times, T_world_sensor=rover_pose(times, terrain, cfg), scans=scans,
-                    point_times=point_times, terrain=terrain)
+                    point_times=point_times, terrain=terrain, odometry=odometry)
