@@ -4,6 +4,8 @@
     python -m bench.uav --quick         # seed 0 of both worlds only
     python -m bench.uav --part seeds|worlds|faults|ablation
     python -m bench.uav --part scorecard [--worlds intel fr079 csail] [--seeds 5] [--faults none imu_bias]
+                                         [--first-seed 0] [--name uav_scorecard]
+    python -m bench.uav --merge PART [PART ...] [--name uav_scorecard]   # join parts run in parallel
 
 Accuracy goals (issue 6): horizontal ATE ≤ 5 cm, yaw error ≤ 1°, altitude RMS ≤ 3 cm, one map
 level per storey; speed ≥ 10× real time.  Rows are written to ``bench/out/uav.json``
@@ -19,10 +21,11 @@ ones; besides the errors it scores the maps against the true walls (share of map
 from __future__ import annotations
 
 import argparse
+import json
 import time
 from dataclasses import replace
 
-from bench.harness import BenchTable
+from bench.harness import OUT_DIR, BenchTable
 from posekit.apps.uav_mission import MissionSettings, mission_world, run_mission
 from posekit.uav.evaluate import map_quality
 from posekit.uav.pipeline import EstimatorConfig
@@ -53,6 +56,7 @@ def _scorecard_row(table: BenchTable, config: MissionSettings) -> None:
     assert out.log.ground_truth is not None
     mq = map_quality(out.result, out.log.ground_truth, mission_world(config.world)[0])
     fell_back = int((~out.result.diagnostics["ekf_icp_used"]).sum())
+    degenerate = int(out.result.diagnostics["icp_degenerate"].sum())
     table.add(f"{config.world} seed {config.seed} {config.fault}", "posekit", {"median_s": tm["estimator_s"], "runs": 1},
               world=config.world, seed=config.seed, fault=config.fault,
               people=config.people and config.world not in ("office", "warehouse"),
@@ -60,7 +64,7 @@ def _scorecard_row(table: BenchTable, config: MissionSettings) -> None:
               yaw_max_deg=round(e.yaw_max_deg, 3), alt_rms_cm=round(100 * e.altitude_rmse, 2),
               storeys=f"{e.storeys_detected}/{e.storeys_true}", levels=e.map_levels,
               map_5cm=round(mq.within_5cm, 3), map_10cm=round(mq.within_10cm, 3), map_ghost=round(mq.outliers_30cm, 4),
-              scans_without_laser_update=fell_back, flight_s=round(tm["flight_s"], 1),
+              scans_without_laser_update=fell_back, degenerate_scans=degenerate, flight_s=round(tm["flight_s"], 1),
               est_cpu_s=round(tm["estimator_cpu_s"], 1), realtime_x_cpu=round(tm["real_time_factor_cpu"], 1),
               sim_s=round(out.sim_seconds, 1), total_s=round(time.perf_counter() - t0, 1),
               total_cpu_s=round(time.process_time() - c0, 1),
@@ -68,14 +72,25 @@ def _scorecard_row(table: BenchTable, config: MissionSettings) -> None:
                           and e.storeys_detected == e.storeys_true == e.map_levels))
 
 
-def scorecard(worlds: list[str], seeds: int, faults: list[str]) -> None:
-    """Every world × seed × fault, one table (``bench/out/uav_scorecard.json``)."""
-    table = BenchTable("uav_scorecard", description="UAV estimator: worlds from real floor plans with people, glass "
+def scorecard(worlds: list[str], seeds: int, faults: list[str], first_seed: int = 0,
+              name: str = "uav_scorecard") -> None:
+    """Every world × seed × fault, one table (``bench/out/<name>.json``; parts of it can run in
+    parallel under other names, ``--merge`` joins them)."""
+    table = BenchTable(name, description="UAV estimator: worlds from real floor plans with people, glass "
                        "and sensor artefacts, and the built-in worlds (issue 24)")
     for world in worlds:
         for fault in faults:
-            for seed in range(seeds):
+            for seed in range(first_seed, first_seed + seeds):
                 _scorecard_row(table, MissionSettings(world=world, seed=seed, fault=fault))  # type: ignore[arg-type]
+    table.finish()
+
+
+def merge(parts: list[str], name: str = "uav_scorecard") -> None:
+    """Join the rows of ``bench/out/<part>.json`` (scorecard parts run in parallel) into one table."""
+    table = BenchTable(name, description="UAV estimator: worlds from real floor plans with people, glass "
+                       "and sensor artefacts, and the built-in worlds (issue 24)")
+    for part in parts:
+        table.rows += json.loads((OUT_DIR / f"{part}.json").read_text())["rows"]
     table.finish()
 
 
@@ -86,9 +101,15 @@ def main() -> None:
     parser.add_argument("--worlds", nargs="+", default=["intel", "fr079", "csail", "office", "warehouse"])
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--faults", nargs="+", default=["none"])
+    parser.add_argument("--first-seed", type=int, default=0)
+    parser.add_argument("--name", default="uav_scorecard", help="bench/out/NAME.json (a part run in parallel)")
+    parser.add_argument("--merge", nargs="+", metavar="PART", help="join bench/out/PART.json into bench/out/NAME.json")
     args = parser.parse_args()
+    if args.merge:
+        merge(args.merge, args.name)
+        return
     if args.part == "scorecard":
-        scorecard(args.worlds, args.seeds, args.faults)
+        scorecard(args.worlds, args.seeds, args.faults, args.first_seed, args.name)
         return
     table = BenchTable("uav", description="UAV estimator on the built-in missions (issue 6)")
     parts = {"worlds"} if args.quick else ({"seeds", "worlds", "faults", "ablation"} if args.part == "all" else {args.part})
@@ -103,7 +124,7 @@ def main() -> None:
             _row(table, f"office fault {fault}", "posekit", MissionSettings(world="office", seed=0, fault=fault))
     if "ablation" in parts:
         base = EstimatorConfig()
-        for name, est in (("boxing search (default: k-d tree)", replace(base, search="boxing")),
+        for name, est in (("k-d tree search (default: boxing)", replace(base, search="kdtree")),
                           ("ICP alone (no EKF)", replace(base, use_ekf=False)),
                           ("no variance gate (mirror occluded)", replace(base, variance_gate=False))):
             fault = "mirror_occluded" if "gate" in name else "none"

@@ -17,6 +17,7 @@ from posekit.cli import cmd_demo
 from posekit.cli.main import build_parser, main
 from posekit.config import config_to_dict
 from posekit.uav.pipeline import EstimatorConfig
+from posekit.uav.pose_ekf import PoseEkfConfig
 
 #: Seconds of the office mission flown by the fly and the demo tests (take-off and the first
 #: stretch); every fault scenario starts later, so ``--fault`` here checks the plumbing only.
@@ -46,7 +47,7 @@ def test_simulate_uav_writes_the_log(flight_log):
 
 
 def test_fly_scores_the_log_and_skips_the_figures(flight_log, tmp_path, capsys):
-    assert main(["fly", str(flight_log), "-o", str(tmp_path), "--no-plot", "--set", "search=kdtree"]) == 0
+    assert main(["fly", str(flight_log), "-o", str(tmp_path), "--no-plot", "--set", "ekf.engine=numpy"]) == 0
     assert "horizontal ATE" in capsys.readouterr().out
     folder = _run_folder(tmp_path, "fly")
     metrics = json.loads((folder / "metrics.json").read_text())
@@ -54,7 +55,8 @@ def test_fly_scores_the_log_and_skips_the_figures(flight_log, tmp_path, capsys):
     assert metrics["errors"]["horizontal_ate_rmse"] < 0.02  # m; about 4 mm on this flight
     assert metrics["errors"]["altitude_rmse"] < 0.02
     assert metrics["errors"]["storeys_detected"] == metrics["errors"]["storeys_true"] == 1
-    assert yaml.safe_load((folder / "config.yml").read_text()) == config_to_dict(EstimatorConfig())
+    # config.yml holds the settings the run used: the defaults with the --set applied
+    assert yaml.safe_load((folder / "config.yml").read_text()) == config_to_dict(EstimatorConfig(ekf=PoseEkfConfig(engine="numpy")))
     assert not list(folder.glob("*.png"))
     assert "Figures were skipped" in (folder / "report.md").read_text()
     assert (folder / "trajectory.tum").is_file() and (folder / "map_level0.pgm").is_file()

@@ -33,7 +33,7 @@ __all__ = ["FAULT_PRESETS", "FaultName", "MissionOutcome", "MissionSettings", "W
 
 #: The built-in worlds (:data:`posekit.sim.world.WORLD_NAMES`) and the worlds built from real floor
 #: plans (:data:`posekit.apps.plan_worlds.PLAN_WORLD_NAMES`), each with its mission.
-WorldName = Literal["office", "warehouse", "intel", "fr079", "csail", "infinite_corridor"]
+WorldName = Literal["office", "warehouse", "long_corridor", "intel", "fr079", "csail", "infinite_corridor"]
 #: The named fault scenarios of :data:`FAULT_PRESETS`.
 FaultName = Literal["none", "laser_dropout", "mirror_occluded", "baro_step", "imu_bias"]
 

@@ -9,6 +9,7 @@ from pathlib import Path
 from posekit.cli.common import (
     add_output_argument,
     add_plot_argument,
+    add_rerun_arguments,
     add_settings_arguments,
     add_subcommand,
     add_write_argument,
@@ -17,6 +18,7 @@ from posekit.cli.common import (
     load_settings,
     non_negative_int,
     positive_float,
+    show_in_rerun,
 )
 
 EXAMPLES = """\
@@ -33,7 +35,7 @@ estimator settings) and the figures (trajectory_3d.png, altitude_and_errors.png,
 """
 
 #: The built-in worlds and fault scenarios (posekit.apps.uav_mission.WorldName / FaultName).
-WORLDS = ("office", "warehouse", "intel", "fr079", "csail", "infinite_corridor")
+WORLDS = ("office", "warehouse", "long_corridor", "intel", "fr079", "csail", "infinite_corridor")
 FAULTS = ("none", "laser_dropout", "mirror_occluded", "baro_step", "imu_bias")
 #: The options of the simulated flight (posekit.apps.uav_mission.MissionSettings).
 MISSION_OPTIONS = ("world", "seed", "fault", "duration")
@@ -62,6 +64,7 @@ def register(subparsers) -> None:
     add_settings_arguments(parser, config_help="estimator settings (YAML: the config.yml of an earlier demo or "
                            "fly run)", set_example="ekf.accel_noise=0.08")
     parser.set_defaults(func=run)
+    add_rerun_arguments(parser)
 
 
 def add_mission_arguments(parser: argparse.ArgumentParser) -> None:
@@ -93,6 +96,7 @@ def run(args: argparse.Namespace) -> int:
                      bars=bars(args), plot=args.plot)
     if not args.quiet:
         print_summary(s.errors, s.timings, s.results, s.sim_seconds)
+    show_in_rerun(args, s.results)
     return 0
 
 

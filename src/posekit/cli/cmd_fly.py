@@ -10,11 +10,13 @@ from posekit.cli.cmd_demo import print_summary
 from posekit.cli.common import (
     add_output_argument,
     add_plot_argument,
+    add_rerun_arguments,
     add_settings_arguments,
     add_subcommand,
     bars,
     console,
     load_settings,
+    show_in_rerun,
 )
 
 EXAMPLES = """\
@@ -44,6 +46,7 @@ def register(subparsers) -> None:
     add_settings_arguments(parser, config_help="estimator settings (YAML: the config.yml of an earlier fly or "
                            "demo run)", set_example="search=boxing")
     parser.set_defaults(func=run)
+    add_rerun_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -57,4 +60,5 @@ def run(args: argparse.Namespace) -> int:
             print_summary(s.errors, s.timings, s.results)
         else:
             console().print(f"results: {s.results}")
+    show_in_rerun(args, s.results)
     return 130 if s.interrupted else 0  # Ctrl-C / SIGTERM: the scans so far were written

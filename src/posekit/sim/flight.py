@@ -211,7 +211,16 @@ def _warehouse_mission() -> list[Waypoint]:
     return out
 
 
-_MISSIONS = {"office": _office_mission, "warehouse": _warehouse_mission}
+def _long_corridor_mission() -> list[Waypoint]:
+    """Take off in the start room, fly the corridor to 2 m before its end and back, land."""
+    W = Waypoint
+    h = 1.2
+    return [W(-2.0, 1.1, 0.25, yaw=0.0), W(-2.0, 1.1, h, yaw=0.0, hover=2.0), W(-1.0, 1.1, h),
+            W(58.0, 1.1, h, hover=1.0), W(58.0, 1.1, h, yaw=np.pi), W(-2.0, 1.1, h, yaw=np.pi, hover=2.0),
+            W(-2.0, 1.1, 0.25, yaw=np.pi)]
+
+
+_MISSIONS = {"office": _office_mission, "warehouse": _warehouse_mission, "long_corridor": _long_corridor_mission}
 
 
 def mission_by_name(name: str) -> list[Waypoint]:

@@ -13,7 +13,8 @@ A :class:`World` is two arrays, which is all the ray caster needs:
 
 Two layouts are built in (:func:`world_by_name`): ``"office"`` (two floors joined by a shaft)
 and ``"warehouse"`` (three floors, different rooms and furniture), so results can be shown not
-to be tuned to one flight.
+to be tuned to one flight; ``"long_corridor"`` (one storey, a 60 m corridor with bare walls) is
+the degenerate case of scan matching.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from numpy.typing import NDArray
 
 from posekit.errors import ConfigError
 
-__all__ = ["WORLD_NAMES", "Level", "WallGrid", "World", "WorldBuilder", "world_by_name"]
+__all__ = ["CORRIDOR_LENGTH", "CORRIDOR_WIDTH", "WORLD_NAMES", "Level", "WallGrid", "World", "WorldBuilder", "world_by_name"]
 
 
 @dataclass(frozen=True)
@@ -238,7 +239,46 @@ def _warehouse() -> World:
     return b.build("warehouse", levels, bounds, shaft)
 
 
-_WORLDS = {"office": _office, "warehouse": _warehouse}
+#: the long corridor: its length and width (m) and the door niches (x of each niche's start)
+CORRIDOR_LENGTH, CORRIDOR_WIDTH = 60.0, 2.2
+_NICHES = ((8.0, "n"), (23.0, "s"), (38.0, "n"), (52.0, "s"))
+
+
+def _long_corridor() -> World:
+    """One storey: a 4 m × 4 m start room, then a 60 m × 2.2 m corridor with bare walls (issue 24).
+
+    The degenerate case of scan matching: from the middle of the corridor the laser (30 m)
+    reaches neither end, so only four door niches (1 m wide, 0.4 m deep, 15 m apart) constrain
+    the position along it; across it and in yaw the walls pin the scan.
+    """
+    b = WorldBuilder()
+    L, W = CORRIDOR_LENGTH, CORRIDOR_WIDTH
+    zf, zc = 0.0, 2.8
+    bounds = (-4.0, -1.0, L, W + 1.0)
+    # start room x in (-4, 0), y in (-1, 3.2), opening onto the corridor
+    b.wall(-4.0, -1.0, 0.0, -1.0, zf, zc)
+    b.wall(-4.0, W + 1.0, 0.0, W + 1.0, zf, zc)
+    b.wall(-4.0, -1.0, -4.0, W + 1.0, zf, zc)
+    b.wall(0.0, -1.0, 0.0, 0.0, zf, zc)
+    b.wall(0.0, W, 0.0, W + 1.0, zf, zc)
+    b.box(-3.2, -0.6, -2.2, 0.2, zf, 0.75)  # a table in the start room
+    gaps: dict[str, list[tuple[float, float]]] = {"n": [], "s": []}
+    for x0, side in _NICHES:
+        gaps[side].append((x0, x0 + 1.0))
+        y_wall, y_back = (W, W + 0.4) if side == "n" else (0.0, -0.4)
+        b.wall(x0, y_wall, x0, y_back, zf, zc)
+        b.wall(x0, y_back, x0 + 1.0, y_back, zf, zc)
+        b.wall(x0 + 1.0, y_back, x0 + 1.0, y_wall, zf, zc)
+    b.wall(0.0, 0.0, L, 0.0, zf, zc, gaps=tuple(gaps["s"]))
+    b.wall(0.0, W, L, W, zf, zc, gaps=tuple(gaps["n"]))
+    b.wall(L, 0.0, L, W, zf, zc)
+    b.slab(bounds, zf)
+    b.slab(bounds, zc)
+    shaft = (-4.0, -1.0, -4.0, -1.0)  # one storey: no shaft
+    return b.build("long_corridor", [Level(zf, zc)], bounds, shaft)
+
+
+_WORLDS = {"office": _office, "warehouse": _warehouse, "long_corridor": _long_corridor}
 WORLD_NAMES = tuple(_WORLDS)
 
 

@@ -105,11 +105,15 @@ class LevelKalman:
         self.P = np.diag([var, self.cfg.reset_velocity_var])
 
     def predict(self, a_z: float, dt: float) -> None:
-        F = np.array([[1.0, dt], [0.0, 1.0]])
-        self.x = F @ self.x + np.array([0.5 * dt * dt, dt]) * a_z
+        """Constant-acceleration step over ``dt`` (s) with the IMU's vertical acceleration ``a_z``
+        (m/s²): ``x = F x + G a_z``, ``P = F P Fᵀ + Q`` written out for the 2-state filter."""
+        z, vz = float(self.x[0]), float(self.x[1])
+        self.x = np.array([z + dt * vz + 0.5 * dt * dt * a_z, vz + dt * a_z])
         q = self.cfg.accel_sigma**2
-        Q = q * np.array([[dt**4 / 4, dt**3 / 2], [dt**3 / 2, dt * dt]])
-        self.P = F @ self.P @ F.T + Q
+        p00, p01, p10, p11 = (float(v) for v in self.P.ravel())
+        a00, a01 = p00 + dt * p10, p01 + dt * p11  # F P
+        self.P = np.array([[a00 + dt * a01 + q * dt**4 / 4, a01 + q * dt**3 / 2],
+                           [p10 + dt * p11 + q * dt**3 / 2, p11 + q * dt * dt]])
 
     def update(self, h: float, h_var: float) -> tuple[bool, float | None]:
         """Measure ``h``; returns (used, level_step) where level_step is a confirmed new level."""
@@ -181,9 +185,10 @@ class AltitudeEstimator:
         ordered = np.sort(values)
         k = len(ordered)
         med = float(ordered[k // 2] if k % 2 else 0.5 * (ordered[k // 2 - 1] + ordered[k // 2]))
-        var = float(np.var(values))
+        dev = values - values.mean()
+        var = float(dev @ dev) / k
         window.append(var)
-        gated = float(np.mean(window)) > cfg.max_variance
+        gated = sum(window) / len(window) > cfg.max_variance
         return med, var, gated
 
     def initialise(self, z: float) -> None:

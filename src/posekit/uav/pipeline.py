@@ -29,7 +29,7 @@ import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Protocol
+from typing import Literal, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -80,7 +80,9 @@ class EstimatorConfig:
 
     use_ekf: bool = True  # False: ablation "ICP alone" (pose = ICP result, altitude = altitude module)
     variance_gate: bool = True  # False: ablation without the MaxVariance gate
-    search: str = "kdtree"  # or "boxing" (Chetverikov); kd-tree is faster here (bench/icp.py, bench/uav.py ablation)
+    # "boxing" (Chetverikov) or "kdtree": with the compiled ICP engine (numba, core) boxing runs the whole
+    # 2D ICP loop compiled, the same poses; intel's first 40 s: 3.5-3.7 s CPU, 5.0-5.8 s with kdtree (issue 24)
+    search: str = "boxing"
     init_seconds: float = 1.0  # resting on the ground: gyro bias and tilt from the first samples
     altitude: AltitudeConfig = field(default_factory=AltitudeConfig)
     projection: ProjectionConfig = field(default_factory=ProjectionConfig)
@@ -98,6 +100,10 @@ class EstimatorConfig:
     fallback_icp_sigma_xy: float = 0.02  # m, ICP position noise of a match without a covariance
     fallback_icp_sigma_yaw: float = 0.005  # rad, likewise for yaw
     reset_min_fitness: float = 0.6  # a reset to the scan match needs a match at least this good
+    # altitude_accel "interval_mean" rejects rotor vibration (issue 24); degenerate_update "across"
+    # leaves the IMU alone along the weak direction of a degenerate match (scan_map.degeneracy_test)
+    altitude_accel: Literal["interval_mean", "last_sample"] = "interval_mean"  # mean IMU z-accel since the last scan
+    degenerate_update: Literal["across", "full"] = "full"  # a corridor's match updates the EKF fully, or only across
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -134,8 +140,8 @@ class EstimatorResult:
 # -- the per-scan record ------------------------------------------------------------------
 
 _VALUE_COLUMNS = ("x", "y", "z", "roll", "pitch", "yaw", "alt_z", "alt_var", "floor_level", "ceiling_level",
-                  "h_down", "h_up", "icp_fitness", "level", "n_points")
-_FLAG_COLUMNS = ("icp_ok", "ekf_icp_used", "down_gated", "up_gated", "baro_used", "keyframe")
+                  "h_down", "h_up", "icp_fitness", "level", "n_points", "icp_observability", "degenerate_axis_deg")
+_FLAG_COLUMNS = ("icp_ok", "ekf_icp_used", "down_gated", "up_gated", "baro_used", "keyframe", "icp_degenerate")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -173,11 +179,15 @@ class ScanDiagnostics:
                             ("pitch", pitch), ("yaw", yaw), ("alt_z", alt.z), ("alt_var", alt.var),
                             ("floor_level", alt.floor_level), ("ceiling_level", alt.ceiling_level),
                             ("h_down", alt.h_down), ("h_up", alt.h_up), ("icp_fitness", match.fitness),
-                            ("level", outcome.level), ("n_points", outcome.n_points)):
+                            ("level", outcome.level), ("n_points", outcome.n_points),
+                            ("icp_observability", match.observability),
+                            ("degenerate_axis_deg", np.nan if match.degenerate_axis is None else
+                             np.degrees(np.arctan2(match.degenerate_axis[1], match.degenerate_axis[0])))):
             self.values[name][k] = value
         for name, flag in (("icp_ok", match.accepted), ("ekf_icp_used", outcome.used),
                            ("down_gated", alt.down_gated), ("up_gated", alt.up_gated),
-                           ("baro_used", alt.source == "baro"), ("keyframe", outcome.keyframe)):
+                           ("baro_used", alt.source == "baro"), ("keyframe", outcome.keyframe),
+                           ("icp_degenerate", match.degenerate_axis is not None)):
             self.flags[name][k] = flag
         self.sources[k] = alt.source
 
@@ -214,7 +224,7 @@ class EstimatorState:
     imu_index, t_imu
         Next IMU sample to integrate and the time the filter has reached.
     last_a_z
-        World vertical acceleration (m/s²) of the last IMU sample, for the altitude filters.
+        World vertical acceleration (m/s²) for the altitude filters (``cfg.altitude_accel``).
     storey_ceiling
         Lowest ceiling seen from each storey (by floor height).
     xy_icp, yaw_icp
@@ -277,7 +287,12 @@ class EkfFusion:
                    cov: NDArray[np.float64]) -> bool:
         cfg = state.cfg
         x, y, yaw = match.xytheta
-        used = ekf.update_pose_2d(x, y, yaw, cov)
+        keep = None
+        if match.degenerate_axis is not None and cfg.degenerate_update == "across":
+            # a corridor: the scan pins the pose across it and the yaw, the IMU carries it along it
+            ax, ay = match.degenerate_axis
+            keep = np.array([[-ay, ax, 0.0], [0.0, 0.0, 1.0]])
+        used = ekf.update_pose_2d(x, y, yaw, cov, keep=keep)
         state.rejected_run = 0 if used else state.rejected_run + 1
         if state.rejected_run >= cfg.max_rejected_updates and match.fitness >= cfg.reset_min_fitness:
             # the filter has lost the laser: trust a good match again rather than drift on the IMU
@@ -365,8 +380,11 @@ def predict_with_imu(state: EstimatorState, t: float) -> NDArray[np.float64]:
         return tilt_matrix(state.R0)
     if len(chunk):
         state.t_imu = ekf.propagate(chunk, state.t_imu)
+        if state.cfg.altitude_accel == "interval_mean":
+            state.last_a_z = ekf.mean_vertical_acceleration()
+        else:
+            state.last_a_z = ekf.vertical_acceleration(chunk[-1, 4:7])
         ekf.propagate_covariance()
-        state.last_a_z = ekf.vertical_acceleration(chunk[-1, 4:7])
     return tilt_matrix(ekf.R)
 
 

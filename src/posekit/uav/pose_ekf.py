@@ -15,19 +15,26 @@ and the altitude module gives ``z``.
 
 Covariance propagation is done once per laser interval with the mean IMU input of the
 interval (the nominal state is integrated at full IMU rate); this keeps the filter at
-≥ 10× real time in Python at a negligible loss (the interval is 25 ms).
+≥ 10× real time in Python at a negligible loss (the interval is 25 ms).  With
+``PoseEkfConfig.engine`` ``"auto"`` (numba imports) or ``"numba"`` the strapdown loop, the
+covariance propagation and the Kalman update run as the kernels of :mod:`._ekf_kernels`
+(the same operations; the numpy methods here are the reference).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from types import ModuleType
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
+from posekit.errors import ConfigError, DependencyError
 from posekit.geometry.so3 import so3_hat
 from posekit.types.constants import GRAVITY
+from posekit.util.optional import require
 
 __all__ = ["PoseEkf", "PoseEkfConfig"]
 
@@ -47,6 +54,28 @@ def _rodrigues(w: NDArray[np.float64]) -> NDArray[np.float64]:
 
 _G = np.array([0.0, 0.0, -GRAVITY])
 
+_KERNELS: list[ModuleType | None] = []
+
+
+def _kernels(engine: str) -> ModuleType | None:
+    """The kernel module for ``engine`` (``None``: the numpy reference)."""
+    if engine == "numpy":
+        return None
+    if engine not in ("auto", "numba"):
+        raise ConfigError(f"ekf.engine: '{engine}' is not one of auto, numba, numpy")
+    if not _KERNELS:
+        try:
+            require("numba", extra="fast", purpose="the compiled pose EKF (ekf.engine='numba')")
+        except DependencyError:
+            _KERNELS.append(None)
+        else:
+            from posekit.uav import _ekf_kernels
+
+            _KERNELS.append(_ekf_kernels)
+    if _KERNELS[0] is None and engine == "numba":
+        raise DependencyError("numba", "fast", "the compiled pose EKF (ekf.engine='numba')")
+    return _KERNELS[0]
+
 
 @dataclass(frozen=True)
 class PoseEkfConfig:
@@ -64,6 +93,7 @@ class PoseEkfConfig:
     init_gyro_bias_sigma: float = 0.005
     gate_chi2: float = 25.0  # laser pose updates with a larger Mahalanobis distance are rejected
     reset_vel_sigma: float = 0.5  # m/s: horizontal velocity uncertainty after a reset to the scan match
+    engine: Literal["auto", "numba", "numpy"] = "auto"  # auto: the numba kernels when numba imports
 
 
 class PoseEkf:
@@ -85,10 +115,26 @@ class PoseEkf:
         self._dt_sum = 0.0
         self._n = 0
         self.rejected_updates = 0
+        self._k = _kernels(self.cfg.engine)
+        self._sums = np.zeros(8)  # the kernels' Σ f·dt, Σ ω·dt, Σ dt, count
 
     # -- prediction -------------------------------------------------------------------------
     def propagate(self, imu: NDArray[np.float64], t_prev: float) -> float:
         """Integrate IMU rows ``(n, 7)`` (t, gyro, accel) after ``t_prev``; returns the last time."""
+        if self._k is not None:
+            R_before = self.R
+            self._sums[:] = 0.0
+            self.p, self.v, self.R = self.p.copy(), self.v.copy(), np.ascontiguousarray(self.R, dtype=np.float64)
+            if self.R is R_before:  # the kernel writes in place: never into an array someone else holds
+                self.R = self.R.copy()
+            t_out = float(self._k.strapdown(np.ascontiguousarray(imu, dtype=np.float64), float(t_prev), self.p,
+                                            self.v, self.R, np.ascontiguousarray(self.b_g, dtype=np.float64),
+                                            np.ascontiguousarray(self.b_a, dtype=np.float64), GRAVITY, self._sums))
+            self._acc_sum += self._sums[0:3]
+            self._gyro_sum += self._sums[3:6]
+            self._dt_sum += self._sums[6]
+            self._n += int(self._sums[7])
+            return t_out
         t_last = t_prev
         p, v, R = self.p, self.v, self.R
         for row in imu:
@@ -117,23 +163,29 @@ class PoseEkf:
         c = self.cfg
         f = self._acc_sum / dt
         w = self._gyro_sum / dt
+        sample_dt = 1.0 / c.imu_rate
+        q = np.r_[np.zeros(3), np.full(3, c.accel_noise**2 * sample_dt * dt),
+                  np.full(3, c.gyro_noise**2 * sample_dt * dt), np.full(3, c.accel_bias_walk**2 * dt),
+                  np.full(3, c.gyro_bias_walk**2 * dt)]
+        if self._k is not None:
+            self.P = self._k.propagate_covariance(self.P, self.R, f, w, dt, q)
+        else:
+            F = self._transition(f, w, dt)
+            self.P = F @ self.P @ F.T + np.diag(q)
+        self._acc_sum[:] = 0.0
+        self._gyro_sum[:] = 0.0
+        self._dt_sum = 0.0
+        self._n = 0
+
+    def _transition(self, f: NDArray[np.float64], w: NDArray[np.float64], dt: float) -> NDArray[np.float64]:
+        """``(15, 15)`` error-state transition over ``dt`` (s) with mean force ``f`` and rate ``w`` (body)."""
         F = np.eye(15)
         F[0:3, 3:6] = np.eye(3) * dt
         F[3:6, 6:9] = -self.R @ so3_hat(f) * dt
         F[3:6, 9:12] = -self.R * dt
         F[6:9, 6:9] = _rodrigues(-w * dt)
         F[6:9, 12:15] = -np.eye(3) * dt
-        sample_dt = 1.0 / c.imu_rate
-        Q = np.zeros(15)
-        Q[3:6] = (c.accel_noise**2) * sample_dt * dt
-        Q[6:9] = (c.gyro_noise**2) * sample_dt * dt
-        Q[9:12] = c.accel_bias_walk**2 * dt
-        Q[12:15] = c.gyro_bias_walk**2 * dt
-        self.P = F @ self.P @ F.T + np.diag(Q)
-        self._acc_sum[:] = 0.0
-        self._gyro_sum[:] = 0.0
-        self._dt_sum = 0.0
-        self._n = 0
+        return F
 
     # -- updates ----------------------------------------------------------------------------
     @property
@@ -141,6 +193,14 @@ class PoseEkf:
         return float(np.arctan2(self.R[1, 0], self.R[0, 0]))
 
     def _update(self, residual: NDArray, H: NDArray, Rm: NDArray, gate: bool) -> bool:
+        if self._k is not None:
+            d2, dx, P_new = self._k.kalman_update(self.P, H, residual, np.ascontiguousarray(Rm, dtype=np.float64))
+            if gate and d2 > self.cfg.gate_chi2:
+                self.rejected_updates += 1
+                return False
+            self.P = P_new
+            self._correct(dx)
+            return True
         S = H @ self.P @ H.T + Rm
         if gate:
             d2 = float(residual @ np.linalg.solve(S, residual))
@@ -151,12 +211,16 @@ class PoseEkf:
         dx = K @ residual
         IKH = np.eye(15) - K @ H
         self.P = IKH @ self.P @ IKH.T + K @ Rm @ K.T  # Joseph form
+        self._correct(dx)
+        return True
+
+    def _correct(self, dx: NDArray[np.float64]) -> None:
+        """Apply the error-state correction ``dx`` ``(15,)`` to the nominal state."""
         self.p = self.p + dx[0:3]
         self.v = self.v + dx[3:6]
         self.R = self.R @ _rodrigues(dx[6:9])
         self.b_a = self.b_a + dx[9:12]
         self.b_g = self.b_g + dx[12:15]
-        return True
 
     def reset_pose_2d(self, x: float, y: float, yaw: float, cov: NDArray) -> None:
         """Take ``(x, y, ψ)`` as the state (recovery after a run of rejected laser updates)."""
@@ -168,15 +232,25 @@ class PoseEkf:
         self.P[3:5, 3:5] = np.eye(2) * self.cfg.reset_vel_sigma**2
         self.P[8, 8] = max(self.P[8, 8], float(np.asarray(cov)[2, 2]))
 
-    def update_pose_2d(self, x: float, y: float, yaw: float, cov: NDArray, *, gate: bool = True) -> bool:
-        """Laser pose update with ``(x, y, ψ)`` and its 3×3 covariance; False if gated out."""
+    def update_pose_2d(self, x: float, y: float, yaw: float, cov: NDArray, *, gate: bool = True,
+                       keep: NDArray | None = None) -> bool:
+        """Laser pose update with ``(x, y, ψ)`` and its 3×3 covariance; False if gated out.
+
+        ``keep`` ``(m, 3)``: use only these combinations of the ``(x, y, ψ)`` residual (e.g. the
+        across-corridor component and yaw of a degenerate match); the covariance is projected
+        with them.
+        """
         H = np.zeros((3, 15))
         H[0, 0] = 1.0
         H[1, 1] = 1.0
         H[2, 6:9] = self.R[2, :]  # yaw change of a body-frame rotation error (small tilt)
         dyaw = (yaw - self.yaw + np.pi) % (2 * np.pi) - np.pi
         residual = np.array([x - self.p[0], y - self.p[1], dyaw])
-        return self._update(residual, H, np.asarray(cov, dtype=np.float64), gate)
+        Rm = np.asarray(cov, dtype=np.float64)
+        if keep is not None:
+            A = np.asarray(keep, dtype=np.float64)
+            H, residual, Rm = A @ H, A @ residual, A @ Rm @ A.T
+        return self._update(residual, H, Rm, gate)
 
     def update_altitude(self, z: float, var: float) -> bool:
         """Altitude update (world z of the body origin)."""
@@ -189,6 +263,13 @@ class PoseEkf:
         H = np.zeros((3, 15))
         H[:, 3:6] = np.eye(3)
         self._update(-self.v, H, np.eye(3) * var, gate=False)
+
+    def mean_vertical_acceleration(self) -> float:
+        """World vertical acceleration (m/s²) of the mean specific force of the samples integrated
+        since the last :meth:`propagate_covariance` (bias removed; 0 when there are none)."""
+        if self._dt_sum <= 0:
+            return 0.0
+        return float(self.R[2] @ (self._acc_sum / self._dt_sum) - GRAVITY)
 
     def vertical_acceleration(self, f_body: NDArray) -> float:
         """World vertical acceleration implied by a specific-force sample (bias removed)."""

@@ -15,11 +15,19 @@ space that keyframe beams have passed through again and again — cannot be a wa
 of the scan match and of the keyframe.  Map points whose cell later turns free (a person who
 stood still when mapped, then left) are removed from the level map.  In a static world few
 points are rejected: a wall point's cell is hit, not passed.
+
+Every match also reports how well it fixes the position (issue 24): the eigenvalues of the
+translation information of the ICP Hessian (yaw marginalised), their ratio and the weak axis
+(:func:`translation_observability`); a corridor's match is flagged degenerate along its axis
+(``ScanMapConfig.degeneracy_test``: by the ratio, or by counting the matched points whose map
+normal faces the weak axis).  The EKF decides what to do with it
+(``EstimatorConfig.degenerate_update``).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -38,7 +46,35 @@ from posekit.registration.config import (
     SearchConfig,
 )
 
-__all__ = ["LevelMap", "MatchResult", "MultiLevelScanMap", "ScanMapConfig"]
+__all__ = ["LevelMap", "MatchResult", "MultiLevelScanMap", "ScanMapConfig", "translation_observability", "voxel_union",
+           "voxel_union_reference"]
+
+
+def _voxel_keys(points: NDArray[np.float64], voxel: float) -> NDArray[np.int64]:
+    """``(N,)`` one int64 per voxel of ``points`` ``(N, 2)`` (m): ``kx · 2³² + ky``."""
+    k = np.floor(points / voxel).astype(np.int64)
+    return (k[:, 0] << 32) + k[:, 1]
+
+
+def voxel_union(old: NDArray[np.float64], new: NDArray[np.float64], voxel: float) -> NDArray[np.float64]:
+    """``old`` ``(M, 2)`` (one point per voxel already) followed by the first point of ``new``
+    ``(N, 2)`` in each voxel that ``old`` does not hold (m); the same array as
+    :func:`voxel_union_reference` in O(N log N + M log M) on 1-D keys (a keyframe of a large map)."""
+    if not len(new):
+        return old.copy()
+    keys_new = _voxel_keys(new, voxel)
+    _, first = np.unique(keys_new, return_index=True)
+    first.sort()
+    fresh = first[~np.isin(keys_new[first], _voxel_keys(old, voxel))] if len(old) else first
+    return np.vstack([old, new[fresh]])
+
+
+def voxel_union_reference(old: NDArray[np.float64], new: NDArray[np.float64], voxel: float) -> NDArray[np.float64]:
+    """The first point of ``old`` then ``new`` (both ``(·, 2)``, m) in every voxel, in their order
+    (the 2-D ``np.unique`` over rows that :func:`voxel_union` replaces; kept for the tests)."""
+    merged = np.vstack([old, new])
+    _, first = np.unique(np.floor(merged / voxel).astype(np.int64), axis=0, return_index=True)
+    return merged[np.sort(first)]
 
 
 def _default_icp() -> IcpConfig:
@@ -61,7 +97,7 @@ class ScanMapConfig:
     keyframe_angle: float = np.radians(8.0)
     min_fitness: float = 0.3  # fraction of scan points matched (new areas are partly unmapped) ...
     min_inliers: int = 40  # ... or this many matched points
-    search: str = "kdtree"
+    search: str = "boxing"  # with the compiled engine boxing is the faster 2D search (same pairs as the k-d tree)
     icp: IcpConfig = field(default_factory=_default_icp)
     inlier_min_fitness: float = 0.1  # the least fitness with which min_inliers matched points still count
     level_tolerance: float = 0.5  # m: floor heights closer than this belong to the same map level
@@ -70,6 +106,18 @@ class ScanMapConfig:
     free_resolution: float = 0.1  # m, cell of the free-space grid
     free_log_odds: float = -1.5  # a cell with log-odds below this is confidently free
     free_grow_margin: float = 5.0  # m added on each side when the free-space grid grows (speed only)
+    # m: keyframe beams clear free space up to this range only (farther returns mark nothing); far,
+    # grazing beams along a corridor wall otherwise "clear" door niches and the wall line itself
+    free_usable_range: float = 40.0
+    # a match is degenerate (a corridor) when the smaller eigenvalue of its translation information
+    # (the ICP Hessian, yaw marginalised) is below this fraction of the larger one (issue 24)
+    degeneracy_ratio: float = 0.02
+    # "ratio": degenerate below degeneracy_ratio; "normals": degenerate when fewer than
+    # degeneracy_min_facing matched points have a map normal within 60° of the weak axis (an end
+    # wall or a door frame pins the position along a corridor, whatever the eigenvalue ratio)
+    degeneracy_test: Literal["ratio", "normals"] = "ratio"
+    degeneracy_min_facing: int = 15
+    degeneracy_facing_cos: float = 0.5  # a map normal within acos(this) (60°) of the weak axis faces it
 
 
 @dataclass(kw_only=True)
@@ -103,6 +151,12 @@ class MatchResult:
         ``"ok"`` or why the match was rejected.
     dynamic_points
         Scan points left out as dynamic (in the level's free space).
+    observability
+        ``λ_min / λ_max`` of the match's translation information (the ICP Hessian with yaw
+        marginalised; NaN without a Hessian): near 0 in a corridor.
+    degenerate_axis
+        ``(2,)`` unit vector (level frame) of the direction the scan does not constrain, when the
+        match is degenerate by ``ScanMapConfig.degeneracy_test``; ``None`` otherwise.
     """
 
     xytheta: NDArray[np.float64]
@@ -111,6 +165,33 @@ class MatchResult:
     fitness: float
     reason: str
     dynamic_points: int = 0
+    observability: float = float("nan")
+    degenerate_axis: NDArray[np.float64] | None = None
+
+
+def translation_observability(hessian: NDArray[np.float64],
+                              pivot_xy: NDArray[np.float64] | None = None) -> tuple[float, NDArray[np.float64]]:
+    """``λ_min / λ_max`` of the translation information of a 2D ICP Hessian ``(3, 3)`` of
+    ``(x, y, θ)`` (the Schur complement that marginalises θ) and the unit eigenvector ``(2,)`` of
+    ``λ_min``: the direction along which the scan slides (a corridor's axis).
+
+    The ICP Hessian's θ turns about the target frame's origin; ``pivot_xy`` ``(2,)`` (m, target
+    frame: the sensor's position) moves the pivot there first, so that the answer does not depend
+    on how far the map's origin is (about a far origin a turn is nearly a translation, and
+    marginalising it would take translation information away)."""
+    H = np.asarray(hessian, dtype=np.float64)
+    if pivot_xy is not None:
+        # a turn δθ about p moves a point as the same turn about the origin plus δθ·(p_y, -p_x)
+        A = np.eye(3)
+        A[0, 2], A[1, 2] = pivot_xy[1], -pivot_xy[0]
+        H = A.T @ H @ A
+    info = H[:2, :2]
+    if H[2, 2] > 0:
+        info = info - np.outer(H[:2, 2], H[2, :2]) / H[2, 2]
+    w, v = np.linalg.eigh(0.5 * (info + info.T))
+    if w[1] <= 0:
+        return 0.0, v[:, 0]
+    return float(max(w[0], 0.0) / w[1]), v[:, 0]
 
 
 class MultiLevelScanMap:
@@ -181,8 +262,26 @@ class MultiLevelScanMap:
                             (res.fitness >= self.cfg.inlier_min_fitness
                              and min(inliers, res.n_pairs) >= self.cfg.min_inliers))
         reason = res.reason if not ok and not bool(res) else ("low fitness" if not ok else "ok")
+        ratio, axis = ((float("nan"), None) if res.hessian is None
+                       else translation_observability(res.hessian, xyt[:2]))
+        degenerate = ratio < self.cfg.degeneracy_ratio
+        if axis is not None and self.cfg.degeneracy_test == "normals":
+            degenerate = self.facing_points(points_level, xyt, axis) < self.cfg.degeneracy_min_facing
         return MatchResult(xytheta=xyt, covariance=res.covariance, accepted=ok, fitness=float(res.fitness),
-                           reason=reason)
+                           reason=reason, observability=ratio, degenerate_axis=axis if degenerate else None)
+
+    def facing_points(self, points_level: NDArray[np.float64], xytheta: NDArray[np.float64],
+                      axis: NDArray[np.float64]) -> int:
+        """Scan points ``(M, 2)`` at pose ``xytheta`` with a map neighbour within the ICP reach whose
+        normal is within ``acos(degeneracy_facing_cos)`` (60°) of ``axis`` ``(2,)`` (level frame): the points that constrain the pose
+        along ``axis``."""
+        target = self.active.target
+        if target is None or not len(points_level):
+            return 0
+        _, idx = target.index.query(transform_points_2d(se2_from_xytheta(xytheta), points_level))  # type: ignore[attr-defined]
+        idx = idx[idx >= 0]
+        normals, usable = target.normals[idx], target.normal_ok[idx]  # type: ignore[attr-defined]
+        return int((usable & (np.abs(normals @ np.asarray(axis)) >= self.cfg.degeneracy_facing_cos)).sum())
 
     def maybe_insert(self, points_level: NDArray[np.float64], xytheta: NDArray[np.float64], *,
                      force: bool = False) -> bool:
@@ -198,22 +297,23 @@ class MultiLevelScanMap:
         level = self.active
         world = transform_points_2d(se2_from_xytheta(xytheta), points_level)
         level.keyframes.append((np.asarray(xytheta, dtype=np.float64).copy(), points_level.copy()))
-        merged = np.vstack([level.points, world])
+        old = level.points
         if self.cfg.dynamic_rejection:
-            merged = self._update_free_space(level, points_level, xytheta, merged)
-        keys = np.floor(merged / self.cfg.voxel).astype(np.int64)
-        _, first = np.unique(keys, axis=0, return_index=True)
-        level.points = merged[np.sort(first)]
+            stale = self._update_free_space(level, points_level, xytheta, np.vstack([old, world]))
+            old, world = old[~stale[:len(old)]], world[~stale[len(old):]]
+        level.points = voxel_union(old, world, self.cfg.voxel)
         level.target = build_target(level.points, search=self.cfg.search, dim=2, config=self.cfg.icp)
         self._last_key = np.asarray(xytheta, dtype=np.float64).copy()
         return True
 
     def _update_free_space(self, level: LevelMap, points_level: NDArray[np.float64], xytheta: NDArray[np.float64],
-                           merged: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Ray-cast the keyframe into the level's free-space grid; ``merged`` without points now in free space."""
+                           merged: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """Ray-cast the keyframe into the level's free-space grid; ``(M,)`` which of the map points
+        ``merged`` ``(M, 2)`` now lie in free space (stale)."""
         if level.free is None:
             level.free = OccupancyGrid(OccupancyGridConfig(resolution=self.cfg.free_resolution,
-                                                             grow_margin=self.cfg.free_grow_margin))
+                                                             grow_margin=self.cfg.free_grow_margin,
+                                                             usable_range=self.cfg.free_usable_range))
         ranges = np.hypot(points_level[:, 0], points_level[:, 1])
         angles = np.arctan2(points_level[:, 1], points_level[:, 0])
         level.free.insert_scan(np.asarray(xytheta, dtype=np.float64), ranges, angles)
@@ -226,4 +326,4 @@ class MultiLevelScanMap:
         # the non-eroded grid on purpose: testing map points against free_core (as scan rejection does)
         # keeps more grazing wall points but scored worse on csail (horizontal ATE 4.24 -> 7.07 cm)
         stale[inside] = free[cells[inside, 1], cells[inside, 0]]
-        return merged[~stale]
+        return stale
