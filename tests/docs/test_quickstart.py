@@ -5,13 +5,36 @@ error bounds), so a wrong example fails here."""
 
 from __future__ import annotations
 
+import os
 import warnings
 from pathlib import Path
 
 import pytest
 from doc_blocks import python_blocks, run_blocks
 
-DOCS = Path(__file__).resolve().parents[2] / "docs"
+ROOT = Path(__file__).resolve().parents[2]
+DOCS = ROOT / "docs"
+DATA = Path(os.environ.get("POSEKIT_DATA", ROOT.parent / "shared" / "data"))  # as tests/conftest.py
+
+
+# Not in a tests/docs/conftest.py: a second module named ``conftest`` would shadow tests/conftest.py
+# for the tests that import helpers from it.
+@pytest.fixture
+def reader_folder(tmp_path: Path):
+    """An empty current folder ``tmp/work`` whose ``../shared/data`` is the real data folder (a
+    link), as it is for a user in a clone beside ``shared/``; yields whether the data is there."""
+    work = tmp_path / "work"
+    work.mkdir()
+    have_data = DATA.is_dir()
+    if have_data:
+        (tmp_path / "shared").mkdir()
+        (tmp_path / "shared" / "data").symlink_to(DATA.resolve(), target_is_directory=True)
+    old = Path.cwd()
+    os.chdir(work)
+    try:
+        yield have_data
+    finally:
+        os.chdir(old)
 
 
 def test_blocks_are_found_and_marked():
