@@ -14,6 +14,8 @@ __all__ = ["Validation", "ValidationConfig", "surface_fraction", "validate_pose"
 
 @dataclass(frozen=True)
 class ValidationConfig:
+    """Settings of the validation of an object pose against the depth data."""
+
     surface_width: float = 0.01        #: m; a point within this of a visible face is on the surface
     min_inlier_fraction: float = 0.85
     max_free_space_violation: float = 0.1   #: fraction of visible model surface the depth sees through

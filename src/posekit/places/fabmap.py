@@ -36,6 +36,8 @@ __all__ = ["FabMap", "FabMapConfig"]
 
 @dataclass(frozen=True)
 class FabMapConfig:
+    """Settings of FAB-MAP: the observation model and the place prior."""
+
     mode: str = "chow_liu"  # or "naive_bayes"
     p_obs: float = 0.39  # p(z = 1 | e = 1)
     p_false: float = 0.005  # p(z = 1 | e = 0)

@@ -27,6 +27,8 @@ log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class FeatureConfig:
+    """Settings of the local features of the visual words (detector kind and counts)."""
+
     kind: str = "auto"  # "auto" (SURF if available, else SIFT), "surf", "sift"
     max_features: int = 500
     surf_hessian: float = 400.0

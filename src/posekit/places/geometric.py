@@ -13,6 +13,8 @@ __all__ = ["GeometricCheck", "GeometricCheckConfig", "verify_pair"]
 
 @dataclass(frozen=True)
 class GeometricCheckConfig:
+    """Settings of the fundamental-matrix check of a place match: ratio test, RANSAC, inliers."""
+
     ratio: float = 0.8  # Lowe's ratio test
     ransac_threshold: float = 2.0  # px, distance to the epipolar line
     min_inliers: int = 20

@@ -29,6 +29,8 @@ IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".pgm", ".ppm", ".tif", ".tif
 
 @dataclass(frozen=True)
 class PlacesConfig:
+    """Settings of the visual-words place recognition (features, vocabulary, FAB-MAP or TF-IDF)."""
+
     features: FeatureConfig = field(default_factory=FeatureConfig)
     n_words: int = 1000
     vocabulary_method: str = "auto"

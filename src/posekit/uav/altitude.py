@@ -40,6 +40,8 @@ __all__ = ["AltitudeConfig", "AltitudeEstimate", "AltitudeEstimator", "LevelKalm
 
 @dataclass(frozen=True)
 class AltitudeConfig:
+    """Settings of the altitude filters: laser noise, the variance gate, the barometer fallback."""
+
     range_sigma: float = 0.015  # m, laser range noise
     max_variance: float = 0.004  # m^2: MaxVariance of the design (σ ≈ 6 cm)
     variance_window: int = 5  # scans in the moving average

@@ -23,6 +23,8 @@ __all__ = ["ProjectionConfig", "project_25d", "tilt_matrix"]
 
 @dataclass(frozen=True)
 class ProjectionConfig:
+    """Settings of the 2.5D projection of the deflected laser beams."""
+
     margin: float = 0.15  # m above the floor / below the ceiling that counts as "hit it"
     min_range: float = 0.1
     beam_step: int = 2  # use every k-th beam (angular downsampling, ICP step 1)

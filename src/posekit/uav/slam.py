@@ -92,6 +92,8 @@ def _default_icp() -> IcpConfig:
 
 @dataclass(frozen=True)
 class ScanMapConfig:
+    """Settings of the multi-level scan-to-map matching: map, keyframes, dynamic points, degeneracy."""
+
     voxel: float = 0.05  # m, map resolution
     keyframe_distance: float = 0.25  # m
     keyframe_angle: float = np.radians(8.0)
