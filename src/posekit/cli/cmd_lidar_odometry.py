@@ -11,12 +11,11 @@ from posekit.cli.common import (
     add_rerun_arguments,
     add_settings_arguments,
     add_subcommand,
-    bars,
     console,
     load_settings,
     show_in_rerun,
 )
-from posekit.cli.lidar_options import add_lidar_input_arguments
+from posekit.cli.lidar_options import add_lidar_input_arguments, lidar_job_arguments
 
 EXAMPLES = """\
   posekit lidar-odometry ../shared/data/lidar3d/mulran_riverside02_keyframes \\
@@ -59,9 +58,7 @@ def run(args: argparse.Namespace) -> int:
 
     settings = load_settings(app.LidarOdometrySettings, args, {"odometry.metric": args.metric,
                                                                "use_prior": False if args.no_prior else None})
-    s = app.run_lidar_odometry(settings, input=args.input, fmt=args.fmt, topic=args.topic, truth=args.truth,
-                               first=args.first, limit=args.limit, output=args.output, bars=bars(args),
-                               plot=args.plot, odometry=args.odometry)
+    s = app.run_lidar_odometry(settings, **lidar_job_arguments(args))
     out = console()
     rate = 1.0 / s.cpu_per_scan if s.cpu_per_scan > 0 else float("inf")
     out.print(f"[bold]{s.scans}[/] scans, {s.cpu_per_scan * 1000:.0f} ms CPU per scan ({rate:.1f} scans/s): "

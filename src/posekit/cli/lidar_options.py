@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
 
-from posekit.cli.common import add_from_argument, add_truth_argument, non_negative_int, positive_int
+from posekit.cli.common import add_from_argument, add_truth_argument, bars, non_negative_int, positive_int
 
-__all__ = ["add_lidar_input_arguments"]
+__all__ = ["add_lidar_input_arguments", "lidar_job_arguments"]
 
 
 def add_lidar_input_arguments(parser: argparse.ArgumentParser) -> None:
@@ -24,3 +25,11 @@ def add_lidar_input_arguments(parser: argparse.ArgumentParser) -> None:
     add_truth_argument(parser, help="reference trajectory (TUM, or KITTI with one pose per scan) to score against")
     parser.add_argument("--first", type=non_negative_int, default=0, metavar="N", help="skip the first N scans")
     parser.add_argument("--limit", type=positive_int, default=None, metavar="N", help="process at most N scans")
+
+
+def lidar_job_arguments(args: argparse.Namespace) -> dict[str, Any]:
+    """The keyword arguments of the LiDAR jobs that :func:`add_lidar_input_arguments` and the common
+    options give (input, format, topic, prior, truth, scan range, output, progress, figures)."""
+    return {"input": args.input, "fmt": args.fmt, "topic": args.topic, "truth": args.truth, "first": args.first,
+            "limit": args.limit, "output": args.output, "bars": bars(args), "plot": args.plot,
+            "odometry": args.odometry}
