@@ -14,7 +14,7 @@ What the compiled engine covers (everything else runs the numpy code whatever th
 * the 2D ICP loop (steps 2–7) on a boxing target for point-to-line (Gauss–Newton) and
   point-to-point (closed form), with uniform or distance weights, every rejection rule and
   robust kernel, and ``degeneracy_ratio = 0``; the Censi covariance of point-to-line with
-  range noise;
+  range or isotropic noise;
 * the GICP normal equations in 3D (the search stays the k-d tree).
 
 The kernels compile on first use (tens of seconds, once: numba caches them on disk next to
@@ -34,7 +34,7 @@ from posekit.errors import ArgumentError, DependencyError
 from posekit.util.optional import require
 
 __all__ = ["available", "boxing_query", "boxing_query_2d", "finish_line_2d", "gicp_normal_equations", "icp_loop_2d", "kernels",
-           "normals_2d", "pca_normals", "use_compiled"]
+           "mark_affected", "mark_affected_rows", "match_voxel_sorted", "normals_2d", "normals_2d_rows", "pca_normals", "use_compiled"]
 
 log = logging.getLogger(__name__)
 
@@ -134,6 +134,58 @@ def normals_2d(points: np.ndarray, index: Any, neighbors: int | None) -> tuple[n
     return normals, ok
 
 
+def normals_2d_rows(points: np.ndarray, index: Any, neighbors: int | None,
+                    rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`normals_2d` of the points ``rows`` ``(r,)`` only (the same normals, bit for bit):
+    ``(normals (r, 2), ok (r,), kth_d2 (r,))`` with ``kth_d2`` the squared distance (m²) of
+    each point's k-th neighbour (``inf`` when the cloud has fewer than k points)."""
+    kern = kernels(required=True)
+    n = len(points)
+    k = neighbors if neighbors is not None else 5
+    k = max(min(k, n), 2)
+    r = len(rows)
+    normals = np.zeros((r, 2))
+    ok = np.zeros(r, dtype=bool)
+    kth_d2 = np.full(r, np.inf)
+    if n < 2 or r == 0:
+        return normals, ok, kth_d2
+    idx = np.empty((r, k), dtype=np.int64)
+    first, L2, order, ox, oy, size, stride0, _, _ = _grid(index)
+    kern.knn_boxing_2d_rows(points, np.ascontiguousarray(rows, dtype=np.int64), k, first, L2, order, ox, oy, size,
+                            stride0, idx, kth_d2)
+    kern.pca_normals_2d(points, idx, normals, ok)
+    return normals, ok, kth_d2
+
+
+def match_voxel_sorted(old: np.ndarray, new: np.ndarray, voxel_size: float) -> np.ndarray:
+    """``(len(new),)`` the row of ``old`` ``(M, 2)`` holding exactly the point ``new[j]``
+    (``(N, 2)``, m), ``-1`` where none; both clouds sorted by voxel of side ``voxel_size`` as
+    :func:`~posekit.registration.preprocess.voxel_downsample` writes them (one merge pass)."""
+    kern = kernels(required=True)
+    out = np.empty(len(new), dtype=np.int64)
+    kern.match_voxel_sorted_2d(np.ascontiguousarray(old), np.ascontiguousarray(new), 1.0 / voxel_size, out)
+    return out
+
+
+def mark_affected(index: Any, changed: np.ndarray, kth_d2: np.ndarray, affected: np.ndarray) -> None:
+    """Set ``affected[i]`` (``(M,)`` bool, in place) for every point ``i`` of the boxing
+    ``index`` with a point of ``changed`` ``(c, 2)`` within ``sqrt(kth_d2[i])`` (m); exact for
+    the points whose ``kth_d2`` is below the squared box side (the caller marks the others)."""
+    kern = kernels(required=True)
+    first, L2, order, ox, oy, size, stride0, _, _ = _grid(index)
+    kern.mark_affected_2d(np.ascontiguousarray(changed, dtype=np.float64), kth_d2, first, L2, order, ox, oy, size,
+                          stride0, affected)
+
+
+def mark_affected_rows(points: np.ndarray, rows: np.ndarray, changed: np.ndarray, kth_d2: np.ndarray,
+                       affected: np.ndarray) -> None:
+    """:func:`mark_affected` for the points ``rows`` of ``points`` ``(M, 2)``, whatever their
+    ``kth_d2``: each is tested against every point of ``changed`` ``(c, 2)`` (m)."""
+    kern = kernels(required=True)
+    kern.mark_affected_rows_2d(points, np.ascontiguousarray(rows, dtype=np.int64),
+                               np.ascontiguousarray(changed, dtype=np.float64), kth_d2, affected)
+
+
 def gicp_normal_equations(p: np.ndarray, sel: np.ndarray, j: np.ndarray, target_points: np.ndarray,
                           C_source: np.ndarray, C_target: np.ndarray, R: np.ndarray, w: np.ndarray | None,
                           kernel: str, kernel_scale: float) -> tuple[np.ndarray, np.ndarray, float]:
@@ -180,7 +232,8 @@ def finish_line_2d(src: np.ndarray, sel: np.ndarray, j: np.ndarray, T: np.ndarra
     n_in, se2, length, state = kern.finish_line_2d(
         src, sel, j, T, target.points_ext, target.normals_ext, float(cfg.convergence.inlier_distance),
         _KER[cfg.minimizer.kernel], float(cfg.minimizer.kernel_scale), w if use_w else np.empty(0), use_w,
-        bool(want_cov), len(src), float(cfg.convergence.min_fitness), float(cfg.covariance.sigma), cov, H)
+        bool(want_cov), len(src), float(cfg.convergence.min_fitness), float(cfg.covariance.sigma),
+        cfg.covariance.noise_model == "isotropic", cov, H)
     return int(n_in), float(se2), float(length), int(state), cov, H
 
 

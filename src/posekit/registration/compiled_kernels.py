@@ -10,12 +10,14 @@ engines give the same answers (to rounding; ``tests/test_registration_compiled.p
   helper per step (:func:`_accept_pairs`, :func:`_line_step`, :func:`_point_step`,
   :func:`_cycles` …), inlined by numba (``inline="always"``) so the loop runs as fast as one
   function;
-* :func:`finish_line_2d` + :func:`censi_line_range_2d` — the end of the 2D point-to-line
-  registration: fitness, RMSE and :func:`.covariance.censi_covariance` with range noise;
+* :func:`finish_line_2d` + :func:`censi_line_range_2d` / :func:`censi_line_isotropic_2d` — the
+  end of the 2D point-to-line registration: fitness, RMSE and
+  :func:`.covariance.censi_covariance` with range or isotropic noise;
 * :func:`gicp_normal_equations` — :func:`.residuals.gicp_normal_equations` with the source
   covariances rotated and the robust kernel applied in one pass.
 
-The search and normal kernels live in :mod:`.compiled_search` (re-exported here). Kernels are
+The search and normal kernels live in :mod:`.compiled_search`, voxel downsampling in
+:mod:`.compiled_preprocess` (re-exported here). Kernels are
 compiled on first use and cached on disk (``cache=True``).
 """
 
@@ -26,11 +28,16 @@ import math
 import numpy as np
 from numba import njit
 
+from posekit.registration.compiled_preprocess import voxel_centroids  # noqa: F401  (re-exported)
 from posekit.registration.compiled_search import (  # noqa: F401  (re-exported for compiled.py)
     boxing_build,
     boxing_query_2d,
     boxing_query_3d,
     knn_boxing_2d,
+    knn_boxing_2d_rows,
+    mark_affected_2d,
+    mark_affected_rows_2d,
+    match_voxel_sorted_2d,
     pca_normals_2d,
     pca_normals_3d,
 )
@@ -367,6 +374,13 @@ def censi_line_range_2d(p, p_source, R, q, n, target_index, w, sigma, cov, H):
         for a in range(3):
             for b in range(3):
                 s[a, b] += acc[m, a] * acc[m, b]
+    return _sandwich_3x3(h, s, sigma, cov, H)
+
+
+@njit(cache=True, inline="always")
+def _sandwich_3x3(h, s, sigma, cov, H):
+    """``H = 2 h`` and ``cov = σ² H⁻¹ s H⁻¹`` (symmetrised) of the 2D Censi covariance, with
+    ``s = Zᵀ Z``; False (``cov`` untouched) when ``H`` is singular."""
     for a in range(3):
         for b in range(3):
             H[a, b] = 2.0 * h[a, b]
@@ -403,6 +417,56 @@ def censi_line_range_2d(p, p_source, R, q, n, target_index, w, sigma, cov, H):
         for b in range(3):
             cov[a, b] = 0.5 * (s2 * M[a, b] + s2 * M[b, a])
     return True
+
+
+@njit(cache=True)
+def censi_line_isotropic_2d(p, R, q, n, target_index, w, sigma, cov, H):
+    """covariance._censi_general for 2D point-to-line with isotropic noise (σ on both
+    coordinates of every source and target point): fills ``cov`` and ``H`` (3, 3); returns
+    False when ``H`` is singular.
+
+    Source point k, noise axis s (the column ``R[:, s]`` in the target frame): the row
+    ``2 w (u·n J + r (perp(u)·n) e_θ)``; target point m, axis s: the sum over the pairs using
+    it of ``-2 w n_s J`` (a target point shared by pairs is one measurement)."""
+    K = p.shape[0]
+    kmin = target_index.min()
+    acc = np.zeros((target_index.max() - kmin + 1, 2, 3))
+    h = np.zeros((3, 3))
+    s = np.zeros((3, 3))
+    Jk = np.empty(3)
+    sk = np.empty(3)
+    for i in range(K):
+        nx, ny = n[i, 0], n[i, 1]
+        r = (p[i, 0] - q[i, 0]) * nx + (p[i, 1] - q[i, 1]) * ny
+        Jk[0] = nx
+        Jk[1] = ny
+        Jk[2] = p[i, 0] * ny - p[i, 1] * nx
+        wi = w[i]
+        row = target_index[i] - kmin
+        for ax in range(2):
+            ux, uy = R[0, ax], R[1, ax]
+            dr = ux * nx + uy * ny
+            for a in range(3):
+                sk[a] = Jk[a] * dr
+            sk[2] += r * (-uy * nx + ux * ny)
+            for a in range(3):
+                sk[a] *= 2.0 * wi
+            for a in range(3):
+                for b in range(3):
+                    s[a, b] += sk[a] * sk[b]
+        coef = -2.0 * wi
+        for a in range(3):
+            acc[row, 0, a] += coef * nx * Jk[a]
+            acc[row, 1, a] += coef * ny * Jk[a]
+        for a in range(3):
+            for b in range(3):
+                h[a, b] += (Jk[a] * wi) * Jk[b]
+    for m in range(acc.shape[0]):
+        for ax in range(2):
+            for a in range(3):
+                for b in range(3):
+                    s[a, b] += acc[m, ax, a] * acc[m, ax, b]
+    return _sandwich_3x3(h, s, sigma, cov, H)
 
 
 @njit(cache=True)
@@ -483,12 +547,13 @@ def gicp_normal_equations(p, sel, j, tp, C_src, C_tgt, R, w, use_w, k_kind, ksca
 
 @njit(cache=True)
 def finish_line_2d(src, sel, j, T, tp, tn, inlier_distance, k_kind, kscale, w, use_w, want_cov, n_src,
-                   min_fitness, sigma, cov, H):
+                   min_fitness, sigma, isotropic, cov, H):
     """The end of :func:`.icp.register` for 2D point-to-line: inlier count and squared error
     sum (fitness, RMSE) of the final pairs, the RMS length of the moved source points, and —
     when ``want_cov`` and the fitness passes — the Censi covariance with the robust kernel
-    of the final errors. Returns ``(n_inliers, sum e² of inliers, length, state)`` with
-    state 0: no covariance computed, 1: ``cov``/``H`` filled, 2: singular Hessian."""
+    of the final errors (range noise, or ``isotropic`` noise on every coordinate). Returns
+    ``(n_inliers, sum e² of inliers, length, state)`` with state 0: no covariance computed,
+    1: ``cov``/``H`` filled, 2: singular Hessian."""
     K = sel.shape[0]
     ps = np.empty((K, 2))
     psrc = np.empty((K, 2))
@@ -520,5 +585,9 @@ def finish_line_2d(src, sel, j, T, tp, tn, inlier_distance, k_kind, kscale, w, u
     if want_cov and not n_in / n_src < min_fitness:
         R = np.empty((2, 2))
         R[0, 0], R[0, 1], R[1, 0], R[1, 1] = T[0, 0], T[0, 1], T[1, 0], T[1, 1]
-        state = 1 if censi_line_range_2d(ps, psrc, R, q, nn, j, wc, sigma, cov, H) else 2
+        if isotropic:
+            good = censi_line_isotropic_2d(ps, R, q, nn, j, wc, sigma, cov, H)
+        else:
+            good = censi_line_range_2d(ps, psrc, R, q, nn, j, wc, sigma, cov, H)
+        state = 1 if good else 2
     return n_in, se2, math.sqrt(len2 / K), state

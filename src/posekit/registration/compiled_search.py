@@ -10,6 +10,11 @@ engines give the same answers (to rounding; ``tests/test_registration_compiled.p
 * :func:`knn_boxing_2d` + :func:`pca_normals_2d` — :func:`.preprocess.estimate_normals` in
   2D without a radius: the k nearest neighbours from the 3×3 boxes (exact when the k-th lies
   within one box side, otherwise from all points), then the closed-form 2×2 PCA;
+* :func:`knn_boxing_2d_rows`, :func:`match_voxel_sorted_2d`, :func:`mark_affected_2d`,
+  :func:`mark_affected_rows_2d` — the
+  update of a target's 2D normals after points were added and removed
+  (:func:`.target.build_target` with ``previous``): which points kept their neighbours, and the
+  neighbours of the others;
 * :func:`pca_normals_3d` — the 3D PCA of :func:`.preprocess.estimate_normals` after the k-d
   tree query.
 
@@ -97,6 +102,41 @@ def _insert(bd, bi, m, k, d2, c):
     return m + 1 if m < k else m
 
 
+@njit(cache=True, inline="always")
+def _knn_one(points, i, k, first, L2, ox, oy, size, stride0, bd, bi):
+    """The k nearest candidates of point ``i`` into the sorted buffers ``bd`` (d²) / ``bi``
+    (positions in ``L2``); returns how many were found (< k only when the cloud is smaller)."""
+    lim = size * size
+    x, y = points[i, 0], points[i, 1]
+    bx = int(np.floor((x - ox) / size))
+    by = int(np.floor((y - oy) / size))
+    flat = bx * stride0 + by
+    gx_lo = x - (ox + bx * size)
+    gx_hi = (ox + (bx + 1) * size) - x
+    gy_lo = y - (oy + by * size)
+    gy_hi = (oy + (by + 1) * size) - y
+    m = 0
+    for a in range(9):
+        ii = _ORDER9[a, 0]
+        jj = _ORDER9[a, 1]
+        gx = 0.0 if ii == 0 else (gx_lo if ii < 0 else gx_hi)
+        gy = 0.0 if jj == 0 else (gy_lo if jj < 0 else gy_hi)
+        if m == k and gx * gx + gy * gy > bd[k - 1]:
+            continue
+        box = flat + ii * stride0 + jj
+        for c in range(first[box], first[box + 1]):
+            dx = L2[c, 0] - x
+            dy = L2[c, 1] - y
+            m = _insert(bd, bi, m, k, dx * dx + dy * dy, c)
+    if m < k or bd[k - 1] > lim:  # not provably exact: all points
+        m = 0
+        for c in range(L2.shape[0]):
+            dx = L2[c, 0] - x
+            dy = L2[c, 1] - y
+            m = _insert(bd, bi, m, k, dx * dx + dy * dy, c)
+    return m
+
+
 @njit(cache=True)
 def knn_boxing_2d(points, k, first, L2, order, ox, oy, size, stride0, hi0, hi1, idx):
     """k nearest neighbours (the point included) of every target point, sorted by distance.
@@ -108,39 +148,99 @@ def knn_boxing_2d(points, k, first, L2, order, ox, oy, size, stride0, hi0, hi1, 
     n = points.shape[0]
     bd = np.empty(k)
     bi = np.empty(k, dtype=np.int64)
-    lim = size * size
     for i in range(n):
-        x, y = points[i, 0], points[i, 1]
-        bx = int(np.floor((x - ox) / size))
-        by = int(np.floor((y - oy) / size))
-        flat = bx * stride0 + by
-        gx_lo = x - (ox + bx * size)
-        gx_hi = (ox + (bx + 1) * size) - x
-        gy_lo = y - (oy + by * size)
-        gy_hi = (oy + (by + 1) * size) - y
-        m = 0
-        for a in range(9):
-            ii = _ORDER9[a, 0]
-            jj = _ORDER9[a, 1]
-            gx = 0.0 if ii == 0 else (gx_lo if ii < 0 else gx_hi)
-            gy = 0.0 if jj == 0 else (gy_lo if jj < 0 else gy_hi)
-            if m == k and gx * gx + gy * gy > bd[k - 1]:
-                continue
-            box = flat + ii * stride0 + jj
-            for c in range(first[box], first[box + 1]):
-                dx = L2[c, 0] - x
-                dy = L2[c, 1] - y
-                m = _insert(bd, bi, m, k, dx * dx + dy * dy, c)
-        if m < k or bd[k - 1] > lim:  # not provably exact: all points
-            m = 0
-            for c in range(L2.shape[0]):
-                dx = L2[c, 0] - x
-                dy = L2[c, 1] - y
-                m = _insert(bd, bi, m, k, dx * dx + dy * dy, c)
+        m = _knn_one(points, i, k, first, L2, ox, oy, size, stride0, bd, bi)
         for j in range(m):
             idx[i, j] = order[bi[j]]
         for j in range(m, k):
             idx[i, j] = i
+
+
+@njit(cache=True)
+def knn_boxing_2d_rows(points, rows, k, first, L2, order, ox, oy, size, stride0, idx, kth_d2):
+    """:func:`knn_boxing_2d` for the points ``rows`` only (the same neighbours, in the same
+    order): fills ``idx (len(rows), k)`` and ``kth_d2 (len(rows),)``, the squared distance of
+    each point's k-th neighbour (``inf`` when the cloud has fewer than k points)."""
+    bd = np.empty(k)
+    bi = np.empty(k, dtype=np.int64)
+    for r in range(rows.shape[0]):
+        i = rows[r]
+        m = _knn_one(points, i, k, first, L2, ox, oy, size, stride0, bd, bi)
+        for j in range(m):
+            idx[r, j] = order[bi[j]]
+        for j in range(m, k):
+            idx[r, j] = i
+        kth_d2[r] = bd[k - 1] if m == k else np.inf
+
+
+@njit(cache=True)
+def match_voxel_sorted_2d(old, new, inv_size, old_of_new):
+    """Pair the points of two clouds sorted by voxel (x-major, as ``voxel_downsample`` writes
+    them, voxel side ``1 / inv_size``): ``old_of_new[j]`` is the row of ``old`` with exactly the
+    coordinates of ``new[j]`` in the same voxel, ``-1`` when there is none. One merge pass; an
+    unsorted input only pairs fewer points (every pair found is exact)."""
+    n_old = old.shape[0]
+    i = 0
+    for j in range(new.shape[0]):
+        x, y = new[j, 0], new[j, 1]
+        kx, ky = np.floor(x * inv_size), np.floor(y * inv_size)
+        old_of_new[j] = -1
+        while i < n_old:
+            ax, ay = np.floor(old[i, 0] * inv_size), np.floor(old[i, 1] * inv_size)
+            if ax < kx or (ax == kx and ay < ky):
+                i += 1  # a voxel of old that new does not hold
+            else:
+                break
+        if i < n_old and old[i, 0] == x and old[i, 1] == y:
+            old_of_new[j] = i
+            i += 1
+
+
+@njit(cache=True)
+def mark_affected_2d(changed, kth_d2, first, L2, order, ox, oy, size, stride0, affected):
+    """Set ``affected[i]`` for every point ``i`` of the grid with a point of ``changed``
+    ``(c, 2)`` (added or removed points) within its k-th-neighbour distance
+    (``|c - p_i|² <= kth_d2[i]``), searched in the 3×3 boxes around each changed point; exact
+    for the points whose k-th neighbour lies within one box side (the caller marks the rest)."""
+    shape0 = (first.shape[0] - 1) // stride0
+    for c in range(changed.shape[0]):
+        x, y = changed[c, 0], changed[c, 1]
+        fx = np.floor((x - ox) / size)
+        fy = np.floor((y - oy) / size)
+        if not (fx >= -1.0 and fy >= -1.0 and fx <= shape0 and fy <= stride0):
+            continue  # more than one box outside the grid: no point within one box side
+        bx, by = int(fx), int(fy)
+        for ii in range(bx - 1, bx + 2):
+            if ii < 0 or ii >= shape0:
+                continue
+            for jj in range(by - 1, by + 2):
+                if jj < 0 or jj >= stride0:
+                    continue
+                box = ii * stride0 + jj
+                for t in range(first[box], first[box + 1]):
+                    o = order[t]
+                    if affected[o]:
+                        continue
+                    dx = L2[t, 0] - x
+                    dy = L2[t, 1] - y
+                    if dx * dx + dy * dy <= kth_d2[o]:
+                        affected[o] = True
+
+
+@njit(cache=True)
+def mark_affected_rows_2d(points, rows, changed, kth_d2, affected):
+    """:func:`mark_affected_2d` for the points ``rows`` (those whose k-th neighbour lies beyond
+    one box side), by testing every changed point."""
+    for r in range(rows.shape[0]):
+        i = rows[r]
+        x, y = points[i, 0], points[i, 1]
+        lim = kth_d2[i]
+        for c in range(changed.shape[0]):
+            dx = x - changed[c, 0]
+            dy = y - changed[c, 1]
+            if dx * dx + dy * dy <= lim:
+                affected[i] = True
+                break
 
 
 @njit(cache=True)

@@ -180,14 +180,15 @@ def inflate_degenerate(covariance: np.ndarray, hessian: np.ndarray, length: floa
     s = np.ones(dof)
     s[d:] = 1.0 / max(length, 1e-9)
     Hs = hessian * s[:, None] * s[None, :]
-    if dof == 3 and ratio > 0:
+    if dof == 3:
         # Cheap sufficient test that no direction is weak: Hs is positive semi-definite, so
         # λ_min ≥ 4 det / tr² (λ_mid λ_max ≤ (tr/2)²) and λ_max ≤ tr; with a margin far above
-        # rounding, the eigen-decomposition below would find nothing weak either.
+        # rounding, the eigen-decomposition below would find nothing weak either (ratio ≤ 0,
+        # no inflation: λ_min above 1e-9 tr is far from the eigenvalue rounding, ~1e-16 tr).
         (a, b, c), (_, e, f), (_, _, i) = Hs.tolist()
         tr = a + e + i
         det = a * (e * i - f * f) - b * (b * i - f * c) + c * (b * f - e * c)
-        if tr > 0 and 4.0 * det > ratio * tr**3 * (1.0 + 1e-6):
+        if tr > 0 and 4.0 * det > max(ratio, 1e-9) * tr**3 * (1.0 + 1e-6):
             return covariance, 0
     evals, evecs = np.linalg.eigh(Hs)
     weak = evals < ratio * evals[-1]

@@ -132,17 +132,23 @@ def _initial(T0: np.ndarray | None, dim: int) -> np.ndarray:
     if not np.isfinite(T).all():
         raise DataError("T_target_source_init contains NaN or Inf")
     R = T[:dim, :dim]
-    if np.abs(R.T @ R - np.eye(dim)).max() > 1e-6 or np.linalg.det(R) < 0:
+    if dim == 2:  # the same test in scalars (it runs once per registration: 40 Hz in the UAV pipeline)
+        (a, b), (c, d) = R.tolist()
+        off = max(abs(a * a + c * c - 1.0), abs(b * b + d * d - 1.0), abs(a * b + c * d))
+        bad = off > 1e-6 or a * d - b * c < 0
+    else:
+        bad = bool(np.abs(R.T @ R - np.eye(dim)).max() > 1e-6 or np.linalg.det(R) < 0)
+    if bad:
         raise DataError("T_target_source_init: the rotation block is not a rotation matrix")
     return T
 
 
-def _prepare_source(points_source: Any, cfg: IcpConfig, dim: int) -> np.ndarray:
+def _prepare_source(points_source: Any, cfg: IcpConfig, dim: int, compiled: bool = False) -> np.ndarray:
     pre = cfg.preprocess
     src = valid_points(as_points(points_source, dim, name="source points"), name="source points")
     src = range_gate(src, pre.min_range, pre.max_range)
     src = angular_downsample(src, pre.angular_step)
-    src = voxel_downsample(src, pre.voxel_size)
+    src = voxel_downsample(src, pre.voxel_size, compiled=compiled)
     if len(src) < pre.min_points:
         raise DataError(f"source has {len(src)} valid points after preprocessing, need at least {pre.min_points}")
     return np.ascontiguousarray(src)
@@ -417,9 +423,9 @@ def register(points_source: Any, target: Any, T_target_source_init: np.ndarray |
     cfg = config or IcpConfig()
     metric = _metric(cfg, dim)
     T = _initial(T_target_source_init, dim)
-    src = _prepare_source(points_source, cfg, dim)
-    target = _as_target(target, dim, cfg)
     engine_compiled = use_compiled(cfg.engine)
+    src = _prepare_source(points_source, cfg, dim, engine_compiled)
+    target = _as_target(target, dim, cfg)
     if cfg.minimizer.method == "svd" and metric != "point_to_point":
         raise ConfigError("minimizer svd (closed form) solves point_to_point only; use gauss_newton")
     src_normals, C_src = _source_normals(src, cfg, metric == "gicp", engine_compiled)
@@ -432,7 +438,7 @@ def register(points_source: Any, target: Any, T_target_source_init: np.ndarray |
     ccfg = cfg.covariance
     if len(out.sel) == 0:
         quality = _Quality(converged=out.converged, reason=out.reason)
-    elif fast and metric == "point_to_line" and (not ccfg.enabled or ccfg.noise_model == "range"):
+    elif fast and metric == "point_to_line" and (not ccfg.enabled or ccfg.noise_model in ("range", "isotropic")):
         quality = _finish_compiled_line(prob, out)
     else:
         quality = _finish(prob, metric_step, out)

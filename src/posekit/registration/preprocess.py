@@ -18,7 +18,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from posekit.errors import DataError
-from posekit.registration.compiled import pca_normals
+from posekit.registration.compiled import kernels, pca_normals
 
 __all__ = [
     "angular_downsample",
@@ -129,14 +129,21 @@ def _cell_keys(points: np.ndarray, size: float) -> np.ndarray:
     return key
 
 
-def voxel_downsample(points: np.ndarray, voxel_size: float) -> np.ndarray:
+def voxel_downsample(points: np.ndarray, voxel_size: float, *, compiled: bool = False) -> np.ndarray:
     """One point per occupied voxel of side ``voxel_size`` (m): the centroid of its points.
 
     The output is ordered by voxel (x-major), not by the input order. ``voxel_size <= 0``
-    returns the input unchanged.
+    returns the input unchanged. ``compiled``: the numba kernel
+    (:func:`.compiled_preprocess.voxel_centroids`, the same array bit for bit; needs the
+    optional extra ``fast``; large sparse clouds still run the numpy code, faster there).
     """
     if voxel_size <= 0.0 or len(points) == 0:
         return points
+    if compiled:
+        out = kernels(required=True).voxel_centroids(np.ascontiguousarray(points, dtype=np.float64),
+                                                     1.0 / voxel_size)
+        if len(out):
+            return out
     key = _cell_keys(points, voxel_size)
     order = np.argsort(key)
     sorted_key = key[order]

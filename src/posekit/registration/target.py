@@ -7,6 +7,7 @@ registered against the same target (scan-to-local-map odometry, multi-start regi
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -14,7 +15,13 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from posekit.errors import ConfigError, DataError
-from posekit.registration.compiled import normals_2d, use_compiled
+from posekit.registration.compiled import (
+    mark_affected,
+    mark_affected_rows,
+    match_voxel_sorted,
+    normals_2d_rows,
+    use_compiled,
+)
 from posekit.registration.config import IcpConfig
 from posekit.registration.preprocess import (
     as_points,
@@ -28,7 +35,10 @@ from posekit.registration.search_boxing import BoxingIndex
 from posekit.registration.search_brute import BruteForceIndex
 from posekit.registration.search_kdtree import KdTreeIndex
 
-__all__ = ["DEFAULT_SEARCH", "DEFAULT_SEARCH_COMPILED", "MAX_BOXES_PER_POINT", "Target", "build_target"]
+log = logging.getLogger(__name__)
+
+__all__ = ["DEFAULT_SEARCH", "DEFAULT_SEARCH_COMPILED", "MAX_BOXES_PER_POINT", "Target", "build_target",
+           "update_normals_2d"]
 
 #: The default backend per dimension (numpy engine), chosen from ``bench/icp.py`` on real scans.
 DEFAULT_SEARCH = {2: "kdtree", 3: "kdtree"}
@@ -77,6 +87,9 @@ class Target:
     _found_ext: np.ndarray | None = field(default=None, repr=False)
     _plane_cov_ext: np.ndarray | None = field(default=None, repr=False)
     _raw_normals_ext: np.ndarray | None = field(default=None, repr=False)
+    # (M,) squared distance (m²) of each point's k-th PCA neighbour: which normals a change of
+    # the cloud can alter (build_target(previous=...)); set by the compiled 2D boxing normals
+    _kth_d2: np.ndarray | None = field(default=None, repr=False)
 
     def __len__(self) -> int:
         return len(self.points)
@@ -92,7 +105,8 @@ class Target:
         """Compute the padded normals and their flags on first use; return ``(normals_ext, ok_ext)``."""
         if self._normals_ext is None or self._normal_ok_ext is None:
             if self.compiled and self.dim == 2 and self.backend == "boxing" and self.normal_radius is None:
-                normals, ok = normals_2d(self.points, self.index, self.normal_neighbors)
+                normals, ok, self._kth_d2 = normals_2d_rows(self.points, self.index, self.normal_neighbors,
+                                                            np.arange(len(self.points)))
             else:
                 normals, ok = estimate_normals(self.points, self.normal_neighbors, self.normal_radius,
                                               tree=self.tree, workers=self.workers, compiled=self.compiled,
@@ -163,6 +177,7 @@ def build_target(
     normals: bool | None = None,
     normal_neighbors: int | None = None,
     normal_radius: float | None = None,
+    previous: Target | None = None,
 ) -> Target:
     """Preprocess a target cloud and build its search index once, for reuse across registrations.
 
@@ -192,6 +207,14 @@ def build_target(
         Compute normals now (``None``: lazily, on first use by point-to-line/plane).
     normal_neighbors, normal_radius
         PCA neighbourhood for normals; defaults from ``config.preprocess``.
+    previous
+        The target this one replaces, built from the same cloud with points added and removed
+        (a map after a keyframe). The normals of the points whose k nearest neighbours did not
+        change are taken from it, the others recomputed: the same normals and flags as without
+        it (:func:`update_normals_2d`), except where two neighbours tie exactly at the k-th
+        distance (grid-aligned points; the tie is broken in another search order). Used by the
+        compiled engine's 2D boxing targets with voxel downsampling and k-nearest normals once
+        ``previous`` has its normals; ignored otherwise.
 
     Returns
     -------
@@ -212,7 +235,8 @@ def build_target(
     vox = voxel_size
     if vox is None:
         vox = cfg.preprocess.target_voxel_size if cfg.preprocess.target_voxel_size is not None else cfg.preprocess.voxel_size
-    pts = voxel_downsample(pts, vox)
+    compiled = use_compiled(cfg.engine)
+    pts = voxel_downsample(pts, vox, compiled=compiled)
     if len(pts) < cfg.preprocess.min_points:
         raise DataError(
             f"target has {len(pts)} valid points after preprocessing, need at least {cfg.preprocess.min_points}"
@@ -222,7 +246,6 @@ def build_target(
     if not reach > 0:
         raise ConfigError(f"search max_distance must be positive, got {reach}")
     backend = search or cfg.search.backend
-    compiled = use_compiled(cfg.engine)
     if backend == "auto":
         backend = (DEFAULT_SEARCH_COMPILED if compiled else DEFAULT_SEARCH)[dim]
         if backend == "boxing" and dim == 3:
@@ -230,22 +253,94 @@ def build_target(
             cells = np.prod(np.floor((pts.max(axis=0) - pts.min(axis=0)) / side) + 5)
             if cells > MAX_BOXES_PER_POINT * max(len(pts), 4096):
                 backend = "kdtree"
-    tree = None
-    if backend == "boxing":
-        index: Any = BoxingIndex(pts, reach, box_size if box_size is not None else cfg.search.box_size,
-                                 cfg.search.max_boxes, compiled=compiled)
-    elif backend == "kdtree":
-        tree = cKDTree(pts)
-        index = KdTreeIndex(pts, reach, workers=cfg.search.workers, tree=tree)
-    elif backend == "brute":
-        index = BruteForceIndex(pts, reach)
-    else:
-        raise ConfigError(f"unknown search backend {backend!r}; expected boxing, kdtree, brute or auto")
+    index, tree = _search_index(pts, backend, reach, box_size, cfg, compiled)
     target = Target(points=pts, dim=dim, backend=backend, max_distance=reach, index=index,
                     normal_neighbors=(normal_neighbors if normal_neighbors is not None
                                       else cfg.preprocess.normal_neighbors),
                     normal_radius=normal_radius if normal_radius is not None else cfg.preprocess.normal_radius,
                     workers=cfg.search.workers, compiled=compiled, _tree=tree)
+    if previous is not None and vox > 0:
+        update_normals_2d(target, previous, vox)
     if normals:
         target._ensure_normals()
     return target
+
+
+def _search_index(pts: np.ndarray, backend: str, reach: float, box_size: float | None, cfg: IcpConfig,
+                  compiled: bool) -> tuple[Any, cKDTree | None]:
+    """The search structure of ``backend`` on ``pts`` ``(M, d)`` and the k-d tree when one was built."""
+    if backend == "boxing":
+        return BoxingIndex(pts, reach, box_size if box_size is not None else cfg.search.box_size,
+                           cfg.search.max_boxes, compiled=compiled), None
+    if backend == "kdtree":
+        tree = cKDTree(pts)
+        return KdTreeIndex(pts, reach, workers=cfg.search.workers, tree=tree), tree
+    if backend == "brute":
+        return BruteForceIndex(pts, reach), None
+    raise ConfigError(f"unknown search backend {backend!r}; expected boxing, kdtree, brute or auto")
+
+
+def update_normals_2d(target: Target, previous: Target, voxel_size: float) -> bool:
+    """Give ``target`` the normals of a fresh computation, reusing those of ``previous`` where the
+    points' k nearest neighbours did not change.
+
+    Both targets hold voxel-downsampled 2D clouds (voxel side ``voxel_size``, m; points sorted by
+    voxel). A point of ``target`` keeps its normal from ``previous`` when ``previous`` holds
+    exactly the same point and no added or removed point lies within its k-th-neighbour
+    distance: its k nearest neighbours, and so its PCA normal, are then the same (ties at
+    exactly the k-th distance aside). Every other point (new, or near a change) gets its
+    neighbours from ``target``'s boxing grid, as a fresh computation would.
+
+    Parameters
+    ----------
+    target
+        The new target (compiled 2D boxing, normals not computed yet).
+    previous
+        The target it replaces, with its normals computed (by the compiled 2D boxing path).
+    voxel_size
+        The voxel side both were downsampled with (m).
+
+    Returns
+    -------
+    bool
+        Whether the normals were set (False: the targets do not qualify; ``target`` then
+        computes its normals on first use as usual).
+    """
+    k = max(target.normal_neighbors if target.normal_neighbors is not None else 5, 2)
+    if not (target.compiled and previous.compiled and target.dim == 2 == previous.dim
+            and target.backend == "boxing" == previous.backend and target.normal_radius is None
+            and previous.normal_radius is None and target.normal_neighbors == previous.normal_neighbors
+            and previous._kth_d2 is not None and previous._normals_ext is not None
+            and previous._normal_ok_ext is not None and min(len(target), len(previous)) >= k
+            and target._normals_ext is None):
+        return False
+    n = len(target)
+    old_of_new = match_voxel_sorted(previous.points, target.points, voxel_size)
+    kept = old_of_new >= 0
+    src = old_of_new[kept]
+    normals = np.zeros((n, 2))
+    ok = np.zeros(n, dtype=bool)
+    kth_d2 = np.full(n, np.inf)
+    normals[kept] = previous._normals_ext[src]
+    ok[kept] = previous._normal_ok_ext[src]
+    kth_d2[kept] = previous._kth_d2[src]
+    removed = np.ones(len(previous), dtype=bool)
+    removed[src] = False
+    changed = np.vstack([previous.points[removed], target.points[~kept]])
+    affected = ~kept
+    if len(changed):
+        # a neighbourhood wider than (almost) one box side reaches beyond the 3x3 boxes around
+        # a change: those few points are tested against every change
+        side = target.index.box_size * (1.0 - 1e-9)
+        wide = kept & (kth_d2 >= side * side)
+        mark_affected_rows(target.points, np.flatnonzero(wide), changed, kth_d2, affected)
+        affected |= wide & ~np.isfinite(kth_d2)
+        mark_affected(target.index, changed, np.where(wide, -1.0, kth_d2), affected)
+    rows = np.flatnonzero(affected)
+    normals[rows], ok[rows], kth_d2[rows] = normals_2d_rows(target.points, target.index, target.normal_neighbors,
+                                                            rows)
+    target._normals_ext = np.vstack([normals, np.zeros((1, 2))])
+    target._normal_ok_ext = np.r_[ok, False]
+    target._kth_d2 = kth_d2
+    log.debug("target normals: %d of %d recomputed (%d points changed)", len(rows), n, len(changed))
+    return True

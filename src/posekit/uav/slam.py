@@ -36,7 +36,7 @@ from scipy import ndimage
 from posekit.errors import DataError
 from posekit.geometry.se2 import se2_from_xytheta, transform_points_2d, xytheta_from_se2
 from posekit.mapping.occupancy_grid import OccupancyGrid, OccupancyGridConfig
-from posekit.registration import IcpConfig, build_target, icp_2d
+from posekit.registration import IcpConfig, Target, build_target, icp_2d
 from posekit.registration.config import (
     ConvergenceConfig,
     CovarianceConfig,
@@ -130,7 +130,7 @@ class LevelMap:
     z_floor: float
     points: NDArray[np.float64] = field(default_factory=lambda: np.empty((0, 2)))
     keyframes: list[tuple[NDArray[np.float64], NDArray[np.float64]]] = field(default_factory=list)
-    target: object | None = None
+    target: Target | None = None
     free: OccupancyGrid | None = None
     free_core: NDArray[np.bool_] | None = None  # free cells whose eight neighbours are free too
 
@@ -280,9 +280,9 @@ class MultiLevelScanMap:
         target = self.active.target
         if target is None or not len(points_level):
             return 0
-        _, idx = target.index.query(transform_points_2d(se2_from_xytheta(xytheta), points_level))  # type: ignore[attr-defined]
+        _, idx = target.index.query(transform_points_2d(se2_from_xytheta(xytheta), points_level))
         idx = idx[idx >= 0]
-        normals, usable = target.normals[idx], target.normal_ok[idx]  # type: ignore[attr-defined]
+        normals, usable = target.normals[idx], target.normal_ok[idx]
         return int((usable & (np.abs(normals @ np.asarray(axis)) >= self.cfg.degeneracy_facing_cos)).sum())
 
     def maybe_insert(self, points_level: NDArray[np.float64], xytheta: NDArray[np.float64], *,
@@ -304,7 +304,10 @@ class MultiLevelScanMap:
             stale = self._update_free_space(level, points_level, xytheta, np.vstack([old, world]))
             old, world = old[~stale[:len(old)]], world[~stale[len(old):]]
         level.points = voxel_union(old, world, self.cfg.voxel)
-        level.target = build_target(level.points, search=self.cfg.search, dim=2, config=self.cfg.icp)
+        # only the normals near the points added or removed are computed again (the same normals
+        # but for exact ties at the k-th neighbour distance, which real coordinates do not make)
+        level.target = build_target(level.points, search=self.cfg.search, dim=2, config=self.cfg.icp,
+                                    previous=level.target)
         self._last_key = np.asarray(xytheta, dtype=np.float64).copy()
         return True
 
