@@ -4,7 +4,7 @@
     python -m bench.uav --quick         # seed 0 of both worlds only
     python -m bench.uav --part seeds|worlds|faults|ablation
     python -m bench.uav --part scorecard [--worlds intel fr079 csail] [--seeds 5] [--faults none imu_bias]
-                                         [--first-seed 0] [--name uav_scorecard]
+                                         [--first-seed 0] [--name uav_scorecard] [--set KEY=VALUE ...]
     python -m bench.uav --merge PART [PART ...] [--name uav_scorecard]   # join parts run in parallel
 
 Accuracy goals (issue 6): horizontal ATE ≤ 5 cm, yaw error ≤ 1°, altitude RMS ≤ 3 cm, one map
@@ -27,6 +27,8 @@ from dataclasses import replace
 
 from bench.harness import OUT_DIR, BenchTable
 from posekit.apps.uav_mission import MissionSettings, mission_world, run_mission
+from posekit.cli.common import parse_set_items
+from posekit.config import override
 from posekit.uav.evaluate import map_quality
 from posekit.uav.pipeline import EstimatorConfig
 
@@ -49,18 +51,20 @@ def _row(table: BenchTable, case: str, impl: str, config: MissionSettings,
                           and e.storeys_detected == e.storeys_true == e.map_levels))
 
 
-def _scorecard_row(table: BenchTable, config: MissionSettings) -> None:
+def _scorecard_row(table: BenchTable, config: MissionSettings, estimator: EstimatorConfig | None = None,
+                   settings: str = "defaults") -> None:
     t0, c0 = time.perf_counter(), time.process_time()
-    out = run_mission(config)
+    out = run_mission(config, estimator)
     e, tm = out.errors, out.result.timings
     assert out.log.ground_truth is not None
     mq = map_quality(out.result, out.log.ground_truth, mission_world(config.world)[0])
     fell_back = int((~out.result.diagnostics["ekf_icp_used"]).sum())
     degenerate = int(out.result.diagnostics["icp_degenerate"].sum())
     table.add(f"{config.world} seed {config.seed} {config.fault}", "posekit", {"median_s": tm["estimator_s"], "runs": 1},
-              world=config.world, seed=config.seed, fault=config.fault,
-              people=config.people and config.world not in ("office", "warehouse"),
+              world=config.world, seed=config.seed, fault=config.fault, settings=settings,
+              people=config.people and config.world not in ("office", "warehouse", "long_corridor"),
               ate_cm=round(100 * e.horizontal_ate_rmse, 2), ate_max_cm=round(100 * e.horizontal_ate_max, 2),
+              ate_aligned_cm=round(100 * e.horizontal_ate_aligned_rmse, 2),
               yaw_max_deg=round(e.yaw_max_deg, 3), alt_rms_cm=round(100 * e.altitude_rmse, 2),
               storeys=f"{e.storeys_detected}/{e.storeys_true}", levels=e.map_levels,
               map_5cm=round(mq.within_5cm, 3), map_10cm=round(mq.within_10cm, 3), map_ghost=round(mq.outliers_30cm, 4),
@@ -73,15 +77,19 @@ def _scorecard_row(table: BenchTable, config: MissionSettings) -> None:
 
 
 def scorecard(worlds: list[str], seeds: int, faults: list[str], first_seed: int = 0,
-              name: str = "uav_scorecard") -> None:
+              name: str = "uav_scorecard", overrides: list[str] | None = None) -> None:
     """Every world × seed × fault, one table (``bench/out/<name>.json``; parts of it can run in
-    parallel under other names, ``--merge`` joins them)."""
+    parallel under other names, ``--merge`` joins them); ``overrides``: ``KEY=VALUE`` estimator
+    settings as ``posekit demo --set`` takes them (the sweeps behind the chosen defaults)."""
+    estimator = override(EstimatorConfig(), parse_set_items(overrides)) if overrides else None
+    settings = " ".join(overrides) if overrides else "defaults"
     table = BenchTable(name, description="UAV estimator: worlds from real floor plans with people, glass "
                        "and sensor artefacts, and the built-in worlds (issue 24)")
     for world in worlds:
         for fault in faults:
             for seed in range(first_seed, first_seed + seeds):
-                _scorecard_row(table, MissionSettings(world=world, seed=seed, fault=fault))  # type: ignore[arg-type]
+                mission = MissionSettings(world=world, seed=seed, fault=fault)  # type: ignore[arg-type]
+                _scorecard_row(table, mission, estimator, settings)
     table.finish()
 
 
@@ -104,12 +112,14 @@ def main() -> None:
     parser.add_argument("--first-seed", type=int, default=0)
     parser.add_argument("--name", default="uav_scorecard", help="bench/out/NAME.json (a part run in parallel)")
     parser.add_argument("--merge", nargs="+", metavar="PART", help="join bench/out/PART.json into bench/out/NAME.json")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="an estimator setting for the scorecard (repeatable), e.g. projection.shadow_angle=0")
     args = parser.parse_args()
     if args.merge:
         merge(args.merge, args.name)
         return
     if args.part == "scorecard":
-        scorecard(args.worlds, args.seeds, args.faults, args.first_seed, args.name)
+        scorecard(args.worlds, args.seeds, args.faults, args.first_seed, args.name, args.set)
         return
     table = BenchTable("uav", description="UAV estimator on the built-in missions (issue 6)")
     parts = {"worlds"} if args.quick else ({"seeds", "worlds", "faults", "ablation"} if args.part == "all" else {args.part})

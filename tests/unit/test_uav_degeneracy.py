@@ -123,6 +123,12 @@ def test_long_corridor_world_and_mission():
     p = flight.sample(t).position
     assert p[:, 0].max() == pytest.approx(58.0, abs=0.05)  # the far end of the corridor ...
     assert np.all(np.abs(p[p[:, 0] > 0.5, 1] - CORRIDOR_WIDTH / 2) < 1e-6)  # ... along its middle
+    # flown out facing the far end (the laser's blind sector behind), turned there, flown back
+    R = flight.sample(t).R_world_body
+    yaw = np.arctan2(R[:, 1, 0], R[:, 0, 0])
+    out = (p[:, 0] > 0.5) & (t < t[np.argmax(p[:, 0])])
+    assert np.abs(yaw[out]).max() < 1e-6
+    assert np.abs(np.abs(yaw[-1]) - np.pi) < 1e-6
     # from the middle of the corridor the laser reaches the side walls, not the ends
     o = np.array([[CORRIDOR_LENGTH / 2 - 1.0, CORRIDOR_WIDTH / 2, 1.2]] * 4)
     d = np.array([[0.0, 1.0, 0.0], [0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]])

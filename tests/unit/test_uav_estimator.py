@@ -221,3 +221,75 @@ def test_scan_map_match_with_too_few_points_is_a_rejection_not_a_crash():
     clump = rng.normal(0.0, 0.01, size=(60, 2)) + [0.0, 2.0]  # 60 points, one voxel after downsampling
     match = maps.match(clump, np.zeros(3))
     assert not match.accepted and "valid points" in match.reason
+
+
+def test_flight_errors_aligned_ate_leaves_out_a_rigid_offset_only():
+    from posekit.geometry.se3 import se3_from_rotation_translation
+    from posekit.types.trajectory import Trajectory
+    from posekit.uav.evaluate import evaluate_flight
+    from posekit.uav.pipeline import EstimatorConfig, EstimatorResult
+    from posekit.uav.slam import MultiLevelScanMap
+
+    t = np.linspace(0.0, 40.0, 401)
+    xy_true = np.column_stack([10.0 * np.sin(2 * np.pi * t / 40.0), 6.0 * (1.0 - np.cos(2 * np.pi * t / 40.0))])
+    yaw_true = np.arctan2(np.gradient(xy_true[:, 1]), np.gradient(xy_true[:, 0]))
+    z = np.full(len(t), 1.2)
+    truth = Trajectory(t, se3_from_rotation_translation(matrix_from_euler_zyx(0.0, 0.0, yaw_true),
+                                                        np.column_stack([xy_true, z])))
+
+    def result_for(xy: np.ndarray, yaw: np.ndarray) -> EstimatorResult:
+        # the estimate frame starts at the take-off pose: subtract it as the estimator would
+        c, s = np.cos(yaw_true[0]), np.sin(yaw_true[0])
+        local = (xy - xy_true[0]) @ np.array([[c, -s], [s, c]])
+        T = se3_from_rotation_translation(matrix_from_euler_zyx(0.0, 0.0, yaw - yaw_true[0]),
+                                          np.column_stack([local, z]))
+        diag = {"roll": np.zeros(len(t)), "pitch": np.zeros(len(t)), "yaw": yaw - yaw_true[0]}
+        return EstimatorResult(trajectory=Trajectory(t, T), diagnostics=diag, storeys=[0.0],
+                               scan_map=MultiLevelScanMap(), timings={}, config=EstimatorConfig())
+
+    exact = evaluate_flight(result_for(xy_true, yaw_true), truth)
+    assert exact.horizontal_ate_rmse == pytest.approx(0.0, abs=1e-9)
+    assert exact.horizontal_ate_aligned_rmse == pytest.approx(0.0, abs=1e-9)
+    # the whole map turned by 1° about a point 3 m from take-off: drift to the unaligned ATE, nothing aligned
+    a = np.radians(1.0)
+    Rz = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    pivot = np.array([3.0, 0.0])
+    turned = evaluate_flight(result_for((xy_true - pivot) @ Rz.T + pivot, yaw_true + a), truth)
+    expected = np.sqrt(np.mean(np.sum(((xy_true - pivot) @ Rz.T + pivot - xy_true) ** 2, axis=1)))
+    assert turned.horizontal_ate_rmse == pytest.approx(expected, rel=1e-9)
+    assert expected > 0.1  # m: 1° over a 20 m loop
+    assert turned.horizontal_ate_aligned_rmse == pytest.approx(0.0, abs=1e-9)
+    assert turned.yaw_max_deg == pytest.approx(1.0, abs=1e-6)
+
+
+def test_veiling_mask_marks_mixed_pixels_and_grazing_returns_only():
+    from posekit.uav.projection import veiling_mask
+
+    angles = np.radians(np.arange(-30.0, 30.25, 0.25))
+    # a wall across the beams 3 m ahead: every return meets it at < 30° incidence
+    wall = 3.0 / np.cos(angles)
+    assert not veiling_mask(wall, angles, np.radians(10.0)).any()
+    # a box 2 m ahead covering beams 0°..10° in front of that wall, with a mixed pixel at its left
+    # edge halfway between the two surfaces: it and its neighbours on both sides are marked; the
+    # right edge (no mixed pixel) marks the last box return and the first wall return behind it
+    r = wall.copy()
+    box = (angles >= 0) & (angles <= np.radians(10.0))
+    r[box] = 2.0 / np.cos(angles[box])
+    edge = int(np.flatnonzero(box)[0]) - 1
+    r[edge] = 0.5 * (r[edge - 1] + r[edge + 1])
+    last = int(np.flatnonzero(box)[-1])
+    marked = veiling_mask(r, angles, np.radians(10.0))
+    assert set(np.flatnonzero(marked)) == {edge - 1, edge, edge + 1, last, last + 1}
+    # a side wall 1 m to the left seen at incidence 90° - |angle to the wall|: beams that meet it
+    # within 10° of grazing are marked, steeper ones are kept
+    a_side = np.radians(np.arange(5.0, 60.0, 0.25))
+    side = 1.0 / np.sin(a_side)  # wall y = 1, beam at angle a: incidence from the normal = 90° - a
+    m = veiling_mask(side, a_side, np.radians(10.0))
+    grazing = np.degrees(a_side) < 10.0 - 0.3  # the pair angle at a return is ≈ the grazing angle
+    steep = np.degrees(a_side) > 10.0 + 0.3
+    assert grazing.sum() > 10 and m[grazing].all()
+    assert not m[steep].any()
+    # NaN ranges (no return) mark nothing
+    gap = wall.copy()
+    gap[100:110] = np.nan
+    assert not veiling_mask(gap, angles, np.radians(10.0)).any()

@@ -215,8 +215,10 @@ def _long_corridor_mission() -> list[Waypoint]:
     """Take off in the start room, fly the corridor to 2 m before its end and back, land."""
     W = Waypoint
     h = 1.2
+    # the yaw at the far end is given: left to "face the direction of travel" it would be the
+    # direction of the leg after the turn (back), and the UAV would turn slowly all the way out
     return [W(-2.0, 1.1, 0.25, yaw=0.0), W(-2.0, 1.1, h, yaw=0.0, hover=2.0), W(-1.0, 1.1, h),
-            W(58.0, 1.1, h, hover=1.0), W(58.0, 1.1, h, yaw=np.pi), W(-2.0, 1.1, h, yaw=np.pi, hover=2.0),
+            W(58.0, 1.1, h, yaw=0.0, hover=1.0), W(58.0, 1.1, h, yaw=np.pi), W(-2.0, 1.1, h, yaw=np.pi, hover=2.0),
             W(-2.0, 1.1, 0.25, yaw=np.pi)]
 
 

@@ -3,7 +3,10 @@
 The estimator's world frame is fixed at take-off: origin below the body on the floor, x along
 the initial heading.  The estimate is therefore compared with the ground truth after the one
 transform known at take-off — the initial ground-truth position (x, y) and yaw — and nothing
-is fitted afterwards, so drift is not hidden by an alignment.
+is fitted afterwards, so drift is not hidden by an alignment.  Beside it,
+``horizontal_ate_aligned_rmse`` is the ATE as the TUM benchmark and ``evo_ape --align`` compute
+it: after the least-squares rigid (SE(2)) fit of the whole horizontal trajectory (Umeyama), which
+leaves out a constant offset of the map frame (a heading error early in the flight).
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
+from posekit.eval.trajectory_metrics import umeyama_alignment
 from posekit.geometry.euler import euler_zyx_from_matrix
 from posekit.geometry.so2 import wrap_angle
 from posekit.sim.world import World
@@ -36,6 +40,7 @@ class FlightErrors:
     """Accuracy of one flight's estimate (m, degrees, counts and seconds, as named)."""
 
     horizontal_ate_rmse: float
+    horizontal_ate_aligned_rmse: float  # after the SE(2) fit of the whole trajectory (TUM / evo --align)
     horizontal_ate_mean: float
     horizontal_ate_max: float
     yaw_rmse_deg: float
@@ -107,6 +112,8 @@ def evaluate_flight(result: EstimatorResult, truth: Trajectory, world: World | N
     pos, yaw, gt_pos, gt_R = aligned_estimate(result, truth)
     roll_gt, pitch_gt, yaw_gt = euler_zyx_from_matrix(gt_R)
     horiz = np.linalg.norm(pos[:, :2] - gt_pos[:, :2], axis=1)
+    R_fit, t_fit, _ = umeyama_alignment(pos[:, :2], gt_pos[:, :2])
+    horiz_aligned = np.linalg.norm(pos[:, :2] @ R_fit.T + t_fit - gt_pos[:, :2], axis=1)
     dyaw = np.degrees(np.abs(wrap_angle(yaw - yaw_gt)))
     drp = np.degrees(np.concatenate([result.diagnostics["roll"] - roll_gt, result.diagnostics["pitch"] - pitch_gt]))
     dz = pos[:, 2] - gt_pos[:, 2]
@@ -125,6 +132,7 @@ def evaluate_flight(result: EstimatorResult, truth: Trajectory, world: World | N
                           & (gt_pos[:, 2] < lv.z_ceiling)).sum() * dt >= cfg.storey_min_seconds)
     return FlightErrors(
         horizontal_ate_rmse=float(np.sqrt(np.mean(horiz**2))),
+        horizontal_ate_aligned_rmse=float(np.sqrt(np.mean(horiz_aligned**2))),
         horizontal_ate_mean=float(horiz.mean()),
         horizontal_ate_max=float(horiz.max()),
         yaw_rmse_deg=float(np.sqrt(np.mean(dyaw**2))),
