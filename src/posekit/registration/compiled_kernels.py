@@ -334,6 +334,17 @@ def icp_loop_2d(src, T0, first, L2, order, ox, oy, size, stride0, hi0, hi1, tp, 
     return T, code, it, n_sel, step
 
 
+@njit(cache=True, inline="always")
+def _line_pair_jacobian(p, q, n, i, Jk):
+    """Point-to-line pair ``i``: its residual ``nᵀ(p - q)`` (m), and ``Jk`` (3,) filled with the
+    residual's derivative by ``(x, y, θ)`` (the turn about the target frame's origin)."""
+    nx, ny = n[i, 0], n[i, 1]
+    Jk[0] = nx
+    Jk[1] = ny
+    Jk[2] = p[i, 0] * ny - p[i, 1] * nx
+    return (p[i, 0] - q[i, 0]) * nx + (p[i, 1] - q[i, 1]) * ny
+
+
 @njit(cache=True)
 def censi_line_range_2d(p, p_source, R, q, n, target_index, w, sigma, cov, H):
     """covariance._line_plane_range in 2D (point-to-line, range noise): fills ``cov`` and ``H``
@@ -347,10 +358,7 @@ def censi_line_range_2d(p, p_source, R, q, n, target_index, w, sigma, cov, H):
     sk = np.empty(3)
     for i in range(K):
         nx, ny = n[i, 0], n[i, 1]
-        r = (p[i, 0] - q[i, 0]) * nx + (p[i, 1] - q[i, 1]) * ny
-        Jk[0] = nx
-        Jk[1] = ny
-        Jk[2] = p[i, 0] * ny - p[i, 1] * nx
+        r = _line_pair_jacobian(p, q, n, i, Jk)
         wi = w[i]
         norm = math.sqrt(p_source[i, 0] * p_source[i, 0] + p_source[i, 1] * p_source[i, 1])
         ux0, uy0 = p_source[i, 0] / norm, p_source[i, 1] / norm
@@ -437,10 +445,7 @@ def censi_line_isotropic_2d(p, R, q, n, target_index, w, sigma, cov, H):
     sk = np.empty(3)
     for i in range(K):
         nx, ny = n[i, 0], n[i, 1]
-        r = (p[i, 0] - q[i, 0]) * nx + (p[i, 1] - q[i, 1]) * ny
-        Jk[0] = nx
-        Jk[1] = ny
-        Jk[2] = p[i, 0] * ny - p[i, 1] * nx
+        r = _line_pair_jacobian(p, q, n, i, Jk)
         wi = w[i]
         row = target_index[i] - kmin
         for ax in range(2):
