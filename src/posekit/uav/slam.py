@@ -1,11 +1,17 @@
 """Incremental scan-to-map SLAM on a multi-level map (one map level per storey).
 
 Each storey has a point map made of keyframe scans (2.5D-projected, placed at their
-estimated poses, voxel-downsampled) and a search structure over it (the Chetverikov boxing
+estimated poses, one point per voxel) and a search structure over it (the Chetverikov boxing
 grid by default, see :mod:`posekit.registration.search_boxing`).  Every scan is matched against
 the map of its storey, which closes loops implicitly whenever the UAV comes back to a mapped
 place; a scan becomes a keyframe after enough motion.  A new storey starts an empty level
 anchored at the current pose (the floor transition reported by the altitude module).
+
+A map point is the first keyframe return that fell in its voxel (``ScanMapConfig.map_point =
+"first"``), or, with ``"mean"`` (issue 24), the weighted mean of the returns, each weighted by
+``1/σ(r)²`` with the Hokuyo data-sheet range noise ``σ(r) = map_sigma0 + map_sigma_per_m · r``;
+a voxel stops moving after ``map_mean_max`` returns.  With "mean" a wall first seen from far is
+refined by the returns that follow, where the first return alone would stay in the map.
 
 Dynamic points (people walking through the scan, mixed pixels floating between surfaces) are
 rejected against the free space of the level: every keyframe's beams are ray-cast into a coarse
@@ -46,8 +52,8 @@ from posekit.registration.config import (
     SearchConfig,
 )
 
-__all__ = ["LevelMap", "MatchResult", "MultiLevelScanMap", "ScanMapConfig", "translation_observability", "voxel_union",
-           "voxel_union_reference"]
+__all__ = ["LevelMap", "MatchResult", "MultiLevelScanMap", "ScanMapConfig", "translation_observability",
+           "voxel_mean_merge", "voxel_union", "voxel_union_reference"]
 
 
 def _voxel_keys(points: NDArray[np.float64], voxel: float) -> NDArray[np.int64]:
@@ -75,6 +81,41 @@ def voxel_union_reference(old: NDArray[np.float64], new: NDArray[np.float64], vo
     merged = np.vstack([old, new])
     _, first = np.unique(np.floor(merged / voxel).astype(np.int64), axis=0, return_index=True)
     return merged[np.sort(first)]
+
+
+def voxel_mean_merge(points: NDArray[np.float64], sums: NDArray[np.float64], new: NDArray[np.float64],
+                     weights: NDArray[np.float64], voxel: float,
+                     max_count: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Add the points ``new`` ``(N, 2)`` (m) with ``weights`` ``(N,)`` to a map of voxel means.
+
+    ``points`` ``(M, 2)`` holds one point per voxel of side ``voxel`` (m), the weighted mean of
+    the returns that fell in it; ``sums`` ``(M, 4)`` its running sums ``(Σw, Σw·x, Σw·y, n)``.  A
+    voxel already holding ``max_count`` returns is left as it is.  Returns the new ``points`` and
+    ``sums``: the old voxels in their order (moved to their new means), then the new voxels in
+    the order of their first point in ``new``."""
+    if sums.shape != (len(points), 4):
+        raise DataError(f"voxel means: sums must be ({len(points)}, 4), got {sums.shape}")
+    if not len(new):
+        return points.copy(), sums.copy()
+    keys = _voxel_keys(new, voxel)
+    uniq, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+    acc = np.zeros((len(uniq), 4))
+    np.add.at(acc, inverse, np.column_stack([weights, weights * new[:, 0], weights * new[:, 1], np.ones(len(new))]))
+    out_points, out_sums = points.copy(), sums.copy()
+    hit = np.zeros(len(uniq), dtype=bool)
+    if len(points):
+        old_keys = _voxel_keys(points, voxel)
+        order = np.argsort(old_keys)
+        at = np.minimum(np.searchsorted(old_keys[order], uniq), len(points) - 1)
+        hit = old_keys[order][at] == uniq
+        rows = order[at[hit]]
+        live = sums[rows, 3] < max_count
+        rows = rows[live]
+        out_sums[rows] += acc[np.flatnonzero(hit)[live]]
+        out_points[rows] = out_sums[rows, 1:3] / out_sums[rows, :1]
+    fresh = np.flatnonzero(~hit)
+    fresh = fresh[np.argsort(first[fresh], kind="stable")]
+    return (np.vstack([out_points, acc[fresh, 1:3] / acc[fresh, :1]]), np.vstack([out_sums, acc[fresh]]))
 
 
 def _default_icp() -> IcpConfig:
@@ -120,6 +161,12 @@ class ScanMapConfig:
     degeneracy_test: Literal["ratio", "normals"] = "ratio"
     degeneracy_min_facing: int = 15
     degeneracy_facing_cos: float = 0.5  # a map normal within acos(this) (60°) of the weak axis faces it
+    # "mean" lowers the ATE of the first 120 s on every real-plan world (30 flights: mean 6.34 -> 4.56
+    # cm) but not the flights meeting every goal over whole flights (bench.uav_screen, docs/uav_worlds.md)
+    map_point: Literal["first", "mean"] = "first"  # a map point: the first return in its voxel, or their weighted mean
+    map_mean_max: int = 8  # returns after which a voxel's mean stops moving
+    map_sigma0: float = 0.01  # m: range noise σ(r) = map_sigma0 + map_sigma_per_m · r weights a return by 1/σ²
+    map_sigma_per_m: float = 0.0012  # (the Hokuyo UTM-30LX data sheet: ±30 mm to 10 m, ±50 mm to 30 m)
 
 
 @dataclass(kw_only=True)
@@ -133,6 +180,8 @@ class LevelMap:
     target: Target | None = None
     free: OccupancyGrid | None = None
     free_core: NDArray[np.bool_] | None = None  # free cells whose eight neighbours are free too
+    # (M, 4) running sums (Σw, Σw·x, Σw·y, n) of the returns behind each map point (map_point "mean")
+    sums: NDArray[np.float64] = field(default_factory=lambda: np.empty((0, 4)))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -299,11 +348,20 @@ class MultiLevelScanMap:
         level = self.active
         world = transform_points_2d(se2_from_xytheta(xytheta), points_level)
         level.keyframes.append((np.asarray(xytheta, dtype=np.float64).copy(), points_level.copy()))
-        old = level.points
+        old, sums = level.points, level.sums
+        ranges = np.hypot(points_level[:, 0], points_level[:, 1])
         if self.cfg.dynamic_rejection:
             stale = self._update_free_space(level, points_level, xytheta, np.vstack([old, world]))
-            old, world = old[~stale[:len(old)]], world[~stale[len(old):]]
-        level.points = voxel_union(old, world, self.cfg.voxel)
+            keep_old, keep_new = ~stale[:len(old)], ~stale[len(old):]
+            if len(sums) == len(old):
+                sums = sums[keep_old]
+            old, world, ranges = old[keep_old], world[keep_new], ranges[keep_new]
+        if self.cfg.map_point == "mean":
+            weights = 1.0 / (self.cfg.map_sigma0 + self.cfg.map_sigma_per_m * ranges) ** 2
+            level.points, level.sums = voxel_mean_merge(old, sums, world, weights, self.cfg.voxel,
+                                                        self.cfg.map_mean_max)
+        else:
+            level.points = voxel_union(old, world, self.cfg.voxel)
         # only the normals near the points added or removed are computed again (the same normals
         # but for exact ties at the k-th neighbour distance, which real coordinates do not make)
         level.target = build_target(level.points, search=self.cfg.search, dim=2, config=self.cfg.icp,
