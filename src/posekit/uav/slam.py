@@ -348,15 +348,15 @@ class MultiLevelScanMap:
         level = self.active
         world = transform_points_2d(se2_from_xytheta(xytheta), points_level)
         level.keyframes.append((np.asarray(xytheta, dtype=np.float64).copy(), points_level.copy()))
-        old, sums = level.points, level.sums
-        ranges = np.hypot(points_level[:, 0], points_level[:, 1])
+        old, sums, kept = level.points, level.sums, points_level
         if self.cfg.dynamic_rejection:
             stale = self._update_free_space(level, points_level, xytheta, np.vstack([old, world]))
             keep_old, keep_new = ~stale[:len(old)], ~stale[len(old):]
-            if len(sums) == len(old):
+            old, world, kept = old[keep_old], world[keep_new], kept[keep_new]
+            if self.cfg.map_point == "mean":
                 sums = sums[keep_old]
-            old, world, ranges = old[keep_old], world[keep_new], ranges[keep_new]
         if self.cfg.map_point == "mean":
+            ranges = np.hypot(kept[:, 0], kept[:, 1])
             weights = 1.0 / (self.cfg.map_sigma0 + self.cfg.map_sigma_per_m * ranges) ** 2
             level.points, level.sums = voxel_mean_merge(old, sums, world, weights, self.cfg.voxel,
                                                         self.cfg.map_mean_max)
