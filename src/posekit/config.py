@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import dataclasses
 import inspect
+import re
 import types
 import typing
 from collections.abc import Mapping
@@ -37,6 +38,11 @@ from posekit.errors import ConfigError
 __all__ = ["commented_config", "config_to_dict", "dump_config", "field_docs", "load_config", "override"]
 
 C = TypeVar("C")
+
+
+#: A number with an exponent but no decimal point (``1e-5``, ``2E+3``): YAML 1.2 reads it as a
+#: float, PyYAML (YAML 1.1) as a string.
+_EXPONENT_FLOAT = re.compile(r"[-+]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)[eE][-+]?[0-9]+")
 
 
 def _convert(value: Any, annotation: Any, where: str) -> Any:
@@ -79,6 +85,8 @@ def _convert(value: Any, annotation: Any, where: str) -> Any:
             raise ConfigError(f"{where}: expected a mapping, got {value!r}")
         return dict(value)
     if annotation is float:
+        if isinstance(value, str) and _EXPONENT_FLOAT.fullmatch(value):
+            return float(value)  # "1e-5": a float in YAML 1.2, a string to PyYAML's YAML 1.1 resolver
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{where}: expected a number, got {value!r}")
         return float(value)

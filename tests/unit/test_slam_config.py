@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pytest
+
 from posekit.config import config_to_dict, load_config, override
 from posekit.slam import SlamConfig, SlamCounts
 from posekit.slam.config import local_check_icp_config, refinement_icp_config
@@ -38,3 +40,17 @@ def test_counters_start_at_zero_and_write_the_former_keys():
     copy = counts.copy()
     copy.odometry_status["failed"] = 1
     assert counts.to_dict()["closures_waiting"] == 1 and "failed" not in counts.odometry_status
+
+
+def test_a_set_item_with_an_exponent_and_no_point_is_a_number():
+    # PyYAML (YAML 1.1) reads "1e-5" as a string; `--set ...=1e-5` must still give the float
+    from posekit.cli.common import parse_set_items
+    from posekit.errors import ConfigError
+
+    items = parse_set_items(["loop.icp.convergence.translation_tol=1e-5", "loop.lever_arm=2E+0",
+                             "backend.rel_tol=.5e-3"])
+    cfg = override(SlamConfig(), items)
+    assert cfg.loop.icp.convergence.translation_tol == 1e-5 and cfg.loop.lever_arm == 2.0
+    assert cfg.backend.rel_tol == 5e-4
+    with pytest.raises(ConfigError, match="loop.lever_arm: expected a number, got '1e'"):
+        override(SlamConfig(), parse_set_items(["loop.lever_arm=1e"]))
