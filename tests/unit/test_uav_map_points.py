@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from posekit.errors import DataError
-from posekit.uav.slam import MultiLevelScanMap, ScanMapConfig, voxel_mean_merge
+from posekit.uav.slam import MultiLevelScanMap, ScanMapConfig, nearest_mean_merge, voxel_mean_merge
 
 
 def _reference_means(batches, voxel, max_count):
@@ -98,3 +98,72 @@ def test_a_wall_seen_from_far_then_near_is_closer_to_the_truth_as_voxel_means():
     # the first map_mean_max returns of its voxel
     assert 0.01 < errors["first"] < 0.02, errors
     assert errors["mean"] < 0.5 * errors["first"], errors
+
+
+def _reference_nearest_means(batches, voxel, max_count, radius):
+    """Brute force of nearest_mean_merge: loops over every return and every point."""
+    pts: list[list[float]] = []
+    sums: list[list[float]] = []
+    for new, w in batches:
+        old_n = np.array([s[3] for s in sums])
+        old_pts = np.array(pts).reshape(-1, 2)
+        add = np.zeros((len(pts), 4))
+        near = np.zeros(len(new), dtype=bool)
+        for i, p in enumerate(new):
+            if len(old_pts):
+                d = np.hypot(*(old_pts - p).T)
+                j = int(np.argmin(d))
+                if d[j] <= radius:
+                    near[i] = True
+                    if old_n[j] < max_count:
+                        add[j] += [w[i], w[i] * p[0], w[i] * p[1], 1.0]
+        for j in range(len(pts)):
+            if add[j, 3]:
+                sums[j] = [a + b for a, b in zip(sums[j], add[j])]
+                pts[j] = [sums[j][1] / sums[j][0], sums[j][2] / sums[j][0]]
+        taken = {(int(np.floor(x / voxel)), int(np.floor(y / voxel))) for x, y in pts}
+        for i in np.flatnonzero(~near):
+            key = (int(np.floor(new[i, 0] / voxel)), int(np.floor(new[i, 1] / voxel)))
+            if key not in taken:
+                taken.add(key)
+                pts.append([new[i, 0], new[i, 1]])
+                sums.append([w[i], w[i] * new[i, 0], w[i] * new[i, 1], 1.0])
+    return np.array(pts), np.array(sums)
+
+
+@pytest.mark.parametrize("max_count", [1, 3, 1000])
+def test_nearest_means_equal_the_brute_force_means(max_count):
+    rng = np.random.default_rng(7)
+    voxel = 0.05
+    points, sums = np.empty((0, 2)), np.empty((0, 4))
+    batches = []
+    for _ in range(5):
+        new = rng.uniform(-0.3, 0.3, size=(250, 2))
+        w = rng.uniform(0.5, 2.0, size=250)
+        batches.append((new, w))
+        points, sums = nearest_mean_merge(points, sums, new, w, voxel, max_count, voxel)
+    ref_points, ref_sums = _reference_nearest_means(batches, voxel, max_count, voxel)
+    np.testing.assert_allclose(points, ref_points, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(sums, ref_sums, rtol=1e-12)
+    assert sums[:, 3].max() <= max_count + 250  # a point takes a batch only while below max_count
+    with pytest.raises(DataError, match=r"sums must be \(2, 4\)"):
+        nearest_mean_merge(points[:2], sums[:1], points[:1], np.ones(1), voxel, max_count, voxel)
+
+
+def test_a_wall_on_a_voxel_boundary_is_one_unbiased_line_of_nearest_means():
+    # the wall x = 0 lies on the boundary between two columns of 5 cm voxels: fixed voxels cut
+    # the returns' noise in two and give two lines ±0.8 σ off the wall; windows about the points do not
+    rng = np.random.default_rng(3)
+    sigma, voxel, ys = 0.01, 0.05, np.linspace(-1.0, 1.0, 400)
+    p_vox, s_vox = np.empty((0, 2)), np.empty((0, 4))
+    p_near, s_near = np.empty((0, 2)), np.empty((0, 4))
+    for _ in range(8):
+        new = np.column_stack([rng.normal(0.0, sigma, len(ys)), ys])
+        p_vox, s_vox = voxel_mean_merge(p_vox, s_vox, new, np.ones(len(ys)), voxel, 1000)
+        p_near, s_near = nearest_mean_merge(p_near, s_near, new, np.ones(len(ys)), voxel, 1000, voxel)
+    vox_left, vox_right = p_vox[p_vox[:, 0] < 0, 0], p_vox[p_vox[:, 0] >= 0, 0]
+    assert vox_left.mean() < -0.6 * sigma and vox_right.mean() > 0.6 * sigma
+    assert abs(p_near[:, 0].mean()) < 0.1 * sigma
+    # both columns start a line in the first batch; the later returns split between them at
+    # their midline, so the two lines come together (RMS 0.52 σ here, the fixed voxels' 0.8 σ)
+    assert np.sqrt(np.mean(p_near[:, 0] ** 2)) < 0.7 * sigma < np.sqrt(np.mean(p_vox[:, 0] ** 2))

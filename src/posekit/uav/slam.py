@@ -7,11 +7,14 @@ the map of its storey, which closes loops implicitly whenever the UAV comes back
 place; a scan becomes a keyframe after enough motion.  A new storey starts an empty level
 anchored at the current pose (the floor transition reported by the altitude module).
 
-A map point is the first keyframe return that fell in its voxel (``ScanMapConfig.map_point =
-"first"``), or, with ``"mean"`` (issue 24), the weighted mean of the returns, each weighted by
-``1/σ(r)²`` with the Hokuyo data-sheet range noise ``σ(r) = map_sigma0 + map_sigma_per_m · r``;
-a voxel stops moving after ``map_mean_max`` returns.  With "mean" a wall first seen from far is
-refined by the returns that follow, where the first return alone would stay in the map.
+A map point is the weighted mean of the keyframe returns nearest it (``ScanMapConfig.map_point
+= "nearest_mean"``, the default since issue 24's fourth wave): a return within one voxel side of
+a point joins the nearest point, any other return starts a point in a voxel that holds none; each
+return is weighted by ``1/σ(r)²`` with the Hokuyo data-sheet range noise ``σ(r) = map_sigma0 +
+map_sigma_per_m · r``, and a point stops moving after ``map_mean_max`` returns.  A wall first seen
+from far is refined by the returns that follow.  ``"mean"`` averages the returns of fixed voxels
+instead, which splits a wall lying on a voxel boundary into two lines, and ``"first"`` (the
+default until then) keeps the first return of each voxel.
 
 Dynamic points (people walking through the scan, mixed pixels floating between surfaces) are
 rejected against the free space of the level: every keyframe's beams are ray-cast into a coarse
@@ -38,6 +41,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
+from scipy.spatial import cKDTree
 
 from posekit.errors import DataError
 from posekit.geometry.se2 import se2_from_xytheta, transform_points_2d, xytheta_from_se2
@@ -52,8 +56,8 @@ from posekit.registration.config import (
     SearchConfig,
 )
 
-__all__ = ["LevelMap", "MatchResult", "MultiLevelScanMap", "ScanMapConfig", "translation_observability",
-           "voxel_mean_merge", "voxel_union", "voxel_union_reference"]
+__all__ = ["LevelMap", "MatchResult", "MultiLevelScanMap", "ScanMapConfig", "nearest_mean_merge",
+           "translation_observability", "voxel_mean_merge", "voxel_union", "voxel_union_reference"]
 
 
 def _voxel_keys(points: NDArray[np.float64], voxel: float) -> NDArray[np.int64]:
@@ -118,6 +122,51 @@ def voxel_mean_merge(points: NDArray[np.float64], sums: NDArray[np.float64], new
     return (np.vstack([out_points, acc[fresh, 1:3] / acc[fresh, :1]]), np.vstack([out_sums, acc[fresh]]))
 
 
+def nearest_mean_merge(points: NDArray[np.float64], sums: NDArray[np.float64], new: NDArray[np.float64],
+                       weights: NDArray[np.float64], voxel: float, max_count: int,
+                       radius: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Add the returns ``new`` ``(N, 2)`` (m) with ``weights`` ``(N,)`` to a map of running means.
+
+    A return within ``radius`` (m) of a map point joins the nearest one: ``points`` ``(M, 2)``
+    are the weighted means of the returns that joined them, ``sums`` ``(M, 4)`` their running
+    sums ``(Σw, Σw·x, Σw·y, n)``; a point already holding ``max_count`` returns stays where it is
+    (the return is used up all the same).  Of the other returns, the first in each voxel of side
+    ``voxel`` that holds no point starts a new point.  The window about each point follows the
+    point, so a wall lying on a voxel boundary is not split into two biased halves, as fixed
+    voxels split it (:func:`voxel_mean_merge`).  Returns the new ``points`` and ``sums``: the old
+    points in their order, then the new ones in the order of their return in ``new``."""
+    if sums.shape != (len(points), 4):
+        raise DataError(f"nearest means: sums must be ({len(points)}, 4), got {sums.shape}")
+    out_points, out_sums = points.copy(), sums.copy()
+    if not len(new):
+        return out_points, out_sums
+    rest = np.arange(len(new))
+    if len(points):
+        dist, idx = cKDTree(points).query(new, distance_upper_bound=radius)
+        near = np.isfinite(dist)
+        rows = idx[near]
+        live = sums[rows, 3] < max_count
+        joined, rows = np.flatnonzero(near)[live], rows[live]
+        w = weights[joined]
+        acc = np.zeros((len(points), 4))
+        np.add.at(acc, rows, np.column_stack([w, w * new[joined, 0], w * new[joined, 1], np.ones(len(joined))]))
+        touched = np.unique(rows)
+        out_sums[touched] += acc[touched]
+        out_points[touched] = out_sums[touched, 1:3] / out_sums[touched, :1]
+        rest = np.flatnonzero(~near)
+    if not len(rest):
+        return out_points, out_sums
+    keys = _voxel_keys(new[rest], voxel)
+    _, first = np.unique(keys, return_index=True)
+    first.sort()
+    if len(out_points):
+        first = first[~np.isin(keys[first], _voxel_keys(out_points, voxel))]
+    fresh = rest[first]
+    w = weights[fresh]
+    fresh_sums = np.column_stack([w, w * new[fresh, 0], w * new[fresh, 1], np.ones(len(fresh))])
+    return np.vstack([out_points, new[fresh]]), np.vstack([out_sums, fresh_sums])
+
+
 def _default_icp() -> IcpConfig:
     return IcpConfig(
         preprocess=PreprocessConfig(voxel_size=0.08, target_voxel_size=0.05, min_points=30),
@@ -125,8 +174,10 @@ def _default_icp() -> IcpConfig:
         rejection=RejectionConfig(kind="none"),  # the 0.25 m search reach and the Cauchy kernel suffice
         convergence=ConvergenceConfig(max_iterations=20, translation_tol=1e-4, rotation_tol=1e-4, min_fitness=0.1),
         # a good prior (the EKF) allows a tight kernel: wrong pairs at the edge of the mapped area
-        # then pull little; no degeneracy inflation (the Censi covariance itself is used)
-        minimizer=MinimizerConfig(kernel="cauchy", kernel_scale=0.05),
+        # then pull little; no degeneracy inflation (the Censi covariance itself is used).  0.03
+        # (was 0.05) with nearest means: a more precise match on every real-plan world
+        # (bench.uav_known_poses), more flights meeting every goal (docs/uav_worlds.md)
+        minimizer=MinimizerConfig(kernel="cauchy", kernel_scale=0.03),
         covariance=CovarianceConfig(sigma=0.02, noise_model="isotropic", degeneracy_ratio=0.0),
     )
 
@@ -161,10 +212,10 @@ class ScanMapConfig:
     degeneracy_test: Literal["ratio", "normals"] = "ratio"
     degeneracy_min_facing: int = 15
     degeneracy_facing_cos: float = 0.5  # a map normal within acos(this) (60°) of the weak axis faces it
-    # "mean" lowers the ATE of the first 120 s on every real-plan world (30 flights: mean 6.34 -> 4.56
-    # cm) but not the flights meeting every goal over whole flights (bench.uav_screen, docs/uav_worlds.md)
-    map_point: Literal["first", "mean"] = "first"  # a map point: the first return in its voxel, or their weighted mean
-    map_mean_max: int = 8  # returns after which a voxel's mean stops moving
+    # "nearest_mean" with the 0.03 m kernel: 22 of 30 real-plan flights meet every goal, 15 with
+    # "first" and the 0.05 m kernel; "mean" (fixed voxels): 20 (docs/uav_worlds.md)
+    map_point: Literal["first", "mean", "nearest_mean"] = "nearest_mean"  # a map point: the first return in its voxel, the weighted mean of a voxel's returns, or of the returns nearest it
+    map_mean_max: int = 8  # returns after which a mean map point stops moving
     map_sigma0: float = 0.01  # m: range noise σ(r) = map_sigma0 + map_sigma_per_m · r weights a return by 1/σ²
     map_sigma_per_m: float = 0.0012  # (the Hokuyo UTM-30LX data sheet: ±30 mm to 10 m, ±50 mm to 30 m)
 
@@ -353,13 +404,17 @@ class MultiLevelScanMap:
             stale = self._update_free_space(level, points_level, xytheta, np.vstack([old, world]))
             keep_old, keep_new = ~stale[:len(old)], ~stale[len(old):]
             old, world, kept = old[keep_old], world[keep_new], kept[keep_new]
-            if self.cfg.map_point == "mean":
+            if self.cfg.map_point != "first":
                 sums = sums[keep_old]
-        if self.cfg.map_point == "mean":
+        if self.cfg.map_point != "first":
             ranges = np.hypot(kept[:, 0], kept[:, 1])
             weights = 1.0 / (self.cfg.map_sigma0 + self.cfg.map_sigma_per_m * ranges) ** 2
-            level.points, level.sums = voxel_mean_merge(old, sums, world, weights, self.cfg.voxel,
-                                                        self.cfg.map_mean_max)
+            if self.cfg.map_point == "mean":
+                level.points, level.sums = voxel_mean_merge(old, sums, world, weights, self.cfg.voxel,
+                                                            self.cfg.map_mean_max)
+            else:
+                level.points, level.sums = nearest_mean_merge(old, sums, world, weights, self.cfg.voxel,
+                                                              self.cfg.map_mean_max, self.cfg.voxel)
         else:
             level.points = voxel_union(old, world, self.cfg.voxel)
         # only the normals near the points added or removed are computed again (the same normals
