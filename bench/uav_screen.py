@@ -2,15 +2,18 @@
 
     python -m bench.uav_screen                      # intel, csail, fr079 × seeds 0-9, 120 s each
     python -m bench.uav_screen --seeds 3 --duration 60 --variants defaults map_mean
+    python -m bench.uav_screen --duration 0 --variants before kernel_0.03 kernel_0.03_mean defaults  # whole flights
 
 Each flight (world × seed, cut after ``--duration`` seconds) is simulated once, with people,
 glass and every sensor artefact on as in the scorecard, and every variant of :data:`VARIANTS`
 is estimated on that same log, so the variants differ by their settings alone.  The first
 two minutes hold the first pass through each building, where most of the heading drift the
 scorecard shows is made, at 40 % of a full flight's time; a variant that wins here is then run
-over whole flights (``python -m bench.uav --part scorecard ... --set KEY=VALUE``) before it
-becomes a default: the screen alone chose none (``docs/uav_worlds.md``).  Rows (one per flight and variant, horizontal
-ATE as the scorecard computes it) go to ``bench/out/uav_screen.json``; the summary prints the
+over whole flights (``--duration 0``; ``python -m bench.uav --part scorecard ... --set KEY=VALUE``
+gives the same ATE one variant at a time) before it becomes a default: this wave's defaults
+(nearest means, a 3 cm kernel) were chosen on whole flights (``docs/uav_worlds.md``).  Rows (one
+per flight and variant, horizontal ATE as the scorecard computes it) go to
+``bench/out/uav_screen.json``; the summary prints the
 mean, median and worst ATE per world and over all flights, and how many flights are ≤ 5 cm.
 One process per core (``--jobs``).
 """
@@ -29,23 +32,35 @@ from posekit.config import override
 from posekit.uav.evaluate import evaluate_flight
 from posekit.uav.pipeline import EstimatorConfig, run_estimator
 
+#: The map and ICP settings that were the defaults until issue 24's fourth wave: the variants
+#: below start from them, so each row means the same whatever the defaults are now.
+BEFORE = ["scan_map.map_point=first", "scan_map.icp.minimizer.kernel_scale=0.05"]
+
 #: name -> the ``--set KEY=VALUE`` items of the variant (``posekit demo --set`` syntax).
 VARIANTS: dict[str, list[str]] = {
     "defaults": [],
-    "map_mean": ["scan_map.map_point=mean"],
-    "keyframe_0.5": ["scan_map.keyframe_distance=0.5"],
-    "voxel_0.05": ["scan_map.icp.preprocess.voxel_size=0.05"],
-    "mean_keyframe_voxel": ["scan_map.map_point=mean", "scan_map.keyframe_distance=0.5",
+    "before": BEFORE,
+    "map_mean": [*BEFORE, "scan_map.map_point=mean"],
+    "keyframe_0.5": [*BEFORE, "scan_map.keyframe_distance=0.5"],
+    "voxel_0.05": [*BEFORE, "scan_map.icp.preprocess.voxel_size=0.05"],
+    "mean_keyframe_voxel": [*BEFORE, "scan_map.map_point=mean", "scan_map.keyframe_distance=0.5",
                             "scan_map.icp.preprocess.voxel_size=0.05"],
-    "keyframe_0.125": ["scan_map.keyframe_distance=0.125"],
-    "mean_keyframe_1.0": ["scan_map.map_point=mean", "scan_map.keyframe_distance=1.0"],
-    "yaw_sigma_0.35deg": ["min_icp_sigma_yaw=0.0061"],
-    "kernel_0.1": ["scan_map.icp.minimizer.kernel_scale=0.1"],
-    "gyro_bias_walk_2e-4": ["ekf.gyro_bias_walk=0.0002"],
+    "keyframe_0.125": [*BEFORE, "scan_map.keyframe_distance=0.125"],
+    "mean_keyframe_1.0": [*BEFORE, "scan_map.map_point=mean", "scan_map.keyframe_distance=1.0"],
+    "yaw_sigma_0.35deg": [*BEFORE, "min_icp_sigma_yaw=0.0061"],
+    "kernel_0.1": [*BEFORE, "scan_map.icp.minimizer.kernel_scale=0.1"],
+    "gyro_bias_walk_2e-4": [*BEFORE, "ekf.gyro_bias_walk=0.0002"],
+    "kernel_0.03": ["scan_map.map_point=first"],
+    "kernel_0.03_mean": ["scan_map.map_point=mean"],
+    "kernel_0.03_mean_max3": ["scan_map.map_point=mean", "scan_map.map_mean_max=3"],
+    "icp_tol_1e-5": [*BEFORE, "scan_map.icp.convergence.translation_tol=1e-5",
+                     "scan_map.icp.convergence.rotation_tol=1e-5", "scan_map.icp.convergence.max_iterations=40"],
+    "icp_tol_1e-6": [*BEFORE, "scan_map.icp.convergence.translation_tol=1e-6",
+                     "scan_map.icp.convergence.rotation_tol=1e-6", "scan_map.icp.convergence.max_iterations=60"],
 }
 
 
-def _flight(job: tuple[str, int, float, list[str]]) -> list[dict]:
+def _flight(job: tuple[str, int, float | None, list[str]]) -> list[dict]:
     world, seed, duration, names = job
     log, _ = simulate_mission(MissionSettings(world=world, seed=seed, duration=duration))
     assert log.ground_truth is not None, "a simulated log holds its ground truth"
@@ -80,16 +95,17 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--worlds", nargs="+", default=["intel", "csail", "fr079"])
     parser.add_argument("--seeds", type=int, default=10)
-    parser.add_argument("--duration", type=float, default=120.0, help="s of each flight")
+    parser.add_argument("--duration", type=float, default=120.0, help="s of each flight (0: the whole flight)")
     parser.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=list(VARIANTS))
     parser.add_argument("--jobs", type=int, default=2)
     args = parser.parse_args()
     logging.disable(logging.WARNING)
-    jobs = [(w, s, args.duration, args.variants) for w in args.worlds for s in range(args.seeds)]
+    jobs = [(w, s, args.duration or None, args.variants) for w in args.worlds for s in range(args.seeds)]
     with Pool(args.jobs) as pool:
         rows = [row for flight in pool.map(_flight, jobs, chunksize=1) for row in flight]
+    span = f"the first {args.duration:.0f} s" if args.duration else "whole flights"
     table = BenchTable("uav_screen", description="UAV map settings on the same flights: horizontal ATE "
-                       f"of the first {args.duration:.0f} s, people, glass and artefacts on (issue 24)")
+                       f"of {span}, people, glass and artefacts on (issue 24)")
     for row in rows:
         table.add(f"{row['world']} seed {row['seed']} {row['variant']}", "posekit", **row)
     table.finish()
