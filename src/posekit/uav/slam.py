@@ -231,7 +231,7 @@ class LevelMap:
     target: Target | None = None
     free: OccupancyGrid | None = None
     free_core: NDArray[np.bool_] | None = None  # free cells whose eight neighbours are free too
-    # (M, 4) running sums (Σw, Σw·x, Σw·y, n) of the returns behind each map point (map_point "mean")
+    # (M, 4) running sums (Σw, Σw·x, Σw·y, n) of the returns behind each map point (map_point "mean" or "nearest_mean")
     sums: NDArray[np.float64] = field(default_factory=lambda: np.empty((0, 4)))
 
 
