@@ -34,6 +34,7 @@ from posekit.apps.uav_mission import MissionSettings, simulate_mission
 from posekit.cli.common import parse_set_items
 from posekit.config import override
 from posekit.geometry.euler import euler_zyx_from_matrix
+from posekit.geometry.se2 import xytheta_between
 from posekit.geometry.so2 import wrap_angle
 from posekit.types.uav_log import UavLog
 from posekit.uav import pipeline as blocks
@@ -63,10 +64,8 @@ def true_poses(log: UavLog) -> np.ndarray:
     frame (the frame :func:`posekit.uav.evaluate.aligned_estimate` maps back)."""
     assert log.ground_truth is not None, "a simulated log holds its ground truth"
     gt = log.ground_truth.interpolate(log.scan_times)
-    yaw = euler_zyx_from_matrix(gt.rotations)[2]
-    c, s = np.cos(yaw[0]), np.sin(yaw[0])
-    d = gt.positions[:, :2] - gt.positions[0, :2]
-    return np.column_stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], wrap_angle(yaw - yaw[0])])
+    poses = np.column_stack([gt.positions[:, :2], euler_zyx_from_matrix(gt.rotations)[2]])
+    return xytheta_between(poses[0], poses)
 
 
 def run_with_known_poses(log: UavLog, cfg: EstimatorConfig, truth: np.ndarray) -> dict[str, np.ndarray]:

@@ -72,11 +72,22 @@ def voxel_union(old: NDArray[np.float64], new: NDArray[np.float64], voxel: float
     :func:`voxel_union_reference` in O(N log N + M log M) on 1-D keys (a keyframe of a large map)."""
     if not len(new):
         return old.copy()
+    return np.vstack([old, new[_fresh_voxels(old, new, voxel)]])
+
+
+def _fresh_voxels(old: NDArray[np.float64], new: NDArray[np.float64], voxel: float) -> NDArray[np.int64]:
+    """Rows of ``new`` ``(N, 2)``: the first point in each voxel that holds no point of ``old``
+    ``(M, 2)`` (m), in their order in ``new``."""
     keys_new = _voxel_keys(new, voxel)
     _, first = np.unique(keys_new, return_index=True)
     first.sort()
-    fresh = first[~np.isin(keys_new[first], _voxel_keys(old, voxel))] if len(old) else first
-    return np.vstack([old, new[fresh]])
+    return first[~np.isin(keys_new[first], _voxel_keys(old, voxel))] if len(old) else first
+
+
+def _return_sums(points: NDArray[np.float64], weights: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``(N, 4)`` the running-sum rows ``(w, w·x, w·y, 1)`` of the returns ``points`` ``(N, 2)``
+    with ``weights`` ``(N,)``."""
+    return np.column_stack([weights, weights * points[:, 0], weights * points[:, 1], np.ones(len(points))])
 
 
 def voxel_union_reference(old: NDArray[np.float64], new: NDArray[np.float64], voxel: float) -> NDArray[np.float64]:
@@ -104,7 +115,7 @@ def voxel_mean_merge(points: NDArray[np.float64], sums: NDArray[np.float64], new
     keys = _voxel_keys(new, voxel)
     uniq, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
     acc = np.zeros((len(uniq), 4))
-    np.add.at(acc, inverse, np.column_stack([weights, weights * new[:, 0], weights * new[:, 1], np.ones(len(new))]))
+    np.add.at(acc, inverse, _return_sums(new, weights))
     out_points, out_sums = points.copy(), sums.copy()
     hit = np.zeros(len(uniq), dtype=bool)
     if len(points):
@@ -147,24 +158,16 @@ def nearest_mean_merge(points: NDArray[np.float64], sums: NDArray[np.float64], n
         rows = idx[near]
         live = sums[rows, 3] < max_count
         joined, rows = np.flatnonzero(near)[live], rows[live]
-        w = weights[joined]
         acc = np.zeros((len(points), 4))
-        np.add.at(acc, rows, np.column_stack([w, w * new[joined, 0], w * new[joined, 1], np.ones(len(joined))]))
+        np.add.at(acc, rows, _return_sums(new[joined], weights[joined]))
         touched = np.unique(rows)
         out_sums[touched] += acc[touched]
         out_points[touched] = out_sums[touched, 1:3] / out_sums[touched, :1]
         rest = np.flatnonzero(~near)
     if not len(rest):
         return out_points, out_sums
-    keys = _voxel_keys(new[rest], voxel)
-    _, first = np.unique(keys, return_index=True)
-    first.sort()
-    if len(out_points):
-        first = first[~np.isin(keys[first], _voxel_keys(out_points, voxel))]
-    fresh = rest[first]
-    w = weights[fresh]
-    fresh_sums = np.column_stack([w, w * new[fresh, 0], w * new[fresh, 1], np.ones(len(fresh))])
-    return np.vstack([out_points, new[fresh]]), np.vstack([out_sums, fresh_sums])
+    fresh = rest[_fresh_voxels(out_points, new[rest], voxel)]
+    return np.vstack([out_points, new[fresh]]), np.vstack([out_sums, _return_sums(new[fresh], weights[fresh])])
 
 
 def _default_icp() -> IcpConfig:
