@@ -250,8 +250,10 @@ def covers(cfg: Any, metric: str, dim: int, backend: str) -> bool:
 
 
 def icp_loop_2d(src: np.ndarray, T0: np.ndarray, target: Any, cfg: Any, metric: str,
-                rejection_sigma: float | None, plain_rejection: bool, cycle_tol: float):
-    """Run the compiled loop; returns ``(T, code, iterations, step, dist, idx, keep)``."""
+                rejection_sigma: float | None, plain_rejection: bool, cycle_tol: float,
+                count_weights: np.ndarray | None = None):
+    """Run the compiled loop; returns ``(T, code, iterations, step, dist, idx, keep)``.
+    ``count_weights``: ``(M+1,)`` weights of the padded target points multiplying each pair's."""
     kern = kernels(required=True)
     use_normals = metric != "point_to_point"
     usable = target.normal_ok_ext if use_normals else target.found_ext
@@ -266,7 +268,8 @@ def icp_loop_2d(src: np.ndarray, T0: np.ndarray, target: Any, cfg: Any, metric: 
     T, code, it, _n_sel, step = kern.icp_loop_2d(
         src, T0, *_grid(target.index), target.points_ext, tn, usable, use_normals, float(target.max_distance),
         _REJ[rej.kind], plain_rejection, params, _W[cfg.weighting.kind], _KER[cfg.minimizer.kernel],
-        float(cfg.minimizer.kernel_scale), int(conv.max_iterations), float(conv.translation_tol),
+        float(cfg.minimizer.kernel_scale), count_weights if count_weights is not None else np.empty(0),
+        count_weights is not None, int(conv.max_iterations), float(conv.translation_tol),
         float(conv.rotation_tol), float(conv.relative_cost_tol), float(conv.max_oscillation), int(conv.min_pairs),
         float(cycle_tol), dist, idx, keep)
     return T, int(code), int(it), float(step), dist, idx, keep

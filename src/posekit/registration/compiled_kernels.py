@@ -146,9 +146,10 @@ def _pair_weight(w_kind, d, reach):
 
 
 @njit(cache=True, inline="always")
-def _line_step(p, tp, tn, dist, idx, keep, reach, w_kind, k_kind, kscale):
-    """Steps 3, 5, 6 of point-to-line: weights, kernel, normal equations, the 3×3 solve by
-    Cramer's rule (as minimize.solve_small). Returns ``(code, cos, sin, tx, ty, dt, dr,
+def _line_step(p, tp, tn, dist, idx, keep, reach, w_kind, k_kind, kscale, tw, use_tw):
+    """Steps 3, 5, 6 of point-to-line: weights (times the target weights ``tw`` when
+    ``use_tw``), kernel, normal equations, the 3×3 solve by Cramer's rule (as
+    minimize.solve_small). Returns ``(code, cos, sin, tx, ty, dt, dr,
     cost)`` of the increment; ``code`` is 0 or the stop code of a failed solve."""
     h00 = h01 = h02 = h11 = h12 = h22 = 0.0
     g0 = g1 = g2 = 0.0
@@ -161,6 +162,8 @@ def _line_step(p, tp, tn, dist, idx, keep, reach, w_kind, k_kind, kscale):
         px, py = p[i, 0], p[i, 1]
         r = (px - tp[j, 0]) * nx + (py - tp[j, 1]) * ny
         ww = _pair_weight(w_kind, dist[i], reach) * _kernel_weight(k_kind, r, kscale)
+        if use_tw:
+            ww *= tw[j]
         j2 = px * ny - py * nx
         h00 += ww * nx * nx
         h01 += ww * nx * ny
@@ -188,7 +191,7 @@ def _line_step(p, tp, tn, dist, idx, keep, reach, w_kind, k_kind, kscale):
 
 
 @njit(cache=True, inline="always")
-def _point_step(p, tp, dist, idx, keep, reach, w_kind, k_kind, kscale, w):
+def _point_step(p, tp, dist, idx, keep, reach, w_kind, k_kind, kscale, tw, use_tw, w):
     """Steps 3, 5, 6 of point-to-point: weights with the kernel on the distance (kept in
     ``w``) and the closed-form transform (minimize.closed_form_step). Returns ``(code, cos,
     sin, tx, ty, dt, dr, cost)``; ``code`` is 0 or STOP_ZERO_WEIGHTS."""
@@ -197,10 +200,12 @@ def _point_step(p, tp, dist, idx, keep, reach, w_kind, k_kind, kscale, w):
     for i in range(p.shape[0]):
         if not keep[i]:
             continue
+        j = idx[i]
         wi = _pair_weight(w_kind, dist[i], reach)
         wi *= _kernel_weight(k_kind, dist[i], kscale)
+        if use_tw:
+            wi *= tw[j]
         w[i] = wi
-        j = idx[i]
         sw += wi
         spx += wi * p[i, 0]
         spy += wi * p[i, 1]
@@ -273,14 +278,15 @@ def _remember(T, idx, keep, prev_j, hist, n_hist):
 
 @njit(cache=True)
 def icp_loop_2d(src, T0, first, L2, order, ox, oy, size, stride0, hi0, hi1, tp, tn, usable,
-                metric_line, reach, rej_kind, plain_rejection, rej_params, w_kind, k_kind, kscale,
+                metric_line, reach, rej_kind, plain_rejection, rej_params, w_kind, k_kind, kscale, tw, use_tw,
                 max_iterations, ttol, rtol, rel_cost_tol, max_oscillation, min_pairs, cycle_tol,
                 dist, idx, keep):
     """Steps 2–7 of the 2D ICP loop (see :func:`posekit.registration.icp.register`).
 
     ``tp``/``tn``/``usable``: target points, normals, usable flags with the padding row at
     index M (the "no neighbour" index). Fills ``dist``, ``idx`` and ``keep`` with the last
-    iteration's search and accepted pairs. Returns ``(T, stop code, iterations, n_pairs,
+    iteration's search and accepted pairs; ``tw`` (target weights, padding row included)
+    multiplies each pair's weight when ``use_tw``. Returns ``(T, stop code, iterations, n_pairs,
     last step)``.
     """
     n = src.shape[0]
@@ -307,10 +313,10 @@ def icp_loop_2d(src, T0, first, L2, order, ox, oy, size, stride0, hi0, hi1, tp, 
             break
         if metric_line:
             fail, cs, sn, tx, ty, dt, dr, cost = _line_step(p, tp, tn, dist, idx, keep, reach, w_kind, k_kind,
-                                                            kscale)
+                                                            kscale, tw, use_tw)
         else:
             fail, cs, sn, tx, ty, dt, dr, cost = _point_step(p, tp, dist, idx, keep, reach, w_kind, k_kind,
-                                                             kscale, w)
+                                                             kscale, tw, use_tw, w)
         if fail:
             code = fail
             break

@@ -107,10 +107,18 @@ class WeightingConfig:
     ``uniform``: all 1. ``distance``: ``1 - d / max_distance`` (closer pairs count more).
     ``normal_compatibility``: ``max(0, n_s·n_t)`` (needs source normals; pairs whose normals
     disagree by more than ``normal_max_angle`` are dropped).
+
+    ``target_count_prior`` c > 0 also weighs a pair by ``N / (N + c)``, N the returns behind its
+    target point (a target built with ``point_counts``, e.g. a map of running means; a target
+    without counts is not affected).  A map point averaged from N returns has 1/N the variance
+    of one, so the pair's residual variance is σ²(1 + c/N): c = 1 when the scan and each map
+    return are equally noisy, a larger c when a point's first returns also carry the pose error
+    of the keyframes that added them.  0 turns it off.
     """
 
     kind: Literal["uniform", "distance", "normal_compatibility"] = "uniform"
     normal_max_angle: float = 0.7853981633974483
+    target_count_prior: float = 0.0
 
 
 @dataclass(frozen=True)

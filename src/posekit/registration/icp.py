@@ -171,6 +171,7 @@ class _Problem:
     plain_rejection: bool
     rejection_sigma: float | None
     cycle_tol: float
+    count_weights: np.ndarray | None  # (M+1,) target-count pair weights (WeightingConfig.target_count_prior)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -262,7 +263,8 @@ def _problem(src: np.ndarray, target: Target, cfg: IcpConfig, metric: str, dim: 
     return _Problem(src=src, dim=dim, target=target, target_points=target.points_ext, target_normals=tn,
                     usable=usable, source_normals=source_normals, cfg=cfg, plain_rejection=plain,
                     rejection_sigma=rejection_sigma,
-                    cycle_tol=10.0 * min(conv.translation_tol, conv.rotation_tol))
+                    cycle_tol=10.0 * min(conv.translation_tol, conv.rotation_tol),
+                    count_weights=target.count_weights_ext(cfg.weighting.target_count_prior))
 
 
 def _match(prob: _Problem, T: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -289,7 +291,15 @@ def _pairs(prob: _Problem, T: np.ndarray, p: np.ndarray, dist: np.ndarray, sel: 
         None if src_normals is None else src_normals[sel] @ T[:d, :d].T,
         None if tn is None else tn.take(j, axis=0))
     return Pairs(moved=p, sel=sel, j=j, dist=dist[sel], p=p[sel], q=prob.target_points.take(j, axis=0),
-                 weights=w)
+                 weights=_with_counts(w, prob.count_weights, j))
+
+
+def _with_counts(w: np.ndarray | None, count_weights: np.ndarray | None, j: np.ndarray) -> np.ndarray | None:
+    """The pair weights ``w`` times the target-count weights of the paired points ``j``."""
+    if count_weights is None:
+        return w
+    cw = count_weights[j]
+    return cw if w is None else w * cw
 
 
 def _iterate(prob: _Problem, metric_step: MetricStep, T: np.ndarray) -> _LoopOutcome:
@@ -322,13 +332,14 @@ def _iterate_compiled(prob: _Problem, metric_step: MetricStep, T: np.ndarray) ->
     cfg = prob.cfg
     T, code, it, step, dist, idx, keep = compiled.icp_loop_2d(
         prob.src, T, prob.target, cfg, metric_step.metric, prob.rejection_sigma, prob.plain_rejection,
-        prob.cycle_tol)
+        prob.cycle_tol, prob.count_weights)
     sel = np.flatnonzero(keep)
     j = idx[sel]
     converged, reason = compiled.stop_reason(compiled.kernels(required=True), code, step, len(sel), cfg)
     w = None
     if cfg.weighting.kind != "uniform":
         w = pair_weights(cfg.weighting, dist[sel], prob.target.max_distance)
+    w = _with_counts(w, prob.count_weights, j)
     return _LoopOutcome(T=T, converged=converged, reason=reason, iterations=it, sel=sel, j=j,
                         weights=metric_step.kept_weights(w, dist[sel]))
 

@@ -26,9 +26,11 @@ __all__ = [
     "estimate_normals",
     "points_from_ranges",
     "range_gate",
+    "range_mask",
     "remove_duplicates",
     "valid_points",
     "voxel_downsample",
+    "voxel_sums",
 ]
 
 log = logging.getLogger(__name__)
@@ -109,13 +111,19 @@ def valid_points(points: np.ndarray, *, name: str = "points") -> np.ndarray:
 
 def range_gate(points: np.ndarray, min_range: float = 0.0, max_range: float | None = None) -> np.ndarray:
     """Points whose distance from the frame origin (the sensor) is in ``[min_range, max_range]``."""
+    ok = range_mask(points, min_range, max_range)
+    return points if ok is None else points[ok]
+
+
+def range_mask(points: np.ndarray, min_range: float = 0.0, max_range: float | None = None) -> np.ndarray | None:
+    """Which points ``(N,)`` :func:`range_gate` keeps; ``None`` when it keeps every one."""
     if min_range <= 0.0 and max_range is None:
-        return points
+        return None
     r2 = np.einsum("ij,ij->i", points, points)
     ok = r2 >= min_range * min_range
     if max_range is not None:
         ok &= r2 <= max_range * max_range
-    return points[ok]
+    return ok
 
 
 def _cell_keys(points: np.ndarray, size: float) -> np.ndarray:
@@ -156,6 +164,15 @@ def voxel_downsample(points: np.ndarray, voxel_size: float, *, compiled: bool = 
     counts = np.bincount(label, minlength=m).astype(np.float64)
     return np.column_stack([np.bincount(label, weights=points[:, a], minlength=m) / counts
                             for a in range(points.shape[1])])
+
+
+def voxel_sums(points: np.ndarray, values: np.ndarray, voxel_size: float) -> np.ndarray:
+    """The sum of ``values`` ``(N,)`` over the points ``(N, d)`` of each occupied voxel, in the
+    order of :func:`voxel_downsample`'s output (``voxel_size <= 0``: ``values`` unchanged)."""
+    if voxel_size <= 0.0 or len(points) == 0:
+        return values
+    _, label = np.unique(_cell_keys(points, voxel_size), return_inverse=True)
+    return np.bincount(label.ravel(), weights=values)
 
 
 def angular_downsample(points: np.ndarray, step: int) -> np.ndarray:

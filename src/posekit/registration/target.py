@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
-from posekit.errors import ConfigError, DataError
+from posekit.errors import ArgumentError, ConfigError, DataError
 from posekit.registration.compiled import (
     mark_affected,
     mark_affected_rows,
@@ -27,8 +27,10 @@ from posekit.registration.preprocess import (
     as_points,
     estimate_normals,
     range_gate,
+    range_mask,
     valid_points,
     voxel_downsample,
+    voxel_sums,
 )
 from posekit.registration.residuals import plane_covariances
 from posekit.registration.search_boxing import BoxingIndex
@@ -69,6 +71,9 @@ class Target:
         Search reach (m).
     index
         The search structure (``query(points) -> (dist, index)``).
+    point_counts : (M,) ndarray or None
+        Returns behind each point (summed over a voxel when downsampled), for
+        ``WeightingConfig.target_count_prior``; ``None``: not known.
     """
 
     points: np.ndarray
@@ -80,6 +85,7 @@ class Target:
     normal_radius: float | None = None
     workers: int = 1
     compiled: bool = False
+    point_counts: np.ndarray | None = None
     _tree: cKDTree | None = field(default=None, repr=False)
     _normals_ext: np.ndarray | None = field(default=None, repr=False)
     _normal_ok_ext: np.ndarray | None = field(default=None, repr=False)
@@ -139,6 +145,15 @@ class Target:
         """``(M+1,)`` usable-normal flags with ``False`` in the padding row."""
         return self._ensure_normals()[1]
 
+    def count_weights_ext(self, prior: float) -> np.ndarray | None:
+        """``(M+1,)`` pair weights ``N / (N + prior)`` of the points (0 in the padding row), or
+        ``None`` when the target has no counts or ``prior <= 0``
+        (``WeightingConfig.target_count_prior``)."""
+        if self.point_counts is None or not prior > 0:
+            return None
+        n = self.point_counts
+        return np.r_[n / (n + prior), 0.0]
+
     @property
     def plane_covariances_ext(self) -> np.ndarray:
         """``(M+1, 3, 3)`` GICP covariances ``I - (1-ε) n nᵀ`` of every point with ``n`` its PCA
@@ -178,6 +193,7 @@ def build_target(
     normal_neighbors: int | None = None,
     normal_radius: float | None = None,
     previous: Target | None = None,
+    point_counts: np.ndarray | None = None,
 ) -> Target:
     """Preprocess a target cloud and build its search index once, for reuse across registrations.
 
@@ -207,6 +223,10 @@ def build_target(
         Compute normals now (``None``: lazily, on first use by point-to-line/plane).
     normal_neighbors, normal_radius
         PCA neighbourhood for normals; defaults from ``config.preprocess``.
+    point_counts
+        ``(M,)`` returns behind each point of ``points_target`` (a map of running means), kept
+        with the points the preprocessing keeps and summed over each voxel; they weigh pairs
+        when ``config.weighting.target_count_prior`` > 0.
     previous
         The target this one replaces, built from the same cloud with points added and removed
         (a map after a keyframe). The normals of the points whose k nearest neighbours did not
@@ -230,18 +250,12 @@ def build_target(
     cfg = config or IcpConfig()
     if dim not in (2, 3):
         raise ConfigError(f"dim must be 2 or 3, got {dim}")
-    pts = valid_points(as_points(points_target, dim, name="target points"), name="target points")
-    pts = range_gate(pts, cfg.preprocess.min_range, cfg.preprocess.max_range)
     vox = voxel_size
     if vox is None:
         vox = cfg.preprocess.target_voxel_size if cfg.preprocess.target_voxel_size is not None else cfg.preprocess.voxel_size
     compiled = use_compiled(cfg.engine)
-    pts = voxel_downsample(pts, vox, compiled=compiled)
-    if len(pts) < cfg.preprocess.min_points:
-        raise DataError(
-            f"target has {len(pts)} valid points after preprocessing, need at least {cfg.preprocess.min_points}"
-        )
-    pts = np.ascontiguousarray(pts)
+    pts, counts = _preprocessed(as_points(points_target, dim, name="target points"), point_counts, cfg, vox,
+                                compiled)
     reach = float(max_distance if max_distance is not None else cfg.search.max_distance)
     if not reach > 0:
         raise ConfigError(f"search max_distance must be positive, got {reach}")
@@ -258,12 +272,41 @@ def build_target(
                     normal_neighbors=(normal_neighbors if normal_neighbors is not None
                                       else cfg.preprocess.normal_neighbors),
                     normal_radius=normal_radius if normal_radius is not None else cfg.preprocess.normal_radius,
-                    workers=cfg.search.workers, compiled=compiled, _tree=tree)
+                    workers=cfg.search.workers, compiled=compiled, point_counts=counts, _tree=tree)
     if previous is not None and vox > 0:
         update_normals_2d(target, previous, vox)
     if normals:
         target._ensure_normals()
     return target
+
+
+def _preprocessed(pts: np.ndarray, point_counts: np.ndarray | None, cfg: IcpConfig, vox: float,
+                  compiled: bool) -> tuple[np.ndarray, np.ndarray | None]:
+    """The target points after the finite check, the range gate and the voxel grid ``vox``, and
+    their counts (``None`` without ``point_counts``)."""
+    counts = _kept_counts(pts, point_counts, cfg) if point_counts is not None else None
+    pts = valid_points(pts, name="target points")
+    pts = range_gate(pts, cfg.preprocess.min_range, cfg.preprocess.max_range)
+    if counts is not None:
+        counts = voxel_sums(pts, counts, vox)
+    pts = voxel_downsample(pts, vox, compiled=compiled)
+    if len(pts) < cfg.preprocess.min_points:
+        raise DataError(
+            f"target has {len(pts)} valid points after preprocessing, need at least {cfg.preprocess.min_points}"
+        )
+    return np.ascontiguousarray(pts), counts
+
+
+def _kept_counts(points: np.ndarray, point_counts: np.ndarray, cfg: IcpConfig) -> np.ndarray:
+    """The counts of the points that :func:`valid_points` and :func:`range_gate` keep."""
+    counts = np.asarray(point_counts, dtype=np.float64)
+    if counts.shape != (len(points),):
+        raise ArgumentError(f"point_counts must be ({len(points)},), one per target point, got {counts.shape}")
+    ok = np.isfinite(points).all(axis=1)
+    finite = points if ok.all() else points[ok]
+    gate = range_mask(finite, cfg.preprocess.min_range, cfg.preprocess.max_range)
+    kept = counts[ok]
+    return kept if gate is None else kept[gate]
 
 
 def _search_index(pts: np.ndarray, backend: str, reach: float, box_size: float | None, cfg: IcpConfig,
