@@ -30,6 +30,7 @@ from multiprocessing import Pool
 import numpy as np
 
 from bench.harness import BenchTable
+from bench.uav_screen import BEFORE, FOURTH
 from posekit.apps.uav_mission import MissionSettings, simulate_mission
 from posekit.cli.common import parse_set_items
 from posekit.config import override
@@ -42,12 +43,13 @@ from posekit.uav.pipeline import EstimatorConfig, ScanOutcome
 
 #: name -> the ``--set KEY=VALUE`` items of the variant (``posekit demo --set`` syntax).
 VARIANTS: dict[str, list[str]] = {
-    "defaults": [],  # nearest means, 3 cm Cauchy kernel
-    "before": ["scan_map.map_point=first", "scan_map.icp.minimizer.kernel_scale=0.05"],  # until issue 24's 4th wave
-    "first_return": ["scan_map.map_point=first"],
-    "voxel_mean": ["scan_map.map_point=mean"],
-    "kernel_0.05": ["scan_map.icp.minimizer.kernel_scale=0.05"],
-    "normals_9": ["scan_map.icp.preprocess.normal_neighbors=9"],
+    "defaults": [],  # nearest means, 3 cm Cauchy kernel, the map's points weighed by their returns
+    "fourth_wave": FOURTH,  # a 5 cm grid over the map, no count weights: issue 24's 4th wave
+    "before": BEFORE,  # first returns, 5 cm kernel: until issue 24's 4th wave
+    "first_return": [*FOURTH, "scan_map.map_point=first"],
+    "voxel_mean": [*FOURTH, "scan_map.map_point=mean"],
+    "kernel_0.05": [*FOURTH, "scan_map.icp.minimizer.kernel_scale=0.05"],
+    "normals_9": [*FOURTH, "scan_map.icp.preprocess.normal_neighbors=9"],
 }
 
 #: name -> the MissionSettings switches of the simulated condition.

@@ -10,8 +10,10 @@ is estimated on that same log, so the variants differ by their settings alone.  
 two minutes hold the first pass through each building, where most of the heading drift the
 scorecard shows is made, at 40 % of a full flight's time; a variant that wins here is then run
 over whole flights (``--duration 0``; ``python -m bench.uav --part scorecard ... --set KEY=VALUE``
-gives the same ATE one variant at a time) before it becomes a default: this wave's defaults
-(nearest means, a 3 cm kernel) were chosen on whole flights (``docs/uav_worlds.md``).  Rows (one
+gives the same ATE one variant at a time) before it becomes a default: the fourth wave's
+defaults (nearest means, a 3 cm kernel) and the fifth's (the map's points weighed by their
+returns, the update across a degenerate match) were chosen on whole flights
+(``docs/uav_worlds.md``).  Rows (one
 per flight and variant, horizontal ATE as the scorecard computes it) go to
 ``bench/out/uav_screen.json``; the summary prints the
 mean, median and worst ATE per world and over all flights, and how many flights are ≤ 5 cm.
@@ -32,13 +34,19 @@ from posekit.config import override
 from posekit.uav.evaluate import evaluate_flight
 from posekit.uav.pipeline import EstimatorConfig, run_estimator
 
-#: The map and ICP settings that were the defaults until issue 24's fourth wave: the variants
-#: below start from them, so each row means the same whatever the defaults are now.
-BEFORE = ["scan_map.map_point=first", "scan_map.icp.minimizer.kernel_scale=0.05"]
+#: The settings that were the defaults in issue 24's fourth wave (a 5 cm voxel grid over the map,
+#: no count weights, a degenerate match updating the filter fully): the variants below start
+#: from them or from :data:`BEFORE`, so each row means the same whatever the defaults are now.
+FOURTH = ["scan_map.icp.preprocess.target_voxel_size=0.05", "scan_map.icp.weighting.target_count_prior=0",
+          "degenerate_update=full"]
+
+#: The map and ICP settings that were the defaults until issue 24's fourth wave.
+BEFORE = [*FOURTH, "scan_map.map_point=first", "scan_map.icp.minimizer.kernel_scale=0.05"]
 
 #: name -> the ``--set KEY=VALUE`` items of the variant (``posekit demo --set`` syntax).
 VARIANTS: dict[str, list[str]] = {
     "defaults": [],
+    "fourth_wave": FOURTH,
     "before": BEFORE,
     "map_mean": [*BEFORE, "scan_map.map_point=mean"],
     "keyframe_0.5": [*BEFORE, "scan_map.keyframe_distance=0.5"],
@@ -50,13 +58,26 @@ VARIANTS: dict[str, list[str]] = {
     "yaw_sigma_0.35deg": [*BEFORE, "min_icp_sigma_yaw=0.0061"],
     "kernel_0.1": [*BEFORE, "scan_map.icp.minimizer.kernel_scale=0.1"],
     "gyro_bias_walk_2e-4": [*BEFORE, "ekf.gyro_bias_walk=0.0002"],
-    "kernel_0.03": ["scan_map.map_point=first"],
-    "kernel_0.03_mean": ["scan_map.map_point=mean"],
-    "kernel_0.03_mean_max3": ["scan_map.map_point=mean", "scan_map.map_mean_max=3"],
+    "kernel_0.03": [*FOURTH, "scan_map.map_point=first"],
+    "kernel_0.03_mean": [*FOURTH, "scan_map.map_point=mean"],
+    "kernel_0.03_mean_max3": [*FOURTH, "scan_map.map_point=mean", "scan_map.map_mean_max=3"],
     "icp_tol_1e-5": [*BEFORE, "scan_map.icp.convergence.translation_tol=1e-5",
                      "scan_map.icp.convergence.rotation_tol=1e-5", "scan_map.icp.convergence.max_iterations=40"],
     "icp_tol_1e-6": [*BEFORE, "scan_map.icp.convergence.translation_tol=1e-6",
                      "scan_map.icp.convergence.rotation_tol=1e-6", "scan_map.icp.convergence.max_iterations=60"],
+    # from the fourth wave's defaults (nearest means, 3 cm kernel): the fifth wave's screen
+    "mean_max16": [*FOURTH, "scan_map.map_mean_max=16"],
+    "mean_max32": [*FOURTH, "scan_map.map_mean_max=32"],
+    "nm_keyframe_0.5": [*FOURTH, "scan_map.keyframe_distance=0.5"],
+    "nm_keyframe_angle_15": [*FOURTH, "scan_map.keyframe_angle=0.2618"],
+    "nm_keyframe_angle_30": [*FOURTH, "scan_map.keyframe_angle=0.5236"],
+    "nm_voxel_0.05": [*FOURTH, "scan_map.icp.preprocess.voxel_size=0.05"],
+    # from the fifth wave's defaults (the map's own points weighed by their returns)
+    "full_update": ["degenerate_update=full"],  # a degenerate match updates the filter fully
+    "target_voxel_0": ["degenerate_update=full", "scan_map.icp.weighting.target_count_prior=0"],  # no count weights
+    "counts_voxel_0.05": ["degenerate_update=full", "scan_map.icp.preprocess.target_voxel_size=0.05"],  # over a 5 cm grid
+    "counts_prior_1": ["degenerate_update=full", "scan_map.icp.preprocess.target_voxel_size=0.05",
+                       "scan_map.icp.weighting.target_count_prior=1"],
 }
 
 

@@ -167,3 +167,34 @@ def test_a_wall_on_a_voxel_boundary_is_one_unbiased_line_of_nearest_means():
     # both columns start a line in the first batch; the later returns split between them at
     # their midline, so the two lines come together (RMS 0.52 σ here, the fixed voxels' 0.8 σ)
     assert np.sqrt(np.mean(p_near[:, 0] ** 2)) < 0.7 * sigma < np.sqrt(np.mean(p_vox[:, 0] ** 2))
+
+
+@pytest.mark.parametrize(("prior", "target_voxel"), [(0.0, 0.0), (3.0, 0.0), (3.0, 0.05)])
+def test_the_map_target_carries_the_returns_behind_its_points(prior, target_voxel):
+    from dataclasses import replace
+
+    base = ScanMapConfig(dynamic_rejection=False)
+    icp = replace(base.icp, weighting=replace(base.icp.weighting, target_count_prior=prior),
+                  preprocess=replace(base.icp.preprocess, target_voxel_size=target_voxel))
+    cfg = replace(base, icp=icp)
+    scan_map = MultiLevelScanMap(cfg)
+    scan_map.level_for(0.0)
+    rng = np.random.default_rng(5)
+    for x_uav in (0.0, 0.5, 1.0):
+        scan_map.maybe_insert(_wall_scan(rng, x_uav, cfg), np.array([x_uav, 0.0, 0.0]), force=True)
+    level = scan_map.active
+    assert level.target is not None
+    if prior == 0.0:  # off: the target holds no counts and the ICP weighs no pair by them
+        assert level.target.point_counts is None
+        return
+    counts = level.target.point_counts
+    assert counts is not None and len(counts) == len(level.target.points)
+    # of the 3 × 200 returns, those reaching a point that already holds map_mean_max are not counted
+    assert counts.sum() == level.sums[:, 3].sum() < 3 * 200
+    if target_voxel == 0.0:  # the defaults: the map's own points, each with its own count
+        np.testing.assert_array_equal(level.target.points, level.points)
+        np.testing.assert_array_equal(counts, level.sums[:, 3])
+    else:  # a coarser grid over the map sums the returns of the points in each cell
+        assert len(counts) < len(level.points) and counts.max() > cfg.map_mean_max
+    weights = level.target.count_weights_ext(prior)
+    assert weights is not None and weights[-1] == 0.0 and np.all((weights[:-1] >= 0.25) & (weights[:-1] < 1.0))

@@ -101,9 +101,11 @@ class EstimatorConfig:
     fallback_icp_sigma_yaw: float = 0.005  # rad, likewise for yaw
     reset_min_fitness: float = 0.6  # a reset to the scan match needs a match at least this good
     # altitude_accel "interval_mean" rejects rotor vibration (issue 24); degenerate_update "across"
-    # leaves the IMU alone along the weak direction of a degenerate match (scan_map.degeneracy_test)
+    # leaves the IMU alone along the weak direction of a degenerate match (scan_map.degeneracy_test):
+    # with the count-weighted map the long corridor ends 1.7 m off with it, 38.7 m with "full"; no
+    # real-plan match but 4 of intel seed 7's is degenerate (docs/uav_worlds.md, issue 24's fifth wave)
     altitude_accel: Literal["interval_mean", "last_sample"] = "interval_mean"  # mean IMU z-accel since the last scan
-    degenerate_update: Literal["across", "full"] = "full"  # a corridor's match updates the EKF fully, or only across
+    degenerate_update: Literal["across", "full"] = "across"  # a corridor's match updates the EKF only across its weak axis, or fully
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)

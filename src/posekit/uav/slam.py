@@ -54,6 +54,7 @@ from posekit.registration.config import (
     PreprocessConfig,
     RejectionConfig,
     SearchConfig,
+    WeightingConfig,
 )
 
 __all__ = ["LevelMap", "MatchResult", "MultiLevelScanMap", "ScanMapConfig", "nearest_mean_merge",
@@ -172,7 +173,13 @@ def nearest_mean_merge(points: NDArray[np.float64], sums: NDArray[np.float64], n
 
 def _default_icp() -> IcpConfig:
     return IcpConfig(
-        preprocess=PreprocessConfig(voxel_size=0.08, target_voxel_size=0.05, min_points=30),
+        # the map's own points are the target (no second voxel grid over the means), each pair
+        # weighed by the returns behind its point, N / (N + 3): a point of one return (a far wall
+        # seen once, carrying the pose error of the keyframe that added it) counts 1/4, one of 8
+        # returns 8/11.  With both (issue 24's fifth wave) the mean ATE of the 30 real-plan
+        # flights is lower on every world, on the same flights (docs/uav_worlds.md)
+        preprocess=PreprocessConfig(voxel_size=0.08, target_voxel_size=0.0, min_points=30),
+        weighting=WeightingConfig(target_count_prior=3.0),
         search=SearchConfig(backend="boxing", max_distance=0.25),
         rejection=RejectionConfig(kind="none"),  # the 0.25 m search reach and the Cauchy kernel suffice
         convergence=ConvergenceConfig(max_iterations=20, translation_tol=1e-4, rotation_tol=1e-4, min_fitness=0.1),
@@ -422,8 +429,11 @@ class MultiLevelScanMap:
             level.points = voxel_union(old, world, self.cfg.voxel)
         # only the normals near the points added or removed are computed again (the same normals
         # but for exact ties at the k-th neighbour distance, which real coordinates do not make)
+        # a mean map point's returns weigh its pairs (WeightingConfig.target_count_prior)
+        counts = (level.sums[:, 3] if self.cfg.map_point != "first" and self.cfg.icp.weighting.target_count_prior > 0
+                  else None)
         level.target = build_target(level.points, search=self.cfg.search, dim=2, config=self.cfg.icp,
-                                    previous=level.target)
+                                    previous=level.target, point_counts=counts)
         self._last_key = np.asarray(xytheta, dtype=np.float64).copy()
         return True
 
