@@ -223,10 +223,6 @@ def build_target(
         Compute normals now (``None``: lazily, on first use by point-to-line/plane).
     normal_neighbors, normal_radius
         PCA neighbourhood for normals; defaults from ``config.preprocess``.
-    point_counts
-        ``(M,)`` returns behind each point of ``points_target`` (a map of running means), kept
-        with the points the preprocessing keeps and summed over each voxel; they weigh pairs
-        when ``config.weighting.target_count_prior`` > 0.
     previous
         The target this one replaces, built from the same cloud with points added and removed
         (a map after a keyframe). The normals of the points whose k nearest neighbours did not
@@ -235,6 +231,10 @@ def build_target(
         distance (grid-aligned points; the tie is broken in another search order). Used by the
         compiled engine's 2D boxing targets with voxel downsampling and k-nearest normals once
         ``previous`` has its normals; ignored otherwise.
+    point_counts
+        ``(M,)`` returns behind each point of ``points_target`` (a map of running means), kept
+        with the points the preprocessing keeps and summed over each voxel; they weigh pairs
+        when ``config.weighting.target_count_prior`` > 0.
 
     Returns
     -------

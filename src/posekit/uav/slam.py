@@ -14,7 +14,10 @@ return is weighted by ``1/σ(r)²`` with the Hokuyo data-sheet range noise ``σ(
 map_sigma_per_m · r``, and a point stops moving after ``map_mean_max`` returns.  A wall first seen
 from far is refined by the returns that follow.  ``"mean"`` averages the returns of fixed voxels
 instead, which splits a wall lying on a voxel boundary into two lines, and ``"first"`` (the
-default until then) keeps the first return of each voxel.
+default until then) keeps the first return of each voxel.  The scan match's target is the map's
+points as they are, each pair weighed by the returns behind its point, ``N / (N + 3)``
+(``icp.weighting.target_count_prior``, since issue 24's fifth wave): the newest edge of the map,
+seen once and carrying the pose error of the keyframe that added it, pulls a match least.
 
 Dynamic points (people walking through the scan, mixed pixels floating between surfaces) are
 rejected against the free space of the level: every keyframe's beams are ray-cast into a coarse
@@ -30,7 +33,8 @@ translation information of the ICP Hessian (yaw marginalised), their ratio and t
 (:func:`translation_observability`); a corridor's match is flagged degenerate along its axis
 (``ScanMapConfig.degeneracy_test``: by the ratio, or by counting the matched points whose map
 normal faces the weak axis).  The EKF decides what to do with it
-(``EstimatorConfig.degenerate_update``).
+(``EstimatorConfig.degenerate_update``: by default it takes the match across the weak axis and
+in yaw only).
 """
 
 from __future__ import annotations
