@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections import defaultdict
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -171,8 +172,6 @@ def test_a_wall_on_a_voxel_boundary_is_one_unbiased_line_of_nearest_means():
 
 @pytest.mark.parametrize(("prior", "target_voxel"), [(0.0, 0.0), (3.0, 0.0), (3.0, 0.05)])
 def test_the_map_target_carries_the_returns_behind_its_points(prior, target_voxel):
-    from dataclasses import replace
-
     base = ScanMapConfig(dynamic_rejection=False)
     icp = replace(base.icp, weighting=replace(base.icp.weighting, target_count_prior=prior),
                   preprocess=replace(base.icp.preprocess, target_voxel_size=target_voxel))
