@@ -101,18 +101,63 @@ def test_incremental_target_after_a_global_change_and_without_reusable_normals()
 
 
 def test_previous_is_ignored_where_it_does_not_apply():
-    """The numpy engine, a k-d tree target or no voxel downsampling: ``previous`` changes nothing."""
+    """The numpy engine or a k-d tree target: ``previous`` changes nothing."""
     rng = np.random.default_rng(5)
     pts = _walls(rng, 20)
     new_pts = _step(rng, pts, 0.01)
     for cfg, search, vox in ((IcpConfig(engine="numpy", preprocess=CFG.preprocess, search=CFG.search), "boxing", None),
-                             (CFG, "kdtree", None), (CFG, "boxing", 0.0)):
+                             (CFG, "kdtree", None), (CFG, "kdtree", 0.0)):
         prev = build_target(pts, search=search, dim=2, config=cfg, voxel_size=vox)
         _ = prev.normals
         t = build_target(new_pts, search=search, dim=2, config=cfg, voxel_size=vox, previous=prev)
         assert t._normals_ext is None
         fresh = build_target(new_pts, search=search, dim=2, config=cfg, voxel_size=vox)
         assert np.array_equal(t.normals, fresh.normals) and np.array_equal(t.normal_ok, fresh.normal_ok)
+
+
+@needs_numba
+def test_incremental_target_without_a_grid_follows_moving_points():
+    """No voxel grid (a map of running means): between builds some points move a little, some
+    go, new ones are appended; the points are paired by their exact coordinates, and the target
+    equals a fresh build with only the normals near a change recomputed."""
+    rng = np.random.default_rng(21)
+    recomputed = []
+    rows_fn = target_mod.normals_2d_rows
+
+    def counting(points, index, neighbors, rows):
+        recomputed.append((len(rows), len(points)))
+        return rows_fn(points, index, neighbors, rows)
+
+    pts = np.vstack([_walls(rng, 60), rng.uniform(-15.0, 15.0, (30, 2))])
+    prev = build_target(pts, search="boxing", dim=2, config=CFG, voxel_size=0.0)
+    _ = prev.normals
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(target_mod, "normals_2d_rows", counting)
+        for _ in range(8):
+            moved = rng.choice(len(pts), 40, replace=False)  # a keyframe's returns move some means
+            pts = pts.copy()
+            pts[moved] += rng.normal(0.0, 0.003, (40, 2))
+            pts = np.vstack([pts[rng.random(len(pts)) > 0.002], _walls(rng, 1, per=40)])
+            prev = build_target(pts, search="boxing", dim=2, config=CFG, voxel_size=0.0, previous=prev)
+            assert prev._normals_ext is not None, "the normals were not carried over"
+            fresh = build_target(pts, search="boxing", dim=2, config=CFG, voxel_size=0.0)
+            assert np.array_equal(prev.points, pts)
+            assert np.array_equal(prev.normals, fresh.normals) and np.array_equal(prev.normal_ok, fresh.normal_ok)
+            assert np.array_equal(prev._kth_d2, fresh._kth_d2)
+    incremental = recomputed[::2]  # every other call is a fresh build computing all its normals
+    assert sum(r for r, _ in incremental) < 0.3 * sum(n for _, n in incremental)
+
+
+def test_exact_row_matching_pairs_identical_points_in_any_order():
+    """match_exact_rows pairs bit-identical rows, -1 elsewhere (a moved point finds none)."""
+    rng = np.random.default_rng(4)
+    old = rng.uniform(-5.0, 5.0, (300, 2))
+    new = np.vstack([old[rng.permutation(300)[:250]], rng.uniform(-5.0, 5.0, (20, 2))])
+    new[:10] += 1e-12
+    m = target_mod.match_exact_rows(old, new)
+    assert (m[:10] == -1).all() and (m[250:] == -1).all()
+    assert (m[10:250] >= 0).all() and np.array_equal(old[m[10:250]], new[10:250])
+    assert (target_mod.match_exact_rows(np.empty((0, 2)), new) == -1).all()
 
 
 @needs_numba

@@ -229,8 +229,9 @@ def build_target(
         change are taken from it, the others recomputed: the same normals and flags as without
         it (:func:`update_normals_2d`), except where two neighbours tie exactly at the k-th
         distance (grid-aligned points; the tie is broken in another search order). Used by the
-        compiled engine's 2D boxing targets with voxel downsampling and k-nearest normals once
-        ``previous`` has its normals; ignored otherwise.
+        compiled engine's 2D boxing targets with k-nearest normals once ``previous`` has its
+        normals, with or without voxel downsampling (without it, a point that moved counts as
+        removed and added: a map of running means); ignored otherwise.
     point_counts
         ``(M,)`` returns behind each point of ``points_target`` (a map of running means), kept
         with the points the preprocessing keeps and summed over each voxel; they weigh pairs
@@ -273,7 +274,7 @@ def build_target(
                                       else cfg.preprocess.normal_neighbors),
                     normal_radius=normal_radius if normal_radius is not None else cfg.preprocess.normal_radius,
                     workers=cfg.search.workers, compiled=compiled, point_counts=counts, _tree=tree)
-    if previous is not None and vox > 0:
+    if previous is not None:
         update_normals_2d(target, previous, vox)
     if normals:
         target._ensure_normals()
@@ -323,12 +324,29 @@ def _search_index(pts: np.ndarray, backend: str, reach: float, box_size: float |
     raise ConfigError(f"unknown search backend {backend!r}; expected boxing, kdtree, brute or auto")
 
 
+def match_exact_rows(old: np.ndarray, new: np.ndarray) -> np.ndarray:
+    """``(len(new),)`` a row of ``old`` ``(M, d)`` holding exactly (bit for bit) the point
+    ``new[j]`` (``(N, d)``), ``-1`` where none; any order (O((M + N) log M))."""
+    row = np.dtype((np.void, old.dtype.itemsize * old.shape[1]))
+    keys_old = np.ascontiguousarray(old).view(row).ravel()
+    keys_new = np.ascontiguousarray(new, dtype=old.dtype).view(row).ravel()
+    out = np.full(len(new), -1, dtype=np.int64)
+    if not len(old):
+        return out
+    order = np.argsort(keys_old, kind="stable")
+    at = np.minimum(np.searchsorted(keys_old[order], keys_new), len(old) - 1)
+    hit = keys_old[order][at] == keys_new
+    out[hit] = order[at[hit]]
+    return out
+
+
 def update_normals_2d(target: Target, previous: Target, voxel_size: float) -> bool:
     """Give ``target`` the normals of a fresh computation, reusing those of ``previous`` where the
     points' k nearest neighbours did not change.
 
     Both targets hold voxel-downsampled 2D clouds (voxel side ``voxel_size``, m; points sorted by
-    voxel). A point of ``target`` keeps its normal from ``previous`` when ``previous`` holds
+    voxel), or both are not downsampled (``voxel_size`` 0; points in any order, paired by their
+    exact coordinates). A point of ``target`` keeps its normal from ``previous`` when ``previous`` holds
     exactly the same point and no added or removed point lies within its k-th-neighbour
     distance: its k nearest neighbours, and so its PCA normal, are then the same (ties at
     exactly the k-th distance aside). Every other point (new, or near a change) gets its
@@ -341,7 +359,7 @@ def update_normals_2d(target: Target, previous: Target, voxel_size: float) -> bo
     previous
         The target it replaces, with its normals computed (by the compiled 2D boxing path).
     voxel_size
-        The voxel side both were downsampled with (m).
+        The voxel side both were downsampled with (m), or 0.
 
     Returns
     -------
@@ -358,7 +376,8 @@ def update_normals_2d(target: Target, previous: Target, voxel_size: float) -> bo
             and target._normals_ext is None):
         return False
     n = len(target)
-    old_of_new = match_voxel_sorted(previous.points, target.points, voxel_size)
+    old_of_new = (match_voxel_sorted(previous.points, target.points, voxel_size) if voxel_size > 0
+                  else match_exact_rows(previous.points, target.points))
     kept = old_of_new >= 0
     src = old_of_new[kept]
     normals = np.zeros((n, 2))
