@@ -40,7 +40,7 @@ from posekit.registration.search_kdtree import KdTreeIndex
 log = logging.getLogger(__name__)
 
 __all__ = ["DEFAULT_SEARCH", "DEFAULT_SEARCH_COMPILED", "MAX_BOXES_PER_POINT", "Target", "build_target",
-           "update_normals_2d"]
+           "match_exact_rows", "update_normals_2d"]
 
 #: The default backend per dimension (numpy engine), chosen from ``bench/icp.py`` on real scans.
 DEFAULT_SEARCH = {2: "kdtree", 3: "kdtree"}
