@@ -157,7 +157,14 @@ def test_short_flight_end_to_end():
     assert e.yaw_max_deg < 1.0
     assert e.altitude_rmse < 0.03
     assert e.storeys_detected == 1 and e.map_levels == 1
-    assert outcome.result.diagnostics["icp_ok"].mean() > 0.8
+    d = outcome.result.diagnostics
+    assert d["icp_ok"].mean() > 0.8
+    # the match's own pose is recorded where it was accepted (NaN elsewhere), next to the filter's
+    assert np.array_equal(np.isfinite(d["icp_yaw"]), d["icp_ok"]) and np.array_equal(np.isfinite(d["icp_x"]), d["icp_ok"])
+    ok = d["icp_ok"]
+    assert np.degrees(np.abs(d["icp_yaw"][ok] - d["yaw"][ok])).max() < 0.5
+    assert np.hypot(d["icp_x"][ok] - d["x"][ok], d["icp_y"][ok] - d["y"][ok]).max() < 0.05
+    assert np.isfinite(d["gyro_bias_z"]).all() and np.abs(d["gyro_bias_z"]).max() < 0.02  # rad/s
     _, pitch, _ = euler_zyx_from_matrix(outcome.log.ground_truth.rotations)
     assert np.degrees(np.abs(pitch)).max() > 3.0  # the flight really tilts: the projection matters
 

@@ -142,7 +142,8 @@ class EstimatorResult:
 # -- the per-scan record ------------------------------------------------------------------
 
 _VALUE_COLUMNS = ("x", "y", "z", "roll", "pitch", "yaw", "alt_z", "alt_var", "floor_level", "ceiling_level",
-                  "h_down", "h_up", "icp_fitness", "level", "n_points", "icp_observability", "degenerate_axis_deg")
+                  "h_down", "h_up", "icp_fitness", "level", "n_points", "icp_observability", "degenerate_axis_deg",
+                  "icp_x", "icp_y", "icp_yaw", "gyro_bias_z")
 _FLAG_COLUMNS = ("icp_ok", "ekf_icp_used", "down_gated", "up_gated", "baro_used", "keyframe", "icp_degenerate")
 
 
@@ -160,7 +161,12 @@ class ScanOutcome:
 
 @dataclass(kw_only=True)
 class ScanDiagnostics:
-    """Per-scan columns: pose, altitude module, scan match, flags and the altitude source."""
+    """Per-scan columns: pose, altitude module, scan match, flags and the altitude source.
+
+    The scan match's columns are its fitness, observability and weak axis, and its own pose
+    ``icp_x``, ``icp_y`` (m), ``icp_yaw`` (rad; NaN where the match was not accepted), beside the
+    filter's pose after the update; ``gyro_bias_z`` (rad/s) is the filter's gyro bias about the
+    body z axis."""
 
     values: dict[str, NDArray[np.float64]]
     flags: dict[str, NDArray[np.bool_]]
@@ -184,8 +190,12 @@ class ScanDiagnostics:
                             ("level", outcome.level), ("n_points", outcome.n_points),
                             ("icp_observability", match.observability),
                             ("degenerate_axis_deg", np.nan if match.degenerate_axis is None else
-                             np.degrees(np.arctan2(match.degenerate_axis[1], match.degenerate_axis[0])))):
+                             np.degrees(np.arctan2(match.degenerate_axis[1], match.degenerate_axis[0]))),
+                            ("gyro_bias_z", ekf.b_g[2])):
             self.values[name][k] = value
+        if match.accepted:  # the match's own pose (NaN when it was not accepted)
+            for name, value in zip(("icp_x", "icp_y", "icp_yaw"), match.xytheta):
+                self.values[name][k] = value
         for name, flag in (("icp_ok", match.accepted), ("ekf_icp_used", outcome.used),
                            ("down_gated", alt.down_gated), ("up_gated", alt.up_gated),
                            ("baro_used", alt.source == "baro"), ("keyframe", outcome.keyframe),
