@@ -78,6 +78,9 @@ VARIANTS: dict[str, list[str]] = {
     "counts_voxel_0.05": ["degenerate_update=full", "scan_map.icp.preprocess.target_voxel_size=0.05"],  # over a 5 cm grid
     "counts_prior_1": ["degenerate_update=full", "scan_map.icp.preprocess.target_voxel_size=0.05",
                        "scan_map.icp.weighting.target_count_prior=1"],
+    # the sixth wave's screen, from the fifth wave's defaults
+    "counts_prior_6": ["scan_map.icp.weighting.target_count_prior=6"],
+    "counts_prior_12": ["scan_map.icp.weighting.target_count_prior=12"],
 }
 
 
