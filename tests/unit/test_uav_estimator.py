@@ -162,7 +162,7 @@ def test_short_flight_end_to_end():
     # the match's own pose is recorded where it was accepted (NaN elsewhere), next to the filter's
     assert np.array_equal(np.isfinite(d["icp_yaw"]), d["icp_ok"]) and np.array_equal(np.isfinite(d["icp_x"]), d["icp_ok"])
     ok = d["icp_ok"]
-    assert np.degrees(np.abs(d["icp_yaw"][ok] - d["yaw"][ok])).max() < 0.5
+    assert np.degrees(np.abs(np.angle(np.exp(1j * (d["icp_yaw"][ok] - d["yaw"][ok]))))).max() < 0.5
     assert np.hypot(d["icp_x"][ok] - d["x"][ok], d["icp_y"][ok] - d["y"][ok]).max() < 0.05
     assert np.isfinite(d["gyro_bias_z"]).all() and np.abs(d["gyro_bias_z"]).max() < 0.02  # rad/s
     _, pitch, _ = euler_zyx_from_matrix(outcome.log.ground_truth.rotations)
