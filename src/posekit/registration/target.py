@@ -26,9 +26,7 @@ from posekit.registration.config import IcpConfig
 from posekit.registration.preprocess import (
     as_points,
     estimate_normals,
-    range_gate,
     range_mask,
-    valid_points,
     voxel_downsample,
     voxel_sums,
 )
@@ -285,9 +283,15 @@ def _preprocessed(pts: np.ndarray, point_counts: np.ndarray | None, cfg: IcpConf
                   compiled: bool) -> tuple[np.ndarray, np.ndarray | None]:
     """The target points after the finite check, the range gate and the voxel grid ``vox``, and
     their counts (``None`` without ``point_counts``)."""
-    counts = _kept_counts(pts, point_counts, cfg) if point_counts is not None else None
-    pts = valid_points(pts, name="target points")
-    pts = range_gate(pts, cfg.preprocess.min_range, cfg.preprocess.max_range)
+    counts = None
+    if point_counts is not None:
+        counts = np.asarray(point_counts, dtype=np.float64)
+        if counts.shape != (len(pts),):
+            raise ArgumentError(f"point_counts must be ({len(pts)},), one per target point, got {counts.shape}")
+    keep = _kept_rows(pts, cfg)
+    if keep is not None:
+        pts = pts[keep]
+        counts = None if counts is None else counts[keep]
     if counts is not None:
         counts = voxel_sums(pts, counts, vox)
     pts = voxel_downsample(pts, vox, compiled=compiled)
@@ -298,16 +302,17 @@ def _preprocessed(pts: np.ndarray, point_counts: np.ndarray | None, cfg: IcpConf
     return np.ascontiguousarray(pts), counts
 
 
-def _kept_counts(points: np.ndarray, point_counts: np.ndarray, cfg: IcpConfig) -> np.ndarray:
-    """The counts of the points that :func:`valid_points` and :func:`range_gate` keep."""
-    counts = np.asarray(point_counts, dtype=np.float64)
-    if counts.shape != (len(points),):
-        raise ArgumentError(f"point_counts must be ({len(points)},), one per target point, got {counts.shape}")
-    ok = np.isfinite(points).all(axis=1)
-    finite = points if ok.all() else points[ok]
-    gate = range_mask(finite, cfg.preprocess.min_range, cfg.preprocess.max_range)
-    kept = counts[ok]
-    return kept if gate is None else kept[gate]
+def _kept_rows(points: np.ndarray, cfg: IcpConfig) -> np.ndarray | None:
+    """``(N,)`` the rows that are finite and within the range gate of ``cfg.preprocess`` (the
+    points' distance from the frame origin); ``None`` when every row is kept."""
+    finite = None if np.isfinite(points).all() else np.isfinite(points).all(axis=1)
+    if finite is not None:
+        log.debug("target points: dropped %d non-finite points of %d", int((~finite).sum()), len(points))
+    gate = range_mask(points if finite is None else np.where(finite[:, None], points, 0.0),
+                      cfg.preprocess.min_range, cfg.preprocess.max_range)
+    if gate is None:
+        return finite
+    return gate if finite is None else gate & finite
 
 
 def _search_index(pts: np.ndarray, backend: str, reach: float, box_size: float | None, cfg: IcpConfig,
