@@ -87,7 +87,7 @@ def run_with_known_poses(log: UavLog, cfg: EstimatorConfig, truth: np.ndarray) -
         used = blocks.fuse_scan_match(state, t, match, ekf)
         scan_map = state.scan_map
         if scan_map.current != 0:
-            keyframe = blocks.insert_keyframe(state, pts, match, used, ekf)
+            keyframe = blocks.insert_keyframe(state, k, pts, match, used, ekf)
         else:
             first = scan_map.active.target is None
             keyframe = (first or match.accepted) and scan_map.maybe_insert(pts, truth[k], force=first)

@@ -16,7 +16,9 @@ Per scan (40 Hz) the blocks of the design run in order, each a step function ove
    level, starting from the EKF's (x, y, ψ);
 6. :func:`fuse_scan_match` -- the EKF is updated with the ICP pose (gated by its Mahalanobis
    distance);
-7. :func:`insert_keyframe` -- the scan becomes a keyframe of the level map after enough motion.
+7. :func:`insert_keyframe` -- the scan becomes a keyframe of the level map after enough motion
+   (with ``keyframe_lag``, :func:`insert_pending` puts it in the map that many scans later, its
+   heading refined by the matches in between: :mod:`posekit.uav.heading_smoother`).
 
 After the last scan, :func:`close_loops` optimises the pose graph of every map level.  How the
 altitude and the scan match reach the pose is a :class:`PoseFusion` strategy: the EKF
@@ -34,12 +36,13 @@ from typing import Literal, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from posekit.errors import DataError
+from posekit.errors import ConfigError, DataError
 from posekit.geometry.euler import euler_zyx_from_matrix, matrix_from_euler_zyx
 from posekit.geometry.se3 import se3_from_rotation_translation
 from posekit.types.trajectory import Trajectory
 from posekit.types.uav_log import UavLog, altitude_from_pressure
 from posekit.uav.altitude import AltitudeConfig, AltitudeEstimate, AltitudeEstimator
+from posekit.uav.heading_smoother import HeadingRecord
 from posekit.uav.keyframe_graph import LevelGraphOutcome, LoopClosureConfig, optimise_level_graphs
 from posekit.uav.pose_ekf import PoseEkf, PoseEkfConfig
 from posekit.uav.projection import ProjectionConfig, project_25d, tilt_matrix
@@ -52,6 +55,7 @@ __all__ = [
     "EstimatorResult",
     "EstimatorState",
     "IcpAloneFusion",
+    "PendingKeyframe",
     "PoseFusion",
     "ScanDiagnostics",
     "ScanOutcome",
@@ -59,6 +63,8 @@ __all__ = [
     "fuse_altitude",
     "fuse_scan_match",
     "insert_keyframe",
+    "insert_pending",
+    "match_covariance",
     "match_scan",
     "measure_altitude",
     "predict_with_imu",
@@ -106,6 +112,13 @@ class EstimatorConfig:
     # real-plan match but 4 of intel seed 7's is degenerate (docs/uav_worlds.md, issue 24's fifth wave)
     altitude_accel: Literal["interval_mean", "last_sample"] = "interval_mean"  # mean IMU z-accel since the last scan
     degenerate_update: Literal["across", "full"] = "across"  # a corridor's match updates the EKF only across its weak axis, or fully
+    # with 8 or 16 the 30 real-plan flights' mean ATE did not move (intel worse, csail better;
+    # docs/uav_worlds.md, issue 24's seventh wave)
+    keyframe_lag: int = 0  # scans a keyframe waits for the matches after it to refine its heading (posekit.uav.heading_smoother); 0: it enters the map at once
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.keyframe_lag, int) or self.keyframe_lag < 0:
+            raise ConfigError(f"keyframe_lag: expected a whole number of scans >= 0, got {self.keyframe_lag!r}")
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -268,6 +281,18 @@ class EstimatorState:
     rejected_run: int = 0
     resets: int = 0
     t_icp: float = 0.0
+    heading: HeadingRecord | None = None
+    pending: list[PendingKeyframe] = field(default_factory=list)
+
+
+@dataclass(frozen=True, kw_only=True)
+class PendingKeyframe:
+    """A scan chosen as a keyframe, waiting ``keyframe_lag`` scans for the matches after it."""
+
+    k: int  # its scan
+    points: NDArray[np.float64]  # (M, 2) its 2.5D points, level frame
+    xytheta: NDArray[np.float64]  # the filter's pose at its scan
+    level: int  # the map level it belongs to
 
 
 # -- how measurements reach the pose --------------------------------------------------------
@@ -376,7 +401,8 @@ def start_estimator(log_data: UavLog, cfg: EstimatorConfig) -> EstimatorState:
     return EstimatorState(cfg=cfg, log_data=log_data, fusion=fusion, altitude=altitude, scan_map=scan_map,
                           baro_altitude=altitude_from_pressure(baro[:, 1]) if len(baro) else np.empty(0),
                           R0=R0, b_g0=b_g0, diagnostics=ScanDiagnostics.empty(len(log_data.scan_times)),
-                          t_imu=imu[0, 0])
+                          t_imu=imu[0, 0],
+                          heading=HeadingRecord(len(log_data.scan_times)) if cfg.keyframe_lag > 0 else None)
 
 
 # -- the blocks, per scan ----------------------------------------------------------------------
@@ -504,27 +530,55 @@ def fuse_scan_match(state: EstimatorState, t: float, match: MatchResult, ekf: Po
     """6. An accepted scan match into the pose (its covariance floored); whether it was used."""
     if not match.accepted:
         return False
-    cfg = state.cfg
-    if match.covariance is not None:
-        cov = match.covariance
-    else:
-        cov = np.diag([cfg.fallback_icp_sigma_xy**2, cfg.fallback_icp_sigma_xy**2,
-                       cfg.fallback_icp_sigma_yaw**2])
-    cov = cov + np.diag([cfg.min_icp_sigma_xy**2, cfg.min_icp_sigma_xy**2, cfg.min_icp_sigma_yaw**2])
+    cov = match_covariance(state.cfg, match)
     used = state.fusion.fuse_match(state, ekf, t, match, cov)
     state.xy_icp, state.yaw_icp = match.xytheta[:2], match.xytheta[2]
     return used
 
 
-def insert_keyframe(state: EstimatorState, pts: NDArray[np.float64], match: MatchResult, used: bool,
+def match_covariance(cfg: EstimatorConfig, match: MatchResult) -> NDArray[np.float64]:
+    """``(3, 3)`` covariance of ``(x, y, ψ)`` with which an accepted match reaches the filter (floored)."""
+    if match.covariance is not None:
+        cov = match.covariance
+    else:
+        cov = np.diag([cfg.fallback_icp_sigma_xy**2, cfg.fallback_icp_sigma_xy**2,
+                       cfg.fallback_icp_sigma_yaw**2])
+    return cov + np.diag([cfg.min_icp_sigma_xy**2, cfg.min_icp_sigma_xy**2, cfg.min_icp_sigma_yaw**2])
+
+
+def insert_keyframe(state: EstimatorState, k: int, pts: NDArray[np.float64], match: MatchResult, used: bool,
                     ekf: PoseEkf) -> bool:
-    """7. The scan as a keyframe of the level map (the first scans of a level seed it)."""
+    """7. The scan as a keyframe of the level map (the first scans of a level seed it); with
+    ``keyframe_lag`` it waits for the matches after it, and those whose wait is over enter the map."""
     pose_now = np.array([ekf.p[0], ekf.p[1], ekf.yaw])
-    if state.scan_map.active.target is None:
-        return state.scan_map.maybe_insert(pts, pose_now, force=True)
-    if match.accepted and used:
-        return state.scan_map.maybe_insert(pts, pose_now)
+    scan_map = state.scan_map
+    if scan_map.active.target is None:
+        return scan_map.maybe_insert(pts, pose_now, force=True)
+    lag = state.cfg.keyframe_lag
+    if lag > 0:
+        insert_pending(state, last=k, due=k - lag)
+    if not (match.accepted and used):
+        return False
+    if lag <= 0:
+        return scan_map.maybe_insert(pts, pose_now)
+    last = state.pending[-1].xytheta if state.pending and state.pending[-1].level == scan_map.current else None
+    if scan_map.is_keyframe_pose(pose_now, last):
+        state.pending.append(PendingKeyframe(k=k, points=pts, xytheta=pose_now, level=scan_map.current))
     return False
+
+
+def insert_pending(state: EstimatorState, last: int, due: int) -> None:
+    """The waiting keyframes of scans up to ``due`` into the map, their heading refined by the
+    matches up to scan ``last``; those of a level the UAV has left are dropped."""
+    assert state.heading is not None, "keyframe_lag > 0 records the headings"
+    while state.pending and state.pending[0].k <= due:
+        key = state.pending.pop(0)
+        if key.level != state.scan_map.current:
+            log.debug("scan %d: keyframe dropped, the UAV left its map level", key.k)
+            continue
+        pose = np.array([key.xytheta[0], key.xytheta[1], state.heading.smoothed(key.k, last)])
+        if state.scan_map.maybe_insert(key.points, pose, force=True):
+            state.diagnostics.flags["keyframe"][key.k] = True
 
 
 def process_scan(state: EstimatorState, k: int, t: float) -> None:
@@ -536,8 +590,12 @@ def process_scan(state: EstimatorState, k: int, t: float) -> None:
     floor = track_storey(state, t, alt, ekf)
     pts = project_scan(state, ranges, R_tilt, alt, floor, ekf)
     match = match_scan(state, k, pts, ekf)
+    prior = (ekf.yaw, float(ekf.P[8, 8]))
     used = fuse_scan_match(state, t, match, ekf)
-    keyframe = insert_keyframe(state, pts, match, used, ekf)
+    if state.heading is not None:
+        measured = (float(match.xytheta[2]), float(match_covariance(state.cfg, match)[2, 2])) if used else None
+        state.heading.store(k, prior, (ekf.yaw, float(ekf.P[8, 8])), measured)
+    keyframe = insert_keyframe(state, k, pts, match, used, ekf)
     state.diagnostics.store(k, ekf, ScanOutcome(altitude=alt, match=match, used=used, keyframe=keyframe,
                                                 n_points=len(pts), level=state.scan_map.current))
 
@@ -554,6 +612,9 @@ def close_loops(state: EstimatorState) -> tuple[list[LevelGraphOutcome], float]:
 def _result(state: EstimatorState, elapsed: float, cpu: float, scans: int | None = None) -> EstimatorResult:
     """Close the loops and collect trajectory, diagnostics and timings (of the first ``scans`` scans:
     all of them unless the run was stopped)."""
+    n_done = len(state.log_data.scan_times) if scans is None else scans
+    if state.pending:  # the last keyframes, refined by the matches there are
+        insert_pending(state, last=n_done - 1, due=n_done - 1)
     graphs, t_graph = close_loops(state)
     times = state.log_data.scan_times[:scans]
     v = {k: col[: len(times)] for k, col in state.diagnostics.values.items()}

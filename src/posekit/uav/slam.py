@@ -399,14 +399,21 @@ class MultiLevelScanMap:
         normals, usable = target.normals[idx], target.normal_ok[idx]
         return int((usable & (np.abs(normals @ np.asarray(axis)) >= self.cfg.degeneracy_facing_cos)).sum())
 
+    def is_keyframe_pose(self, xytheta: NDArray[np.float64], last: NDArray[np.float64] | None = None) -> bool:
+        """Whether pose ``xytheta`` is far enough from ``last`` (default: the last keyframe of the
+        level; none yet: yes) to make a keyframe."""
+        last = self._last_key if last is None else last
+        if last is None:
+            return True
+        d = np.hypot(*(xytheta[:2] - last[:2]))
+        a = abs((xytheta[2] - last[2] + np.pi) % (2 * np.pi) - np.pi)
+        return not (d < self.cfg.keyframe_distance and a < self.cfg.keyframe_angle)
+
     def maybe_insert(self, points_level: NDArray[np.float64], xytheta: NDArray[np.float64], *,
                      force: bool = False) -> bool:
         """Add the scan as a keyframe when far enough from the last one (or ``force``)."""
-        if self._last_key is not None and not force:
-            d = np.hypot(*(xytheta[:2] - self._last_key[:2]))
-            a = abs((xytheta[2] - self._last_key[2] + np.pi) % (2 * np.pi) - np.pi)
-            if d < self.cfg.keyframe_distance and a < self.cfg.keyframe_angle:
-                return False
+        if not force and not self.is_keyframe_pose(xytheta):
+            return False
         points_level = points_level[~self.dynamic_mask(points_level, xytheta)]
         if len(points_level) < self.cfg.min_keyframe_points:
             return False
