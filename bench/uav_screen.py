@@ -2,6 +2,7 @@
 
     python -m bench.uav_screen                      # intel, csail, fr079 × seeds 0-9, 120 s each
     python -m bench.uav_screen --seeds 3 --duration 60 --variants defaults map_mean
+    python -m bench.uav_screen --duration 0 --first-seed 5 --seeds 5 --variants defaults keyframe_lag_8  # seeds 5-9
     python -m bench.uav_screen --duration 0 --variants before kernel_0.03 kernel_0.03_mean defaults  # whole flights
 
 Each flight (world × seed, cut after ``--duration`` seconds) is simulated once, with people,
@@ -81,6 +82,9 @@ VARIANTS: dict[str, list[str]] = {
     # the sixth wave's screen, from the fifth wave's defaults
     "counts_prior_6": ["scan_map.icp.weighting.target_count_prior=6"],
     "counts_prior_12": ["scan_map.icp.weighting.target_count_prior=12"],
+    # the seventh wave's: a keyframe waits 8 or 16 scans (0.2 or 0.4 s) for the matches after it
+    "keyframe_lag_8": ["keyframe_lag=8"],
+    "keyframe_lag_16": ["keyframe_lag=16"],
 }
 
 
@@ -119,12 +123,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--worlds", nargs="+", default=["intel", "csail", "fr079"])
     parser.add_argument("--seeds", type=int, default=10)
+    parser.add_argument("--first-seed", type=int, default=0)
     parser.add_argument("--duration", type=float, default=120.0, help="s of each flight (0: the whole flight)")
     parser.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=list(VARIANTS))
     parser.add_argument("--jobs", type=int, default=2)
     args = parser.parse_args()
     logging.disable(logging.WARNING)
-    jobs = [(w, s, args.duration or None, args.variants) for w in args.worlds for s in range(args.seeds)]
+    jobs = [(w, s, args.duration or None, args.variants) for w in args.worlds
+            for s in range(args.first_seed, args.first_seed + args.seeds)]
     with Pool(args.jobs) as pool:
         rows = [row for flight in pool.map(_flight, jobs, chunksize=1) for row in flight]
     span = f"the first {args.duration:.0f} s" if args.duration else "whole flights"
