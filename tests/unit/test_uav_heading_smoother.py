@@ -95,7 +95,7 @@ def test_without_matches_after_it_a_keyframe_keeps_the_filter_heading(flight):
     assert rec.smoothed(20, 20) == rec.post[20]  # no scans after it yet
 
 
-def test_a_flight_with_waiting_keyframes_puts_each_at_its_refined_heading():
+def test_a_flight_with_waiting_keyframes_puts_each_at_its_refined_heading(monkeypatch):
     from posekit.apps.uav_mission import MissionSettings, simulate_mission
     from posekit.cli.common import parse_set_items
     from posekit.config import override
@@ -114,11 +114,9 @@ def test_a_flight_with_waiting_keyframes_puts_each_at_its_refined_heading():
         assert last - k >= 8 or last == len(self.post) - 1  # it waited, unless the flight ended
         return refined[k]
 
-    heading_smoother.HeadingRecord.smoothed = spy
-    try:
-        lagged = run_estimator(log, override(base, parse_set_items(["keyframe_lag=8"])))
-    finally:
-        heading_smoother.HeadingRecord.smoothed = smoothed
+    monkeypatch.setattr(heading_smoother.HeadingRecord, "smoothed", spy)
+    lagged = run_estimator(log, override(base, parse_set_items(["keyframe_lag=8"])))
+    monkeypatch.undo()
     at_once = run_estimator(log, base)
     d = lagged.diagnostics
     flagged = np.flatnonzero(d["keyframe"])
