@@ -32,8 +32,11 @@ def test_mit_csail_bag_scores_like_the_clf(tmp_path, shared_data):
 def test_intel_bag_is_globally_consistent(tmp_path, shared_data):
     """``intel.bag`` holds the scans in stamp order with ``/odom`` at the CLF's ``ODOM`` stamps, both up to
     0.9 s out of order, and not the odometry the CLF logs with each scan: 308 scans get an odometry more
-    than 5 cm from the CLF's.  Measured 0.019 ± 0.032 m (CLF 0.014 ± 0.016 m, the bound below is the CLF
-    test's); interpolating the odometry at the scan stamps instead failed (5.8 m, 735 relations off)."""
+    than 5 cm from the CLF's.  Measured 0.017 ± 0.024 m on a CPU with AVX-512 and 0.018 ± 0.023 m with AVX2,
+    none above 0.5 m (CLF 0.014 ± 0.016 m, the bound below is the CLF test's).  Before the odometry's
+    large-correction gate (``FailureConfig.large_correction_*``) it was 0.019 ± 0.032 m with AVX2 and 0.37 m
+    with AVX-512, where scan 11552 took a false minimum.  Interpolating the odometry at the scan stamps
+    instead failed (5.8 m, 735 relations off)."""
     bag = shared_data("laser/rosbag/intel.bag")
     rel = shared_data("laser/relations/intel.relations")
     assert main(["-q", "slam", str(bag), "--truth", str(rel), "-o", str(tmp_path), "--no-plot"]) == 0

@@ -26,11 +26,14 @@ def test_intel_whole_log_is_globally_consistent(shared_data):
     result = run_slam(inputs, SlamConfig())
     k = score_kummerle(result, shared_data("laser/relations/intel.relations"))
     assert k["relations"] == 2984 and k["skipped"] == 0
-    # measured 0.0153 ± 0.0191 m (local 0.013, revisit 0.019); published graph mapping 0.031 ± 0.026
+    # measured 0.014 ± 0.016 m (local 0.013, revisit 0.017) on an AVX2 CPU, 0.013 ± 0.010 m on one
+    # with AVX-512 (numpy's kernels round the last bit differently); published graph mapping
+    # 0.031 ± 0.026.  Whether a closure waits for a second one depends on that last bit (two
+    # confirmed closures with AVX2, none needed with AVX-512), so only the result is asserted.
     assert k["all"]["trans_mean_m"] < 0.025, k["line"]
     assert k["revisit"]["trans_mean_m"] < 0.03, k["line"]
     assert k["over_threshold"] == 0, k["worst"][:5]
-    assert result.counts.closures_confirmed >= 2  # the end of the run needed the gate
+    assert result.counts.closures_unconfirmed <= 4  # the gate dropped at most a few large closures
 
 
 def test_fr079_trajectory_is_scored_in_the_robot_frame(shared_data):

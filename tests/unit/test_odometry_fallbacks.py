@@ -71,3 +71,26 @@ def test_guesses_that_agree_cost_one_registration():
     outcome, _ = match_with_fallbacks(np.zeros(3), np.array([0.1, 0.0, 0.0]), np.array([0.12, 0.0, 0.01]),
                                       attempt, None, OdometryConfig())
     assert len(calls) == 1 and outcome.accepted
+
+
+def test_a_large_correction_needs_a_good_fit():
+    """A match far from its guess with few inliers is a false minimum (intel.bag, scan 11552: 0.48 m
+    from the guess with 39 % inliers); the same correction with a good fit, or a small one, passes."""
+    from posekit.odometry.step import decide
+
+    cfg = OdometryConfig()
+
+    def outcome(xytheta, fitness):
+        T = se2_from_xytheta(xytheta)
+        return decide(np.zeros(3), np.zeros(3), IcpResult(T, True, "converged", fitness, 0.01, 100, 5), None, T,
+                      None, cfg)
+
+    far = outcome([0.3, 0.0, 0.0], 0.4)
+    assert not far.accepted and far.status == "failed" and "large correction with low fitness" in far.reason
+    np.testing.assert_allclose(far.pose, np.zeros(3))  # the guess is kept
+    turned = outcome([0.0, 0.0, np.radians(12.0)], 0.45)
+    assert not turned.accepted and "low fitness" in turned.reason
+    assert outcome([0.3, 0.0, 0.0], 0.6).accepted  # a good fit may correct that much
+    near = outcome([0.15, 0.0, np.radians(5.0)], 0.4)
+    assert near.accepted and near.reason == ""  # a small correction needs only min_fitness
+    np.testing.assert_allclose(near.pose, [0.15, 0.0, np.radians(5.0)], atol=1e-12)

@@ -74,6 +74,11 @@ class FailureConfig:
         guess, both are registered and the accepted match with the higher fitness is kept,
         even when the odometry guess's match passed (wheels that report the wrong motion lead
         ICP into a false minimum inside the gate); ``inf`` turns it off.
+    large_correction_translation, large_correction_rotation, large_correction_min_fitness
+        A match farther than this (m, rad) from its guess must have at least this inlier
+        fraction: a large correction with few inliers is a false minimum.  (The ROS bag of
+        intel, scan 11552: 0.48 m from the guess with 39 % inliers, inside the 0.5 m gate; on a
+        CPU with AVX-512 it was accepted and bent the last 400 s of the log by 7 m.)
     """
 
     max_correction_translation: float = 0.5
@@ -88,6 +93,9 @@ class FailureConfig:
     cycle_iterations: int = 2
     compare_translation: float = 0.1
     compare_rotation: float = 0.1
+    large_correction_translation: float = 0.2
+    large_correction_rotation: float = 0.17
+    large_correction_min_fitness: float = 0.5
 
 
 def _default_icp() -> IcpConfig:

@@ -8,7 +8,9 @@ odometry prediction used for that scan) when
   fitness ...);
 * its fitness is below ``failure.min_fitness``;
 * it lands farther from the odometry prediction than ``failure.max_correction_*`` (a false
-  minimum: the wheels do not slip by metres between two scans).
+  minimum: the wheels do not slip by metres between two scans);
+* it lands farther than ``failure.large_correction_*`` with fewer inliers than
+  ``failure.large_correction_min_fitness`` (a large correction needs a good fit).
 
 Every rejection is reported with its reason in :class:`~posekit.odometry.result.StepDiagnostics`.
 
@@ -123,6 +125,10 @@ def decide(
     elif dt > fail.max_correction_translation or dr > fail.max_correction_rotation:
         reason = (f"correction exceeds gate: {dt:.3f} m / {np.degrees(dr):.1f} deg from odometry "
                   f"(limits {fail.max_correction_translation} m / {np.degrees(fail.max_correction_rotation):.1f} deg)")
+    elif ((dt > fail.large_correction_translation or dr > fail.large_correction_rotation)
+          and result.fitness < fail.large_correction_min_fitness):
+        reason = (f"large correction with low fitness: {dt:.3f} m / {np.degrees(dr):.1f} deg from the guess "
+                  f"with fitness {result.fitness:.2f} < {fail.large_correction_min_fitness}")
     if reason:
         return StepOutcome(pose=predicted, accepted=False, status="failed", reason=reason, correction_translation=dt,
                            correction_rotation=dr)
