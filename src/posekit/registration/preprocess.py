@@ -28,6 +28,7 @@ __all__ = [
     "range_gate",
     "range_mask",
     "remove_duplicates",
+    "valid_mask",
     "valid_points",
     "voxel_downsample",
     "voxel_sums",
@@ -102,11 +103,17 @@ def points_from_ranges(
 
 def valid_points(points: np.ndarray, *, name: str = "points") -> np.ndarray:
     """The rows of ``points`` whose coordinates are all finite (a copy only when some are not)."""
+    ok = valid_mask(points, name=name)
+    return points if ok is None else points[ok]
+
+
+def valid_mask(points: np.ndarray, *, name: str = "points") -> np.ndarray | None:
+    """Which rows ``(N,)`` :func:`valid_points` keeps; ``None`` when it keeps every one."""
     if np.isfinite(points).all():  # one reduction instead of a per-row one in the common case
-        return points
+        return None
     ok = np.isfinite(points).all(axis=1)
     log.debug("%s: dropped %d non-finite points of %d", name, int((~ok).sum()), len(points))
-    return points[ok]
+    return ok
 
 
 def range_gate(points: np.ndarray, min_range: float = 0.0, max_range: float | None = None) -> np.ndarray:

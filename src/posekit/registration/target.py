@@ -27,6 +27,7 @@ from posekit.registration.preprocess import (
     as_points,
     estimate_normals,
     range_mask,
+    valid_mask,
     voxel_downsample,
     voxel_sums,
 )
@@ -305,9 +306,7 @@ def _preprocessed(pts: np.ndarray, point_counts: np.ndarray | None, cfg: IcpConf
 def _kept_rows(points: np.ndarray, cfg: IcpConfig) -> np.ndarray | None:
     """``(N,)`` the rows that are finite and within the range gate of ``cfg.preprocess`` (the
     points' distance from the frame origin); ``None`` when every row is kept."""
-    finite = None if np.isfinite(points).all() else np.isfinite(points).all(axis=1)
-    if finite is not None:
-        log.debug("target points: dropped %d non-finite points of %d", int((~finite).sum()), len(points))
+    finite = valid_mask(points, name="target points")
     gate = range_mask(points if finite is None else np.where(finite[:, None], points, 0.0),
                       cfg.preprocess.min_range, cfg.preprocess.max_range)
     if gate is None:

@@ -590,9 +590,9 @@ def process_scan(state: EstimatorState, k: int, t: float) -> None:
     floor = track_storey(state, t, alt, ekf)
     pts = project_scan(state, ranges, R_tilt, alt, floor, ekf)
     match = match_scan(state, k, pts, ekf)
-    prior = (ekf.yaw, float(ekf.P[8, 8]))
+    prior = (ekf.yaw, float(ekf.P[8, 8])) if state.heading is not None else None
     used = fuse_scan_match(state, t, match, ekf)
-    if state.heading is not None:
+    if state.heading is not None and prior is not None:
         measured = (float(match.xytheta[2]), float(match_covariance(state.cfg, match)[2, 2])) if used else None
         state.heading.store(k, prior, (ekf.yaw, float(ekf.P[8, 8])), measured)
     keyframe = insert_keyframe(state, k, pts, match, used, ekf)

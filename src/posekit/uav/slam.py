@@ -49,6 +49,7 @@ from scipy.spatial import cKDTree
 
 from posekit.errors import DataError
 from posekit.geometry.se2 import se2_from_xytheta, transform_points_2d, xytheta_from_se2
+from posekit.geometry.so2 import wrap_angle
 from posekit.mapping.occupancy_grid import OccupancyGrid, OccupancyGridConfig
 from posekit.registration import IcpConfig, Target, build_target, icp_2d
 from posekit.registration.config import (
@@ -406,7 +407,7 @@ class MultiLevelScanMap:
         if last is None:
             return True
         d = np.hypot(*(xytheta[:2] - last[:2]))
-        a = abs((xytheta[2] - last[2] + np.pi) % (2 * np.pi) - np.pi)
+        a = abs(float(wrap_angle(xytheta[2] - last[2])))
         return not (d < self.cfg.keyframe_distance and a < self.cfg.keyframe_angle)
 
     def maybe_insert(self, points_level: NDArray[np.float64], xytheta: NDArray[np.float64], *,
