@@ -201,6 +201,23 @@ def test_uavlog_round_trip_and_bad_input(tmp_path):
         read_uavlog(folder)
 
 
+def test_mission_flight_is_the_path_the_simulated_log_flies():
+    from posekit.apps.uav_mission import MissionSettings, mission_flight, simulate_mission
+    from posekit.errors import ConfigError
+
+    world, whole = mission_flight(MissionSettings())
+    _, cut = mission_flight(MissionSettings(duration=6.0))
+    assert len(world.levels) == 2 and whole.duration > 300.0  # the office's mission, two storeys
+    # cut at the last knot at or before 6 s: the same knots as the whole mission up to there
+    assert 0.0 < cut.duration <= 6.0
+    np.testing.assert_array_equal(cut.knot_p, whole.knot_p[: len(cut.knot_t)])
+    assert whole.knot_t[len(cut.knot_t)] > 6.0
+    log, _ = simulate_mission(MissionSettings(duration=6.0))
+    assert log.scan_times[-1] <= cut.duration + 1e-9 and log.scan_times[-1] > cut.duration - 0.05
+    with pytest.raises(ConfigError, match="nowhere"):
+        mission_flight(MissionSettings(world="nowhere"))  # type: ignore[arg-type]
+
+
 def test_provisional_storey_gets_its_floor_from_the_transition():
     geo = LaserGeometry()
     est = AltitudeEstimator(geo)

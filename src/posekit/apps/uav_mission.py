@@ -29,7 +29,7 @@ from posekit.uav.pipeline import EstimatorConfig, EstimatorResult, run_estimator
 from posekit.util.progress import Progress
 
 __all__ = ["FAULT_PRESETS", "FaultName", "MissionOutcome", "MissionSettings", "WorldName", "check_mission",
-           "mission_world", "run_mission", "simulate_mission"]
+           "mission_flight", "mission_world", "run_mission", "simulate_mission"]
 
 #: The built-in worlds (:data:`posekit.sim.world.WORLD_NAMES`) and the worlds built from real floor
 #: plans (:data:`posekit.apps.plan_worlds.PLAN_WORLD_NAMES`), each with its mission.
@@ -114,8 +114,8 @@ def _truncate(flight: FlightPath, duration: float | None) -> FlightPath:
     return FlightPath(flight.knot_t[keep], flight.knot_p[keep], flight.knot_v[keep])
 
 
-def simulate_mission(mission: MissionSettings, progress: Progress | None = None) -> tuple[UavLog, float]:
-    """The simulated sensor log of ``mission`` and the seconds the simulation took.
+def mission_flight(mission: MissionSettings) -> tuple[World, FlightPath]:
+    """The world of ``mission`` and the path it flies there (cut at ``mission.duration``).
 
     Raises
     ------
@@ -124,7 +124,18 @@ def simulate_mission(mission: MissionSettings, progress: Progress | None = None)
     """
     check_mission(mission)
     world, waypoints = mission_world(mission.world)
-    flight = _truncate(plan_flight(waypoints), mission.duration)
+    return world, _truncate(plan_flight(waypoints), mission.duration)
+
+
+def simulate_mission(mission: MissionSettings, progress: Progress | None = None) -> tuple[UavLog, float]:
+    """The simulated sensor log of ``mission`` and the seconds the simulation took.
+
+    Raises
+    ------
+    ConfigError
+        An unknown world or fault.
+    """
+    world, flight = mission_flight(mission)
     t0 = time.perf_counter()
     config = SensorConfig(faults=FAULT_PRESETS[mission.fault])
     people = None
