@@ -2,6 +2,7 @@
 
     python -m bench.uav_known_poses                          # intel, csail, fr079 × seeds 0-2, 60 s
     python -m bench.uav_known_poses --seeds 1 --variants defaults before
+    python -m bench.uav_known_poses --seeds 1 --conditions ideal --variants defaults voxel_0 --name uav_known_poses_ideal
 
 The estimator runs block by block (:mod:`posekit.uav.pipeline`) as ``run_estimator`` does, with
 one change: a keyframe of the ground floor is placed at the simulator's true pose instead of
@@ -10,7 +11,10 @@ matcher's own error: the scan match's yaw against the truth, scan by scan, and t
 That error, baked into each keyframe of a normal run, is the step of the heading random walk the
 scorecard shows (``docs/uav_worlds.md``).  Each flight is simulated once per condition
 (``scorecard``: people, glass and every artefact on, as ``bench.uav``; ``gaussian``: the laser's
-Gaussian noise alone, nobody walking) and every variant of :data:`VARIANTS` runs on that log.
+Gaussian noise and the IMU's noise and biases, no artefacts, nobody walking; ``ideal``: nobody
+walking and no sensor noise at all, laser or IMU, so that what is left is the matcher's and the
+world's geometry, and every seed gives the same flight) and every variant of :data:`VARIANTS`
+runs on that log.
 
 Columns (ground-floor scans with an accepted match): ``icp_yaw_sd_deg`` and ``ekf_yaw_sd_deg``,
 the standard deviation of the match's and the filter's yaw error (degrees); ``icp_lag1`` the
@@ -31,12 +35,13 @@ import numpy as np
 
 from bench.harness import BenchTable
 from bench.uav_screen import BEFORE, FOURTH
-from posekit.apps.uav_mission import MissionSettings, simulate_mission
+from posekit.apps.uav_mission import MissionSettings, mission_flight, simulate_mission
 from posekit.cli.common import parse_set_items
 from posekit.config import override
 from posekit.geometry.euler import euler_zyx_from_matrix
 from posekit.geometry.se2 import xytheta_between
 from posekit.geometry.so2 import wrap_angle
+from posekit.sim.uav_sensors import SensorConfig, simulate_sensors
 from posekit.types.uav_log import UavLog
 from posekit.uav import pipeline as blocks
 from posekit.uav.pipeline import EstimatorConfig, ScanOutcome
@@ -50,13 +55,41 @@ VARIANTS: dict[str, list[str]] = {
     "voxel_mean": [*FOURTH, "scan_map.map_point=mean"],
     "kernel_0.05": [*FOURTH, "scan_map.icp.minimizer.kernel_scale=0.05"],
     "normals_9": [*FOURTH, "scan_map.icp.preprocess.normal_neighbors=9"],
+    # issue 24's eighth wave: the matcher, the filter's trust in it, and its IMU model
+    "kernel_0.015": ["scan_map.icp.minimizer.kernel_scale=0.015"],
+    "tukey_0.06": ["scan_map.icp.minimizer.kernel=tukey", "scan_map.icp.minimizer.kernel_scale=0.06"],
+    "voxel_0": ["scan_map.icp.preprocess.voxel_size=0.0"],
+    "voxel_0.05_tukey_0.06": ["scan_map.icp.preprocess.voxel_size=0.05", "scan_map.icp.minimizer.kernel=tukey",
+                              "scan_map.icp.minimizer.kernel_scale=0.06"],
+    "yaw_floor_0.05deg": ["min_icp_sigma_yaw=0.000873"],
+    "yaw_floor_0.8deg": ["min_icp_sigma_yaw=0.013963"],
+    "gyro_noise_0.005": ["ekf.gyro_noise=0.005"],
+    "gyro_noise_0.02": ["ekf.gyro_noise=0.02"],
+    "gyro_bias_walk_1e-4": ["ekf.gyro_bias_walk=1e-4"],
 }
+
+#: The variants a run without ``--variants`` compares: those until issue 24's eighth wave.
+DEFAULT_VARIANTS = ["defaults", "fourth_wave", "before", "first_return", "voxel_mean", "kernel_0.05", "normals_9"]
 
 #: name -> the MissionSettings switches of the simulated condition.
 CONDITIONS: dict[str, dict[str, bool]] = {
     "scorecard": {"people": True, "artefacts": True},
     "gaussian": {"people": False, "artefacts": False},
+    "ideal": {"people": False, "artefacts": False},  # and no sensor noise: simulate_condition
 }
+
+#: The sensors of the ``ideal`` condition: no range noise or dropouts, an IMU without noise or bias.
+IDEAL_SENSORS = SensorConfig(laser_sigma=0.0, laser_dropout=0.0, gyro_sigma=0.0, accel_sigma=0.0, gyro_bias_sigma=0.0,
+                             accel_bias_sigma=0.0, gyro_bias_walk=0.0, accel_bias_walk=0.0)
+
+
+def simulate_condition(world: str, seed: int, duration: float, condition: str) -> UavLog:
+    """The log of the first ``duration`` s of ``world``'s mission, seed ``seed``, under ``condition``."""
+    mission = MissionSettings(world=world, seed=seed, duration=duration, **CONDITIONS[condition])
+    if condition != "ideal":
+        return simulate_mission(mission)[0]
+    plan, flight = mission_flight(mission)
+    return simulate_sensors(plan, flight, config=IDEAL_SENSORS, seed=seed)
 
 _SMOOTH_HALF = 20  # scans on each side of the centred mean (±0.5 s at 40 Hz)
 
@@ -116,7 +149,7 @@ def precision(run: dict[str, np.ndarray]) -> dict[str, float]:
 
 def _flight(job: tuple[str, int, float, str, list[str]]) -> list[dict]:
     world, seed, duration, condition, names = job
-    log, _ = simulate_mission(MissionSettings(world=world, seed=seed, duration=duration, **CONDITIONS[condition]))
+    log = simulate_condition(world, seed, duration, condition)
     truth = true_poses(log)
     rows = []
     for name in names:
@@ -132,16 +165,17 @@ def main() -> None:
     parser.add_argument("--worlds", nargs="+", default=["intel", "csail", "fr079"])
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--duration", type=float, default=60.0, help="s of each flight")
-    parser.add_argument("--conditions", nargs="+", choices=list(CONDITIONS), default=list(CONDITIONS))
-    parser.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=list(VARIANTS))
+    parser.add_argument("--conditions", nargs="+", choices=list(CONDITIONS), default=["scorecard", "gaussian"])
+    parser.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=DEFAULT_VARIANTS)
     parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--name", default="uav_known_poses", help="the table's name: bench/out/NAME.json")
     args = parser.parse_args()
     logging.disable(logging.WARNING)
     jobs = [(w, s, args.duration, c, args.variants) for c in args.conditions for w in args.worlds
             for s in range(args.seeds)]
     with Pool(args.jobs) as pool:
         rows = [row for flight in pool.map(_flight, jobs, chunksize=1) for row in flight]
-    table = BenchTable("uav_known_poses", description="UAV scan-match precision with keyframes at the true "
+    table = BenchTable(args.name, description="UAV scan-match precision with keyframes at the true "
                        f"pose, first {args.duration:.0f} s of each flight (issue 24)")
     for row in rows:
         table.add(f"{row['world']} seed {row['seed']} {row['condition']} {row['variant']}", "posekit", **row)
