@@ -38,14 +38,14 @@ from bench.harness import BenchTable
 from bench.uav_known_poses import true_poses
 from posekit.apps.uav_mission import MissionSettings, simulate_mission
 from posekit.errors import DataError
-from posekit.geometry.se2 import se2_from_xytheta, xytheta_between, xytheta_from_se2
+from posekit.geometry.se2 import se2_from_xytheta, transform_points_2d, xytheta_between, xytheta_from_se2
 from posekit.geometry.so2 import wrap_angle
 from posekit.graph import optimize
-from posekit.registration import IcpConfig, build_target, icp_2d
+from posekit.registration import IcpConfig, build_target
 from posekit.registration.config import PreprocessConfig, SearchConfig
-from posekit.types.posegraph import PoseGraph
-from posekit.uav.keyframe_graph import LoopClosureConfig
+from posekit.uav.keyframe_graph import LoopClosureConfig, level_pose_graph, register_keyframe
 from posekit.uav.pipeline import EstimatorConfig, run_estimator
+from posekit.uav.slam import LevelMap
 
 
 def edge_icp_config() -> IcpConfig:
@@ -56,8 +56,15 @@ def edge_icp_config() -> IcpConfig:
                    weighting=replace(base.weighting, target_count_prior=0.0))
 
 
-def ground_keyframes(world: str, seed: int) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
-    """The ground floor's keyframes of one flight: true and estimated ``(K, 3)`` poses, scans."""
+def edge_config(args: argparse.Namespace) -> LoopClosureConfig:
+    """How the batch graph registers and weighs its edges (see the module docstring)."""
+    return LoopClosureConfig(min_fitness=0.5, max_correction_xy=0.3, max_correction_yaw=np.radians(3.0),
+                             odom_sigma_xy=0.01, odom_sigma_yaw=np.radians(args.odometry_yaw_sigma),
+                             loop_sigma_xy=0.02, loop_sigma_yaw=np.radians(args.edge_yaw_sigma), icp=edge_icp_config())
+
+
+def ground_floor(world: str, seed: int) -> tuple[np.ndarray, LevelMap]:
+    """The true ``(K, 3)`` poses of one flight's ground-floor keyframes, and that level's map."""
     log, _ = simulate_mission(MissionSettings(world=world, seed=seed))
     cfg = replace(EstimatorConfig(), loop_closure=LoopClosureConfig(enabled=False))
     result = run_estimator(log, cfg)
@@ -65,22 +72,20 @@ def ground_keyframes(world: str, seed: int) -> tuple[np.ndarray, np.ndarray, lis
     rows = np.flatnonzero(d["keyframe"].astype(bool) & (d["level"] == 0))
     level = result.scan_map.levels[0]
     assert len(rows) == len(level.keyframes), "every ground-floor keyframe flag has its keyframe"
-    return true_poses(log)[rows], np.array([p for p, _ in level.keyframes]), [q for _, q in level.keyframes]
+    return true_poses(log)[rows], level
 
 
-def submap(poses: np.ndarray, scans: list[np.ndarray], i: int, half: int) -> np.ndarray:
+def submap(level: LevelMap, i: int, half: int) -> np.ndarray:
     """The scans of keyframes ``i - half … i + half`` in keyframe ``i``'s frame."""
-    cloud = []
-    for m in range(max(0, i - half), min(len(poses), i + half + 1)):
-        rel = xytheta_between(poses[i], poses[m])
-        c, s = np.cos(rel[2]), np.sin(rel[2])
-        cloud.append(scans[m] @ np.array([[c, s], [-s, c]]) + rel[:2])
-    return np.vstack(cloud)
+    centre = level.keyframes[i][0]
+    return np.vstack([transform_points_2d(se2_from_xytheta(xytheta_between(centre, pose)), scan)
+                      for pose, scan in level.keyframes[max(0, i - half): i + half + 1]])
 
 
-def dense_edges(poses: np.ndarray, scans: list[np.ndarray], args: argparse.Namespace) -> list[tuple[int, int, np.ndarray]]:
+def dense_edges(level: LevelMap, args: argparse.Namespace) -> list[tuple[int, int, np.ndarray]]:
     """``(i, j, measured T_i_j as (x, y, ψ))`` of every accepted scan-to-submap match."""
-    cfg = edge_icp_config()
+    cfg = edge_config(args)
+    poses = np.array([p for p, _ in level.keyframes])
     targets = {}
     edges = []
     for j in range(len(poses)):
@@ -89,34 +94,19 @@ def dense_edges(poses: np.ndarray, scans: list[np.ndarray], args: argparse.Names
             if i < 0 or np.hypot(*(poses[i, :2] - poses[j, :2])) > args.reach:
                 continue
             if i not in targets:
-                targets[i] = build_target(submap(poses, scans, i, args.submap), dim=2, config=cfg)
-            guess = xytheta_between(poses[i], poses[j])
+                targets[i] = build_target(submap(level, i, args.submap), dim=2, config=cfg.icp)
             try:
-                res = icp_2d(scans[j], targets[i], se2_from_xytheta(guess), cfg)
+                meas = register_keyframe(level.keyframes[j][1], targets[i], xytheta_between(poses[i], poses[j]), cfg)
             except DataError:  # too few points on one side
                 continue
-            if not res or res.fitness < 0.5:
-                continue
-            meas = xytheta_from_se2(res.T_target_source)
-            corr = xytheta_between(guess, meas)
-            if np.hypot(*corr[:2]) <= 0.3 and abs(corr[2]) <= np.radians(3.0):
+            if meas is not None:
                 edges.append((i, j, meas))
     return edges
 
 
-def solve(poses: np.ndarray, edges: list[tuple[int, int, np.ndarray]], args: argparse.Namespace) -> np.ndarray:
+def solve(level: LevelMap, edges: list[tuple[int, int, np.ndarray]], args: argparse.Namespace) -> np.ndarray:
     """The batch solution ``(K, 3)`` of the odometry and dense edges, the first keyframe held."""
-    n = len(poses)
-    pairs = np.array([(k, k + 1) for k in range(n - 1)] + [(i, j) for i, j, _ in edges], dtype=np.int64)
-    meas = np.concatenate([xytheta_between(poses[:-1], poses[1:]), np.array([m for _, _, m in edges])])
-    info_odo = np.diag([1e4, 1e4, np.radians(args.odometry_yaw_sigma) ** -2])
-    info_edge = np.diag([2500.0, 2500.0, np.radians(args.edge_yaw_sigma) ** -2])
-    info = np.concatenate([np.repeat(info_odo[None], n - 1, 0), np.repeat(info_edge[None], len(edges), 0)])
-    graph = PoseGraph(dim=2, ids=np.arange(n, dtype=np.int64), poses=se2_from_xytheta(poses), edges=pairs,
-                      measurements=se2_from_xytheta(meas), information=info,
-                      is_loop=np.r_[np.zeros(n - 1, dtype=bool), np.ones(len(edges), dtype=bool)],
-                      fixed_nodes=np.array([0]))
-    return xytheta_from_se2(optimize(graph).graph.poses)
+    return xytheta_from_se2(optimize(level_pose_graph(level, edges, edge_config(args))).graph.poses)
 
 
 def keyframe_errors(poses: np.ndarray, truth: np.ndarray) -> tuple[float, float]:
@@ -127,9 +117,10 @@ def keyframe_errors(poses: np.ndarray, truth: np.ndarray) -> tuple[float, float]
 
 def _flight(job: tuple[str, int, argparse.Namespace]) -> dict:
     world, seed, args = job
-    truth, poses, scans = ground_keyframes(world, seed)
-    edges = dense_edges(poses, scans, args)
-    batch = solve(poses, edges, args)
+    truth, level = ground_floor(world, seed)
+    poses = np.array([p for p, _ in level.keyframes])
+    edges = dense_edges(level, args)
+    batch = solve(level, edges, args)
     yaw_err = [np.degrees(wrap_angle(m[2] - xytheta_between(truth[i], truth[j])[2])) for i, j, m in edges]
     (xy0, yaw0), (xy1, yaw1) = keyframe_errors(poses, truth), keyframe_errors(batch, truth)
     return {"world": world, "seed": seed, "keyframes": len(poses), "filter_xy_rms_cm": xy0, "filter_yaw_deg": yaw0,

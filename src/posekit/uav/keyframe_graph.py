@@ -20,12 +20,13 @@ from numpy.typing import NDArray
 
 from posekit.geometry.se2 import se2_from_xytheta, xytheta_between, xytheta_from_se2
 from posekit.graph.robust import RobustMethod, RobustOptions, robust_optimize
-from posekit.registration import IcpConfig, build_target, icp_2d
+from posekit.registration import IcpConfig, Target, build_target, icp_2d
 from posekit.registration.config import ConvergenceConfig, PreprocessConfig, SearchConfig
 from posekit.types.posegraph import PoseGraph
 from posekit.uav.slam import LevelMap, MultiLevelScanMap
 
-__all__ = ["LevelGraphOutcome", "LoopClosureConfig", "RobustMethod", "optimise_level_graphs"]
+__all__ = ["LevelGraphOutcome", "LoopClosureConfig", "RobustMethod", "level_pose_graph", "optimise_level_graphs",
+           "register_keyframe"]
 
 #: The ``method`` values :class:`posekit.graph.robust.RobustOptions` accepts.
 
@@ -71,11 +72,25 @@ class LevelGraphOutcome:
     time_s: float
 
 
+def register_keyframe(scan: NDArray[np.float64], target: Target, guess: NDArray[np.float64],
+                      cfg: LoopClosureConfig) -> NDArray[np.float64] | None:
+    """The measured ``(x, y, ψ)`` of a keyframe's ``scan`` ``(M, 2)`` in ``target``'s frame, by ICP
+    from ``guess``; ``None`` below ``cfg.min_fitness`` or farther from the guess than
+    ``cfg.max_correction_xy`` / ``cfg.max_correction_yaw``."""
+    res = icp_2d(scan, target, se2_from_xytheta(guess), cfg.icp)
+    if not res or res.fitness < cfg.min_fitness:
+        return None
+    meas = xytheta_from_se2(res.T_target_source)
+    corr = xytheta_between(guess, meas)
+    if np.hypot(*corr[:2]) > cfg.max_correction_xy or abs(corr[2]) > cfg.max_correction_yaw:
+        return None
+    return meas
+
+
 def _closures(level: LevelMap, cfg: LoopClosureConfig) -> list[tuple[int, int, NDArray[np.float64]]]:
     poses = np.array([p for p, _ in level.keyframes])
-    icp_cfg = cfg.icp
     found = []
-    targets: dict[int, object] = {}
+    targets: dict[int, Target] = {}
     for j in range(cfg.min_gap, len(poses), cfg.every):
         older = poses[: j - cfg.min_gap + 1]
         d = np.hypot(*(older[:, :2] - poses[j, :2]).T)
@@ -83,20 +98,18 @@ def _closures(level: LevelMap, cfg: LoopClosureConfig) -> list[tuple[int, int, N
         if d[i] > cfg.search_radius:
             continue
         if i not in targets:
-            targets[i] = build_target(level.keyframes[i][1], dim=2, config=icp_cfg)
-        guess = xytheta_between(poses[i], poses[j])
-        res = icp_2d(level.keyframes[j][1], targets[i], se2_from_xytheta(guess), icp_cfg)
-        if not res or res.fitness < cfg.min_fitness:
-            continue
-        meas = xytheta_from_se2(res.T_target_source)
-        corr = xytheta_between(guess, meas)
-        if np.hypot(*corr[:2]) > cfg.max_correction_xy or abs(corr[2]) > cfg.max_correction_yaw:
-            continue
-        found.append((i, j, meas))
+            targets[i] = build_target(level.keyframes[i][1], dim=2, config=cfg.icp)
+        meas = register_keyframe(level.keyframes[j][1], targets[i], xytheta_between(poses[i], poses[j]), cfg)
+        if meas is not None:
+            found.append((i, j, meas))
     return found
 
 
-def _graph(level: LevelMap, closures, cfg: LoopClosureConfig) -> PoseGraph:
+def level_pose_graph(level: LevelMap, closures: list[tuple[int, int, NDArray[np.float64]]],
+                     cfg: LoopClosureConfig) -> PoseGraph:
+    """The pose graph of ``level``'s keyframes: consecutive keyframes joined by their estimated
+    relative pose (``cfg.odom_sigma_*``), and each ``(i, j, measured T_i_j as (x, y, ψ))`` of
+    ``closures`` as a loop edge (``cfg.loop_sigma_*``); no node fixed (the solver holds the first)."""
     poses = np.array([p for p, _ in level.keyframes])
     n = len(poses)
     odo = np.column_stack([np.arange(n - 1), np.arange(1, n)])
@@ -120,7 +133,7 @@ def _optimise_level(level: LevelMap, cfg: LoopClosureConfig) -> LevelGraphOutcom
                                  closures_accepted=0, chi2_before=0.0, chi2_after=0.0, max_keyframe_shift=0.0,
                                  time_s=0.0)
     closures = _closures(level, cfg)
-    graph = _graph(level, closures, cfg)
+    graph = level_pose_graph(level, closures, cfg)
     robust = robust_optimize(graph, RobustOptions(method=cfg.robust_method))
     new = xytheta_from_se2(robust.result.graph.poses)
     old = np.array([p for p, _ in level.keyframes])
